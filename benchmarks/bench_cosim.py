@@ -1,0 +1,217 @@
+"""Benchmark of the co-simulation master (issue 5).
+
+    python benchmarks/bench_cosim.py [--repeat 5] [--scenario scenarios/dual_arm_motion.toml]
+
+Two figures, each the median of >= 5 runs, both paths timed side by side in one process:
+
+* real-time factor of the scenario through the FMUs with MCAP logging on
+  (simulated time / wall time of the stepping loop, and of the whole run with set-up);
+* FMI overhead ratio: the same run through the FMUs (no MCAP) divided by the same models
+  (controllers/, plant/) stepped in-process without FMI, computing the same outputs
+  (diagnostics, link poses) the master reads.
+
+The in-process reference path (:func:`run_inprocess`) is the one place outside fmus/ that
+steps the library classes like the master steps the FMUs: it is also the reference of the
+test that the master reproduces the in-process closed loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+# The in-process models are imported before any FMU is loaded: a pythonfmu FMU puts its
+# bundled copies of controllers/, plant/ and fmus/ on sys.path, and whichever is imported
+# first is the one sys.modules keeps.
+import controllers.impedance  # noqa: E402,F401
+import fmus.arm_controller  # noqa: E402,F401
+import fmus.dual_arm_object_plant  # noqa: E402,F401
+import fmus.surface_contact_plant  # noqa: E402,F401
+import plant.dual_arm_object  # noqa: E402,F401
+import plant.surface_contact  # noqa: E402,F401
+from cosim.master import Master  # noqa: E402
+from cosim.scenario import Scenario  # noqa: E402
+
+__all__ = ["run_inprocess", "main"]
+
+_INDEXED = re.compile(r"^(.+)\[(\d+)\]$")
+
+
+def _value_fn(sc, inst, table):
+    """value(name) of an instance as the FMU adapter sees it: the scenario's value, else the
+    start value of the adapter's variable table (exact; the XML start has 16 digits only)."""
+    starts = {row.name: row.start for row in table}
+    inst_ = sc.instances[inst]
+
+    def value(name):
+        names = inst_.model.expand(name)
+        if any(n in inst_.parameters or n in inst_.inputs for n in names):
+            return sc.value(f"{inst}.{name}")
+        v = starts[name]
+        return list(v) if isinstance(v, (list, tuple)) else v
+    return value
+
+
+def _inputs(sc, inst, names):
+    return {n: np.array(sc.value(f"{inst}.{n}"), dtype=float) for n in names}
+
+
+def _apply_events(sc, k, inputs):
+    for ev in sc.events:
+        if ev.k != k:
+            continue
+        for inst, sname, v in ev.sets:
+            m = _INDEXED.match(sname)
+            base, i = (m.group(1), int(m.group(2)) - 1) if m else (sname, None)
+            if inst not in inputs or base not in inputs[inst]:
+                raise ValueError(f"in-process path: event on {inst}.{sname} not supported")
+            if i is None:
+                inputs[inst][base] = float(v)
+            else:
+                inputs[inst][base][i] = float(v)
+
+
+def run_inprocess(sc, link_poses=True):
+    """Step the library classes exactly as the master steps the FMUs (feedthrough order).
+
+    Supports the shipped scenarios without CommsDelay: single_arm_step (arm1 + plant
+    SurfaceContactPlant) and dual_arm_* (arm1, arm2 + plant DualArmObjectPlant).
+    Returns {'time', 'tau1', 'wrench1', 'q1', ... } numpy arrays over the n_steps + 1 points.
+    """
+    from controllers.impedance import ArmController, PeerData
+    from fmus.arm_controller import VARIABLES as ARM_VARS
+    from fmus.arm_controller import params_from_values as arm_params
+
+    if sc.algorithm != "feedthrough":
+        raise ValueError("in-process path: feedthrough ordering only")
+    models = {n: i.model.model_name for n, i in sc.instances.items()}
+    arms = sorted(n for n, m in models.items() if m == "ArmController")
+    plant_name = next(n for n, m in models.items() if m.endswith("Plant"))
+    dual = models[plant_name] == "DualArmObjectPlant"
+    if any(m == "CommsDelay" for m in models.values()):
+        raise ValueError("in-process path: no CommsDelay")
+    ctrl = {a: ArmController(arm_params(_value_fn(sc, a, ARM_VARS))) for a in arms}
+    inputs = {a: _inputs(sc, a, ("xi", "setpoint")) for a in arms}
+    h, N = sc.step_size, sc.n_steps
+    rec = {k: [] for k in ("tau1", "tau2", "wrench1", "wrench2", "q1", "q2", "xi_measured1",
+                           "internal_wrench1", "H_hat1")}
+    if dual:
+        from fmus.dual_arm_object_plant import VARIABLES as PLANT_VARS
+        from fmus.dual_arm_object_plant import params_from_values as plant_params
+        from plant.dual_arm_object import DualArmObject
+        plant = DualArmObject(plant_params(_value_fn(sc, plant_name, PLANT_VARS)))
+        y = plant.outputs()
+        c1, c2 = ctrl["arm1"], ctrl["arm2"]
+        for k in range(N + 1):
+            _apply_events(sc, k, inputs)
+            # share_* depend on q and wrench only: the peer data of this sample
+            p1 = PeerData(np.array(y.wrench2), c2.ee_pose(y.q2))
+            p2 = PeerData(np.array(y.wrench1), c1.ee_pose(y.q1))
+            tau1, d1 = c1.evaluate(y.q1, y.wrench1, p1, inputs["arm1"]["setpoint"],
+                                   inputs["arm1"]["xi"])
+            tau2, d2 = c2.evaluate(y.q2, y.wrench2, p2, inputs["arm2"]["setpoint"],
+                                   inputs["arm2"]["xi"])
+            if link_poses:
+                plant.link_poses()
+            for key, v in (("tau1", tau1), ("tau2", tau2), ("wrench1", y.wrench1),
+                           ("wrench2", y.wrench2), ("q1", y.q1), ("q2", y.q2),
+                           ("xi_measured1", d1["xi_measured"]),
+                           ("internal_wrench1", d1["internal_wrench"]), ("H_hat1", d1["H_hat"])):
+                rec[key].append(np.array(v, dtype=float))
+            if k == N:
+                break
+            c1.commit()
+            c2.commit()
+            y = plant.step(tau1, tau2, h)       # tau_k held over [t_k, t_k+1)
+    else:
+        from fmus.surface_contact_plant import VARIABLES as PLANT_VARS
+        from fmus.surface_contact_plant import params_from_values as plant_params
+        from plant.surface_contact import SurfaceContact
+        plant = SurfaceContact(plant_params(_value_fn(sc, plant_name, PLANT_VARS)))
+        y = plant.outputs()
+        c1 = ctrl["arm1"]
+        for k in range(N + 1):
+            _apply_events(sc, k, inputs)
+            tau1, d1 = c1.evaluate(y.q, y.wrench, None, inputs["arm1"]["setpoint"],
+                                   inputs["arm1"]["xi"])
+            if link_poses:
+                plant.link_poses()
+            for key, v in (("tau1", tau1), ("wrench1", y.wrench), ("q1", y.q),
+                           ("xi_measured1", d1["xi_measured"]),
+                           ("internal_wrench1", d1["internal_wrench"]), ("H_hat1", d1["H_hat"])):
+                rec[key].append(np.array(v, dtype=float))
+            if k == N:
+                break
+            c1.commit()
+            y = plant.step(tau1, h)             # tau_k held over [t_k, t_k+1)
+    out = {k: np.array(v) for k, v in rec.items() if v}
+    out["time"] = sc.start_time + np.arange(N + 1) * h
+    return out
+
+
+def _timed(fn):
+    t = time.perf_counter()
+    res = fn()
+    return time.perf_counter() - t, res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "dual_arm_motion.toml"))
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--out", default="/tmp/rifi_bench.mcap")
+    ap.add_argument("--profile", action="store_true", help="cProfile one MCAP run")
+    args = ap.parse_args(argv)
+    sc = Scenario.load(args.scenario)
+    sim = sc.stop_time - sc.start_time
+    master = Master(sc)
+    master.run(None)                           # warm-up: extraction, imports
+    run_inprocess(sc)
+    rows = {"fmu_mcap_loop": [], "fmu_mcap_total": [], "fmu_nolog_loop": [], "inproc": []}
+    for _ in range(max(args.repeat, 5)):
+        # both paths side by side in each round
+        r = master.run(args.out)
+        assert r.ok, r.message
+        rows["fmu_mcap_loop"].append(r.loop_time)
+        rows["fmu_mcap_total"].append(r.wall_time)
+        r = master.run(None)
+        rows["fmu_nolog_loop"].append(r.loop_time)
+        dt, _ = _timed(lambda: run_inprocess(sc))
+        rows["inproc"].append(dt)
+    med = {k: statistics.median(v) for k, v in rows.items()}
+    n = sc.n_steps + 1
+    print(f"scenario {Path(args.scenario).name}: {sim:g} s simulated, {n} points, "
+          f"h = {sc.step_size} s, median of {len(rows['inproc'])} runs")
+    print(f"  FMUs + MCAP   loop {med['fmu_mcap_loop']:.3f} s  -> real-time factor "
+          f"{sim / med['fmu_mcap_loop']:.2f} (whole run incl. set-up {med['fmu_mcap_total']:.3f} s"
+          f" -> {sim / med['fmu_mcap_total']:.2f})")
+    print(f"  FMUs, no MCAP loop {med['fmu_nolog_loop']:.3f} s  -> {sim / med['fmu_nolog_loop']:.2f}x")
+    print(f"  in-process         {med['inproc']:.3f} s  -> {sim / med['inproc']:.2f}x")
+    print(f"  FMI overhead ratio (FMUs no MCAP / in-process): "
+          f"{med['fmu_nolog_loop'] / med['inproc']:.3f}")
+    print(f"  MCAP cost per step: {(med['fmu_mcap_loop'] - med['fmu_nolog_loop']) / n * 1e6:.0f} us; "
+          f"FMI cost per step: {(med['fmu_nolog_loop'] - med['inproc']) / n * 1e6:.0f} us; "
+          f"models per step: {med['inproc'] / n * 1e6:.0f} us")
+    if args.profile:
+        import cProfile
+        import pstats
+        pr = cProfile.Profile()
+        pr.enable()
+        master.run(args.out)
+        pr.disable()
+        pstats.Stats(pr).sort_stats("tottime").print_stats(20)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,539 @@
+"""Robust internal-force-based impedance control of one arm (eqs. 11, 18, 19, 24).
+
+One ArmController per arm, sampled with period h. At sample k (time t_k = k h) it reads
+the joint positions q_k and its own wrench sensor f_k (and, in dual mode, the peer's
+wrench and end-effector pose) and returns tau_k, which the plant holds over
+[t_k, t_k+1): the one-sample delay of eqs. 27 and 31.
+
+    H_hat_k = tau_{k-1} - D_bar qdd_{k-1}                         (eq. 8, tde.py)
+    nu      = xdd_d + M^-1 (B dxd + K dx - df)                    (eq. 18)
+    u       = J^-1 (nu - Jdot qd)                                 (eq. 11)
+    tau     = D_bar u + H_hat                                     (eq. 19; eq. 24 single arm)
+
+with dx = x_d - x (position error, and the axis-angle vector of R_d R^T for orientation),
+dxd = xd_d - J qd, and
+
+* single mode (eq. 24): df = f - f_d, the total wrench error, f_d = ``xi`` in world axes;
+* dual mode (eq. 19):   df = f_Ii - f_Iid, the internal wrench error of this arm. f_Ii is
+  eq. 14 for n = 2 (eq. 33) from the own and the peer's sensor wrench; f_Iid = B_I xi
+  (eq. 17) with xi rotated from object to world axes by the object rotation.
+
+The inertia M (eq. 13) takes three forms: ``kappa`` M = kappa J^-T D_bar J^-1, recomputed
+every sample (its inverse is (1/kappa) J D_bar^-1 J^T, so no inverse is formed);
+``diagonal`` M = diag(m_trans I3, m_rot I3); ``full`` a given SPD 6x6. B and K are
+b_ratio M and k_ratio M (section V: 62.9 and 631, the same bandwidth for every M), in
+which case M^-1 B = b_ratio I and M^-1 K = k_ratio I; or given directly (B_full, K_full).
+
+Trajectory: the set-point (object pose in dual mode, tool pose in single mode) is a goal.
+All zeros means "no goal": the desired pose holds the pose measured at the first sample
+(or, after a motion, its goal). A set-point different from the previous one starts a
+quintic + slerp of ``motion_duration`` from the current desired pose (trajectory.py). In
+dual mode each controller maps the object trajectory to its own end-effector trajectory
+through its rigid grasp (section V-C) and computes p_i and p_peer (eq. 16) from its own
+end-effector pose and grasp (the object origin) and the peer's end-effector position.
+
+Torques are saturated to +-tau_max; the TDE is fed the saturated (applied) torque, and
+the diagnostics report which joints saturated.
+
+Start: the TDE's tau_{-1} is ``tau_initial`` (default zeros, the paper's start, which gives
+a short transient while H_hat converges, eq. 23). A master that knows the torque the plant
+held before t_0 (the plants document it: g(q0) for the surface, g + J^T f0 for the rod)
+may pass it, and the first sample is then transient-free.
+
+Diagnostics in single mode: ``internal_wrench`` is the measured wrench f, ``internal_wrench_desired``
+is f_d (= xi), ``xi_measured`` is f (world axes), ``force_error`` is f - f_d.
+In dual mode ``xi_measured`` is J_o2^T f_I2 = -J_o1^T f_I1 in object axes (eq. 17 inverted),
+``desired_pose`` the object's and ``desired_ee_pose`` this arm's desired tool pose.
+
+FMU use: ``evaluate`` may be called any number of times per sample (lazy outputs); the
+sample is advanced by ``commit`` (doStep). ``ee_pose(q)`` gives share_ee_pose without an
+evaluation; ``set_params`` changes the tunable parameters (TUNABLE) between samples.
+
+Cost: about 25-45 us per sample single-arm and 35-60 us dual-arm on the development machine
+(pinocchio kinematics ~2.5 us, one LAPACK LU ~1 us; the rest is numpy call overhead).
+"""
+
+import copy
+import dataclasses
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg.lapack import dgesv   # LU solve + pivots: ~1 us, vs ~5 us for np.linalg.solve
+
+from controllers.errors import ControllerError, ControllerWarning
+from controllers.internal_force import dual_internal
+from controllers.tde import TimeDelayEstimator
+from controllers.trajectory import ObjectTrajectory, RigidGrasp, matrix_to_quat
+from plant.errors import PlantError
+from plant.puma560 import PAPER_D_BAR, TORQUE_LIMITS, Puma560, as_se3
+
+__all__ = [
+    "ControllerParams",
+    "ArmController",
+    "PeerData",
+    "ControllerState",
+    "make_D_bar",
+    "SECTION_V_D_BAR",
+    "SINGULAR_TOL",
+    "TUNABLE",
+]
+
+# Section V: the diagonal of section II-C with the first element reduced by 50 %.
+SECTION_V_D_BAR = PAPER_D_BAR * np.array([0.5, 1.0, 1.0, 1.0, 1.0, 1.0])
+
+# J counts as singular when |det J| / prod(column norms) < SINGULAR_TOL (Hadamard ratio,
+# 1 for orthogonal columns, 0 for singular J). For the PUMA 560 this is |q5| below ~1e-6 rad
+# at the wrist singularity.
+SINGULAR_TOL = 1e-8
+
+# Parameters that may change between samples (FMU tunable parameters).
+TUNABLE = frozenset({"impedance_form", "kappa", "m_trans", "m_rot", "M_full", "b_ratio",
+                     "k_ratio", "B_full", "K_full", "tau_max", "motion_duration"})
+
+_MODES = ("single", "dual")
+_FORMS = ("kappa", "diagonal", "full")
+
+
+def _array(name, value, shape):
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ControllerError(f"{name} must be a numeric array of shape {shape}, got {value!r}") from e
+    if a.shape != shape:
+        raise ControllerError(f"{name} must have shape {shape}, got {a.shape}")
+    if np.any(np.isnan(a)):
+        raise ControllerError(f"{name} must not contain NaN, got {a.tolist()}")
+    a.setflags(write=False)
+    return a
+
+
+def _check_spd(name, A, semi=False):
+    if not np.all(np.isfinite(A)):
+        raise ControllerError(f"{name} must be finite, got {A.tolist()}")
+    if np.abs(A - A.T).max() > 1e-9 * max(1.0, np.abs(A).max()):
+        raise ControllerError(f"{name} must be symmetric, got {A.tolist()}")
+    lam = np.linalg.eigvalsh(A).min()
+    if lam < -1e-12 * np.abs(A).max() or (not semi and lam <= 1e-12 * np.abs(A).max()):
+        kind = "positive semi-definite" if semi else "positive definite"
+        raise ControllerError(f"{name} must be symmetric {kind}; smallest eigenvalue {lam:.6g}, "
+                              f"{name}={A.tolist()}")
+
+
+def _se3(name, value):
+    try:
+        return as_se3(value, name)
+    except PlantError as e:
+        raise ControllerError(str(e)) from e
+
+
+def make_D_bar(design="paper", alpha=None, D=None, strict=False):
+    """The constant inertia D_bar of eq. 2, as a (6,) diagonal (section II-C).
+
+    Parameters
+    ----------
+    design : {"paper", "puma", "alpha"}
+        ``"puma"``: diag(2.57, 6.79, 1.16, 0.2, 0.19, 0.18) (section II-C, from [18]);
+        ``"paper"``: the same with the first element halved (section V, used in all
+        experiments); ``"alpha"``: alpha I (section II-B).
+    alpha : float
+        For ``"alpha"``; must satisfy 0 < alpha < 2 rho, rho the least eigenvalue of D(q).
+    D : (6, 6) or (n, 6, 6) array
+        For ``"alpha"``: the arm inertia D(q) at one or several configurations; rho is the
+        least eigenvalue over all of them.
+    strict : bool
+        alpha >= 2 rho raises ControllerError instead of a ControllerWarning.
+    """
+    if design == "paper":
+        return SECTION_V_D_BAR.copy()
+    if design == "puma":
+        return PAPER_D_BAR.copy()
+    if design != "alpha":
+        raise ControllerError(f"design must be 'paper', 'puma' or 'alpha', got {design!r}")
+    if alpha is None or not np.isfinite(alpha) or alpha <= 0:
+        raise ControllerError(f"alpha must be a finite number > 0, got {alpha!r}")
+    if D is None:
+        raise ControllerError("D (the arm inertia D(q), 6x6 or (n, 6, 6)) is needed to check "
+                              "0 < alpha < 2 rho")
+    D = np.asarray(D, dtype=float)
+    if D.shape == (6, 6):
+        D = D[None]
+    if D.ndim != 3 or D.shape[1:] != (6, 6):
+        raise ControllerError(f"D must have shape (6, 6) or (n, 6, 6), got {D.shape}")
+    rho = min(np.linalg.eigvalsh(0.5 * (Di + Di.T)).min() for Di in D)
+    if not alpha < 2.0 * rho:   # section II-B: 0 < alpha < 2 rho, eigenvalues of eq. 23 inside |z| < 1
+        msg = (f"alpha={alpha:.6g} violates 0 < alpha < 2 rho = {2 * rho:.6g} "
+               f"(rho = least eigenvalue of D(q)); the TDE error (eq. 23) diverges")
+        if strict:
+            raise ControllerError(msg)
+        warnings.warn(msg, ControllerWarning, stacklevel=2)
+    return np.full(6, float(alpha))
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerParams:
+    """Parameters of one ArmController (SI units). Arrays are stored read-only.
+
+    Pose-like fields (base, tool, grasp) accept pin.SE3, a 4x4 matrix or a 7-vector pose.
+    """
+
+    mode: str = "single"                 # "single" (eq. 24) or "dual" (eq. 19)
+    arm_index: int = 1                   # 1 or 2: this arm's place in eqs. 15-17
+    sample_period: float = 0.005         # h = lambda, s (200 Hz, section IV)
+    impedance_form: str = "kappa"        # "kappa" | "diagonal" | "full"
+    kappa: float = 2.0                   # M = kappa J^-T D_bar J^-1
+    m_trans: float = 36.0                # kg, M = diag(m_trans I3, m_rot I3)
+    m_rot: float = 1.3                   # kg m^2
+    M_full: np.ndarray | None = None     # (6, 6) SPD, for impedance_form = "full"
+    b_ratio: float = 62.9                # B = b_ratio M (section V), 1/s
+    k_ratio: float = 631.0               # K = k_ratio M (section V), 1/s^2
+    B_full: np.ndarray | None = None     # (6, 6) PSD damping, overrides b_ratio
+    K_full: np.ndarray | None = None     # (6, 6) PSD stiffness, overrides k_ratio
+    D_bar: np.ndarray = field(default_factory=lambda: SECTION_V_D_BAR.copy())  # (6,) or (6, 6)
+    tau_max: np.ndarray = field(default_factory=lambda: TORQUE_LIMITS.copy())  # N m, inf = none
+    tau_initial: np.ndarray = field(default_factory=lambda: np.zeros(6))  # tau_{-1} of eq. 8
+    base: pin.SE3 = field(default_factory=pin.SE3.Identity)    # world -> arm base
+    tool: pin.SE3 = field(default_factory=pin.SE3.Identity)    # flange -> tool point
+    pedestal: bool = False
+    grasp: pin.SE3 = field(default_factory=pin.SE3.Identity)   # tool frame -> object frame
+    motion_duration: float = 2.0         # s, quintic duration after a set-point change
+
+    def __post_init__(self):
+        s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        if self.mode not in _MODES:
+            raise ControllerError(f"mode must be 'single' or 'dual', got {self.mode!r}")
+        if self.arm_index not in (1, 2):
+            raise ControllerError(f"arm_index must be 1 or 2, got {self.arm_index!r}")
+        if self.impedance_form not in _FORMS:
+            raise ControllerError(f"impedance_form must be 'kappa', 'diagonal' or 'full', "
+                                  f"got {self.impedance_form!r}")
+        for name in ("sample_period", "kappa", "m_trans", "m_rot"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
+                raise ControllerError(f"{name} must be a finite number > 0, got {v!r}")
+            s(name, float(v))
+        for name in ("b_ratio", "k_ratio", "motion_duration"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v >= 0):
+                raise ControllerError(f"{name} must be a finite number >= 0, got {v!r}")
+            s(name, float(v))
+        if self.impedance_form == "full" and self.M_full is None:
+            raise ControllerError("M_full (6x6 SPD) is required for impedance_form='full', got None")
+        if self.M_full is not None:
+            s("M_full", _array("M_full", self.M_full, (6, 6)))
+            _check_spd("M_full", self.M_full)
+        for name in ("B_full", "K_full"):
+            if getattr(self, name) is not None:
+                s(name, _array(name, getattr(self, name), (6, 6)))
+                _check_spd(name, getattr(self, name), semi=True)
+        D_bar = np.array(self.D_bar, dtype=float)
+        if D_bar.shape not in ((6,), (6, 6)):
+            raise ControllerError(f"D_bar must have shape (6,) or (6, 6), got {D_bar.shape}")
+        D_bar = _array("D_bar", D_bar, D_bar.shape)
+        _check_spd("D_bar", np.diag(D_bar) if D_bar.ndim == 1 else D_bar)
+        s("D_bar", D_bar)
+        tau_max = _array("tau_max", self.tau_max, (6,))
+        if np.any(tau_max <= 0):
+            raise ControllerError(f"tau_max must be > 0 (inf for no limit), got {tau_max.tolist()}")
+        s("tau_max", tau_max)
+        tau_initial = _array("tau_initial", self.tau_initial, (6,))
+        if not np.all(np.isfinite(tau_initial)):
+            raise ControllerError(f"tau_initial must be finite, got {tau_initial.tolist()}")
+        s("tau_initial", tau_initial)
+        for name in ("base", "tool", "grasp"):
+            s(name, _se3(name, getattr(self, name)))
+        s("pedestal", bool(self.pedestal))
+        s("arm_index", int(self.arm_index))
+
+    def replace(self, **changes):
+        """A copy with some fields changed (dataclasses.replace, validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class PeerData:
+    """What the peer controller shares (dual mode): its sensor wrench and end-effector pose."""
+
+    wrench: np.ndarray    # (6,) world axes, about the peer's tool point
+    ee_pose: np.ndarray   # (7,) world: position + quaternion [x, y, z, w]
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """Everything an ArmController remembers between samples (see get_state)."""
+
+    params: ControllerParams
+    sample: int
+    tde: object
+    trajectory: ObjectTrajectory | None
+    last_setpoint: np.ndarray | None
+    pending: dict | None
+
+
+def _field_equal(a, b):
+    if isinstance(a, pin.SE3):
+        return a.isApprox(b, 0.0)
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return a is not None and b is not None and np.array_equal(a, b)
+    return a == b
+
+
+class ArmController:
+    """The law of eq. 19 (dual) or eq. 24 (single) for one PUMA 560, sampled every h.
+
+    Use ``step`` in-process, or ``evaluate`` (no side effect, may be called many times
+    per sample) followed by ``commit`` (advance one sample with the last evaluation) as
+    the FMU does: outputs are computed lazily from the current inputs, doStep commits.
+    """
+
+    def __init__(self, params=None):
+        params = ControllerParams() if params is None else params
+        if not isinstance(params, ControllerParams):
+            raise ControllerError(f"params must be a ControllerParams, got {type(params).__name__}")
+        self.arm = Puma560(pedestal=params.pedestal, tool=params.tool, base=params.base,
+                           friction=False)   # nominal kinematics only
+        self._model = self.arm.model
+        self._data = self._model.createData()
+        self._fid = self.arm.tool_frame
+        self._zero6 = np.zeros(6)
+        self._grasp = RigidGrasp(params.grasp)
+        self._dual = params.mode == "dual"
+        self._tde = TimeDelayEstimator(params.D_bar, params.sample_period, params.tau_initial)
+        self._D_diag = params.D_bar.ndim == 1
+        self._Dbar_inv = 1.0 / params.D_bar if self._D_diag else np.linalg.inv(params.D_bar)
+        self._set_impedance(params)
+        self._k = 0
+        self._traj = None
+        self._last_sp = None
+        self._pending = None
+
+    # --- parameters ------------------------------------------------------------------------
+    @property
+    def params(self):
+        return self._params
+
+    @property
+    def sample(self):
+        """Number of committed samples k; the next evaluation is at t_k = k h."""
+        return self._k
+
+    @property
+    def time(self):
+        """t_k = k h (from the sample count, never accumulated)."""
+        return self._k * self._params.sample_period
+
+    def _set_impedance(self, p):
+        self._params = p
+        self._form = p.impedance_form
+        if p.impedance_form == "diagonal":
+            self._Minv = np.diag(np.r_[np.full(3, 1.0 / p.m_trans), np.full(3, 1.0 / p.m_rot)])
+        elif p.impedance_form == "full":
+            self._Minv = np.linalg.inv(p.M_full)
+        else:
+            self._Minv = None   # kappa form: recomputed from J every sample
+            self._Dik = self._Dbar_inv / p.kappa   # D_bar^-1 / kappa
+        self._ratios = p.B_full is None and p.K_full is None
+        self._B = p.B_full
+        self._K = p.K_full
+
+    def set_params(self, params):
+        """Change tunable parameters (TUNABLE) between samples; histories are kept."""
+        if not isinstance(params, ControllerParams):
+            raise ControllerError(f"params must be a ControllerParams, got {type(params).__name__}")
+        for f in dataclasses.fields(ControllerParams):
+            if f.name not in TUNABLE and not _field_equal(getattr(params, f.name),
+                                                         getattr(self._params, f.name)):
+                raise ControllerError(f"parameter {f.name} is fixed; it cannot change from "
+                                      f"{getattr(self._params, f.name)!r} to "
+                                      f"{getattr(params, f.name)!r} after construction")
+        self._set_impedance(params)
+        self._pending = None
+
+    # --- kinematics -----------------------------------------------------------------------
+    def _kinematics(self, q, qd):
+        m, d, fid = self._model, self._data, self._fid
+        pin.forwardKinematics(m, d, q, qd, self._zero6)
+        Jdqd = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED).vector
+        pin.computeJointJacobians(m, d)
+        oMf = pin.updateFramePlacement(m, d, fid)
+        J = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        return oMf.translation, oMf.rotation, J, Jdqd
+
+    def ee_pose(self, q):
+        """Tool pose in world (7-vector) from q with the nominal kinematics (share_ee_pose)."""
+        q = self._vec("q", q, 6)
+        pin.forwardKinematics(self._model, self._data, q)
+        oMf = pin.updateFramePlacement(self._model, self._data, self._fid)
+        return np.concatenate((oMf.translation, matrix_to_quat(oMf.rotation)))
+
+    @staticmethod
+    def _vec(name, v, n):
+        a = np.array(v, dtype=float)   # a copy: diagnostics never alias the caller's buffers
+        if a.shape != (n,):
+            raise ControllerError(f"{name} must have shape ({n},), got {np.shape(v)}")
+        if not math.isfinite(a @ a) and not np.isfinite(a).all():   # a @ a: the cheap test
+            raise ControllerError(f"{name} must be finite, got {a.tolist()}")
+        return a
+
+    @staticmethod
+    def _solve(q, J, b):
+        """J^-1 b by LU; raises ControllerError if J is singular (Hadamard ratio below SINGULAR_TOL)."""
+        lu, _, x, info = dgesv(J, b)
+        det = abs(math.prod(lu.diagonal().tolist())) if info == 0 else 0.0   # |det J| from the LU
+        ratio = det / math.sqrt(math.prod(np.einsum("ij,ij->j", J, J).tolist()))   # in [0, 1]
+        if not ratio >= SINGULAR_TOL:
+            raise ControllerError(f"Jacobian J(q) is singular at q={np.round(q, 6).tolist()} "
+                                  f"(|det J|/prod|J_col| = {ratio:.3g} < {SINGULAR_TOL:g})")
+        return x
+
+    # --- trajectory -----------------------------------------------------------------------
+    def _trajectory(self, t, measured_pose, setpoint):
+        """(trajectory to use at t, setpoint to remember); nothing is stored here."""
+        traj = self._traj
+        if traj is None:   # first sample: hold the measured pose
+            traj = ObjectTrajectory(measured_pose, measured_pose, t, 0.0)
+        sp = setpoint.tolist()   # list comparisons cost ~0.1 us, np.array_equal ~3 us
+        if any(sp) and (self._last_sp is None or sp != self._last_sp.tolist()):
+            if not np.linalg.norm(setpoint[3:]) > 1e-9:
+                raise ControllerError(f"setpoint quaternion must be non-zero, got {setpoint.tolist()}")
+            start = traj.evaluate(t).pose()
+            traj = ObjectTrajectory(start, setpoint, t, self._params.motion_duration)
+        return traj
+
+    # --- the law --------------------------------------------------------------------------
+    def evaluate(self, q, wrench, peer=None, setpoint=None, xi=None):
+        """tau_k and diagnostics from the inputs at sample k; no side effect on histories.
+
+        Parameters
+        ----------
+        q : (6,) joint positions (encoders), rad
+        wrench : (6,) own sensor wrench, world axes, about the tool point
+        peer : PeerData or None
+            Dual mode: the peer's wrench (6) and end-effector pose (7); single mode: None.
+        setpoint : (7,) pose goal (object in dual mode, tool in single), zeros = hold
+        xi : (6,) dual: desired internal wrench, object axes (eq. 17);
+             single: desired end-point wrench f_d, world axes (eq. 24)
+
+        Returns
+        -------
+        tau : (6,) saturated joint torque, N m
+        diagnostics : dict of numpy arrays (see the contract; plus ``tau_demand``,
+            ``saturated``, ``desired_ee_pose``, ``sample``, ``time``)
+        """
+        p = self._params
+        q = self._vec("q", q, 6)
+        f = self._vec("wrench", wrench, 6)
+        setpoint = np.zeros(7) if setpoint is None else self._vec("setpoint", setpoint, 7)
+        xi = np.zeros(6) if xi is None else self._vec("xi", xi, 6)
+        t = self._k * p.sample_period                      # time from the sample count
+
+        est = self._tde.estimate(q)                        # eq. 8
+        qd = est.qd
+        x, R, J, Jdqd = self._kinematics(q, qd)
+
+        if self._dual:
+            if peer is None:
+                raise ControllerError("peer (PeerData) is required in mode='dual', got None")
+            f_peer = self._vec("peer.wrench", peer.wrench, 6)
+            x_peer = self._vec("peer.ee_pose", peer.ee_pose, 7)[:3]
+            x_obj, R_obj = self._grasp.object_pose(x, R)   # object frame through the grasp
+            p_own = x_obj - x                              # eq. 16: p from the ee to the object
+            p_peer = x_obj - x_peer
+            if p.arm_index == 1:
+                p1, p2, f1, f2 = p_own, p_peer, f, f_peer
+            else:
+                p1, p2, f1, f2 = p_peer, p_own, f_peer, f
+            # eqs. 14/33 (f_I), 17 (f_Id from xi rotated to world), xi measured in object axes
+            fI1, fI2, fI1d, fI2d, xi_meas = dual_internal(f1, f2, p1, p2, xi, R_obj)
+            f_I, f_Id = (fI1, fI1d) if p.arm_index == 1 else (fI2, fI2d)
+            measured = (None if self._traj is not None
+                        else np.concatenate((x_obj, matrix_to_quat(R_obj))))
+            traj = self._trajectory(t, measured, setpoint)
+            obj_d = traj.evaluate(t)
+            des = self._grasp.ee_point(obj_d)                         # section V-C
+            pos_err = obj_d.position - x_obj
+        else:
+            f_I, f_Id = f, xi                                         # eq. 24: total wrench
+            xi_meas = f.copy()
+            measured = None if self._traj is not None else np.concatenate((x, matrix_to_quat(R)))
+            traj = self._trajectory(t, measured, setpoint)
+            des = obj_d = traj.evaluate(t)
+            pos_err = des.position - x
+
+        df = f_I - f_Id                                               # eq. 13 / 24 force error
+        rot_err = pin.log3(des.rotation @ R.T)                        # axis-angle of R_d R^T
+        dx = np.concatenate((des.position - x, rot_err))              # dx = x_d - x
+        dxd = des.twist - J @ qd                                      # dxd = xd_d - J qd (eq. 9)
+
+        if self._form == "kappa":   # M^-1 = (1/kappa) J D_bar^-1 J^T
+            Minv = (J * self._Dik if self._D_diag else J @ self._Dik) @ J.T
+        else:
+            Minv = self._Minv
+        if self._ratios:            # M^-1 B = b I, M^-1 K = k I
+            nu = des.accel + p.b_ratio * dxd + p.k_ratio * dx - Minv @ df          # eq. 18
+        else:
+            B = self._B if self._B is not None else p.b_ratio * np.linalg.inv(Minv)
+            K = self._K if self._K is not None else p.k_ratio * np.linalg.inv(Minv)
+            nu = des.accel + Minv @ (B @ dxd + K @ dx - df)                         # eq. 18
+        u = self._solve(q, J, nu - Jdqd)                                            # eq. 11
+        Du = self._params.D_bar * u if self._D_diag else self._params.D_bar @ u
+        tau_demand = Du + est.H_hat                                                 # eq. 19 / 24
+        tau = np.minimum(np.maximum(tau_demand, -p.tau_max), p.tau_max)            # saturation
+        saturated = tau != tau_demand
+
+        self._pending = {"q": q, "tau": tau, "trajectory": traj, "setpoint": setpoint}
+        desired_pose = obj_d.pose()
+        diagnostics = {
+            "ee_pose": np.concatenate((x, matrix_to_quat(R))),
+            "internal_wrench": f_I,
+            "internal_wrench_desired": f_Id,
+            "xi_measured": xi_meas,
+            "desired_pose": desired_pose,
+            "position_error": pos_err,
+            "orientation_error": np.float64(np.sqrt(rot_err @ rot_err)),
+            "H_hat": est.H_hat,
+            "force_error": df,
+            "tau_demand": tau_demand,
+            "saturated": saturated,
+            "desired_ee_pose": des.pose() if self._dual else desired_pose.copy(),
+            "sample": np.int64(self._k),
+            "time": np.float64(t),
+        }
+        return tau.copy(), diagnostics
+
+    def commit(self):
+        """Advance one sample using the last evaluate(): q_k and tau_k become history."""
+        pend = self._pending
+        if pend is None:
+            raise ControllerError("commit() needs a preceding evaluate() at this sample")
+        self._tde.update(pend["q"], pend["tau"])
+        self._traj = pend["trajectory"]
+        self._last_sp = pend["setpoint"]
+        self._k += 1
+        self._pending = None
+
+    def step(self, q, wrench, peer=None, setpoint=None, xi=None):
+        """evaluate() then commit(): one sample in-process. Returns (tau, diagnostics)."""
+        out = self.evaluate(q, wrench, peer, setpoint, xi)
+        self.commit()
+        return out
+
+    # --- state ----------------------------------------------------------------------------
+    def get_state(self):
+        """Deep copy of all state: parameters, TDE history, trajectory, set-point, counter."""
+        return ControllerState(self._params, self._k, self._tde.get_state(),
+                               copy.deepcopy(self._traj), None if self._last_sp is None
+                               else self._last_sp.copy(), copy.deepcopy(self._pending))
+
+    def set_state(self, state):
+        """Restore a state from get_state() (of a controller with the same fixed parameters)."""
+        if not isinstance(state, ControllerState):
+            raise ControllerError(f"state must be a ControllerState, got {type(state).__name__}")
+        self.set_params(state.params)
+        self._k = int(state.sample)
+        self._tde.set_state(state.tde)
+        self._traj = copy.deepcopy(state.trajectory)
+        self._last_sp = None if state.last_setpoint is None else state.last_setpoint.copy()
+        self._pending = copy.deepcopy(state.pending)

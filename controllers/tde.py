@@ -1,0 +1,146 @@
+"""Time-delay estimation of a manipulator's nonlinear dynamics (section II-A, eq. 8).
+
+The robot model is split as tau = D_bar qdd + H (eq. 2) and H is estimated from the
+previous sample (lambda = one sample period h):
+
+    H_hat(t_k) = tau(t_{k-1}) - D_bar qdd(t_{k-1})                       # eq. 8
+
+Finite differences (encoder positions only, no filter):
+
+* velocity, first-order backward difference, available at t_k:
+      qd_k = (q_k - q_{k-1}) / h
+* acceleration at t_{k-1}, second-order central difference, available at t_k:
+      qdd_{k-1} = (q_k - 2 q_{k-1} + q_{k-2}) / h^2
+
+No low-pass filter is applied: any encoder quantisation is amplified by 1/h^2 exactly as
+in the paper's implementation ([12]); a filter would add delay to eq. 8 and change the
+loop that Theorems 1 and 2 analyse.
+
+With the torque held over each sample (zero-order hold) the central difference is the mean
+of the last two interval accelerations, qdd_{k-1} = (a_{k-1} + a_{k-2}) / 2. The sampled
+estimation error e_k = H_hat_k - H of a joint-space double integrator therefore obeys
+
+    e_k = e_{k-1} - D_bar D^-1 (e_{k-1} + e_{k-2}) / 2
+
+instead of the one-step form of eq. 23. Per eigenvalue g of D_bar D^-1 the roots of
+z^2 - (1 - g/2) z + g/2 lie inside the unit circle iff 0 < g < 2 (Jury): the same
+condition as eq. 23 (0 < alpha < 2 rho for D_bar = alpha I), with a different rate
+(tests/test_tde.py checks the recursion exactly).
+
+Start-up (no spikes): before two past samples exist the history is taken to be at rest,
+q_{-1} = q_{-2} = q_0, so qd_0 = 0 and qdd_{-1} = 0, and the torque held before the first
+sample is the parameter ``tau_initial``:
+
+    H_hat_0 = tau_initial
+
+The paper's choice is ``tau_initial = 0``, which gives a start transient governed by
+eq. 23 (the arm sags for a few samples while H_hat converges). A master that knows the
+torque the plant held before t_0 (for instance the gravity holding torque g(q_0), or the
+torque that produced the initial contact wrench) can pass it, and then H_hat_0 = H(t_{-1})
+and there is no transient at all.
+"""
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.errors import ControllerError
+
+__all__ = ["TimeDelayEstimator", "TDEState", "TDEEstimate"]
+
+
+class TDEEstimate(NamedTuple):
+    """What eq. 8 gives at sample k (nothing here changes the estimator)."""
+
+    H_hat: np.ndarray      # (6,) estimate of H(t_k), eq. 8
+    qd: np.ndarray         # (6,) backward-difference joint velocity at t_k
+    qdd_prev: np.ndarray   # (6,) central-difference joint acceleration at t_{k-1}
+
+
+@dataclass(frozen=True)
+class TDEState:
+    """Complete history of the estimator (q_{k-1}, q_{k-2}, tau_{k-1}); None = not yet filled."""
+
+    q_prev: np.ndarray | None
+    q_prev2: np.ndarray | None
+    tau_prev: np.ndarray
+
+
+def _vector(name, value, n):
+    a = np.array(value, dtype=float)
+    if a.shape != (n,):
+        raise ControllerError(f"{name} must have shape ({n},), got {np.shape(value)}")
+    if not np.all(np.isfinite(a)):
+        raise ControllerError(f"{name} must be finite, got {a}")
+    return a
+
+
+class TimeDelayEstimator:
+    """H_hat(t_k) = tau(t_{k-1}) - D_bar qdd(t_{k-1})  (eq. 8), for one arm.
+
+    Parameters
+    ----------
+    D_bar : (n,) diagonal or (n, n) matrix
+        The constant inertia of eq. 2 (section II-C).
+    sample_period : float
+        h = lambda, in s.
+    tau_initial : (n,), optional
+        Torque assumed held before the first sample (default zeros, the paper's start).
+    """
+
+    def __init__(self, D_bar, sample_period, tau_initial=None):
+        D_bar = np.array(D_bar, dtype=float)
+        if D_bar.ndim == 1:
+            D_bar = np.diag(D_bar)
+        n = D_bar.shape[0]
+        if D_bar.shape != (n, n) or n == 0:
+            raise ControllerError(f"D_bar must be (n,) or (n, n), got shape {D_bar.shape}")
+        if not np.all(np.isfinite(D_bar)):
+            raise ControllerError(f"D_bar must be finite, got {D_bar}")
+        if not (np.isfinite(sample_period) and sample_period > 0):
+            raise ControllerError(f"sample_period must be > 0, got {sample_period}")
+        self.n = n
+        self.D_bar = D_bar
+        diag = np.diag(D_bar)
+        self._D_diag = diag if np.array_equal(np.diag(diag), D_bar) else None   # fast path
+        self.h = float(sample_period)
+        self._inv_h = 1.0 / self.h
+        self._inv_h2 = 1.0 / (self.h * self.h)
+        self.tau_initial = (np.zeros(n) if tau_initial is None
+                            else _vector("tau_initial", tau_initial, n))
+        self.reset()
+
+    def reset(self):
+        """Forget the history: the next sample is sample 0 (history at rest, tau_initial)."""
+        self._q1 = None                       # q_{k-1}
+        self._q2 = None                       # q_{k-2}
+        self._tau1 = self.tau_initial.copy()  # tau_{k-1}
+
+    def estimate(self, q):
+        """Eq. 8 at the current sample from q_k; side-effect free."""
+        q1 = q if self._q1 is None else self._q1     # q_{-1} = q_0 (at rest)
+        q2 = q1 if self._q2 is None else self._q2    # q_{-2} = q_{-1}
+        qd = (q - q1) * self._inv_h                  # backward difference
+        qdd_prev = (q - 2.0 * q1 + q2) * self._inv_h2  # central difference at t_{k-1}
+        Dq = self._D_diag * qdd_prev if self._D_diag is not None else self.D_bar @ qdd_prev
+        H_hat = self._tau1 - Dq                      # eq. 8
+        return TDEEstimate(H_hat, qd, qdd_prev)
+
+    def update(self, q, tau):
+        """Advance one sample: q_k and the torque tau_k actually applied become history."""
+        self._q2 = q.copy() if self._q1 is None else self._q1
+        self._q1 = np.array(q, dtype=float)
+        self._tau1 = np.array(tau, dtype=float)
+
+    def get_state(self):
+        """A copy of the whole history."""
+        c = (lambda a: None if a is None else a.copy())
+        return TDEState(c(self._q1), c(self._q2), self._tau1.copy())
+
+    def set_state(self, state):
+        """Restore a history from get_state()."""
+        if not isinstance(state, TDEState):
+            raise ControllerError(f"state must be a TDEState, got {type(state).__name__}")
+        c = (lambda a: None if a is None else np.array(a, dtype=float))
+        self._q1, self._q2, self._tau1 = c(state.q_prev), c(state.q_prev2), c(state.tau_prev)

@@ -1,0 +1,10 @@
+"""rifi co-simulation: scenario files, the fmpy-based master, MCAP logs and the CLI.
+
+cosim/ knows the FMUs only through fmpy and their modelDescription.xml.
+"""
+
+from .errors import AlgebraicLoopError, FMUError, ScenarioError
+from .master import RunResult, run
+from .scenario import Scenario
+
+__all__ = ["Scenario", "RunResult", "run", "ScenarioError", "AlgebraicLoopError", "FMUError"]

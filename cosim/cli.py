@@ -1,0 +1,206 @@
+"""The `rifi` command line (console script rifi = cosim.cli:main).
+
+    rifi build                                   build and validate all FMUs
+    rifi run SCENARIO [-o RUN.mcap] [--set K=V]... [--quiet] [--no-log]
+    rifi theory SCENARIO [--set K=V]... [--json]
+
+Exit status: 0 completed, 1 diverged / failed / interrupted, 2 bad input (nothing written).
+
+More subcommands plug in without editing this file: a module of cosim/ listed in
+EXTENSIONS that defines ``configure(parser)`` (add its arguments) and ``main(args) -> int``
+becomes ``rifi NAME``; while the module does not exist the name is listed as not available.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+from .errors import FMUError, ScenarioError
+
+__all__ = ["main", "EXTENSIONS", "load_scenario"]
+
+#: subcommand -> module implementing configure(parser) and main(args) -> int
+EXTENSIONS = {
+    "bound": "cosim.bound",
+    "reproduce": "cosim.reproduce",
+    "review": "cosim.review",
+    "sweep": "cosim.sweep",
+    "export-ssp": "cosim.export_ssp",
+}
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _parse_set(items):
+    """['arm1.kappa=0.9', 'arm1.xi=[20,0,0,0,0,0]'] -> {'arm1.kappa': 0.9, ...}."""
+    from .scenario import parse_value
+    out = {}
+    for it in items or ():
+        key, eq, text = it.partition("=")
+        if not eq or not key.strip():
+            raise ScenarioError("--set", it, "INSTANCE.VARIABLE=VALUE")
+        out[key.strip()] = parse_value(text.strip())
+    return out
+
+
+def load_scenario(path, sets=()):
+    """Scenario.load(path).with_values(--set items); raises ScenarioError."""
+    from .scenario import Scenario
+    sc = Scenario.load(path)
+    values = _parse_set(sets)
+    return sc.with_values(values) if values else sc
+
+
+def _add_set(p):
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
+                   help="override a parameter or input start value (TOML value), repeatable; "
+                        "also step_size=, stop_time=, algorithm=")
+
+
+def _cmd_build(args):
+    root = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(root))
+    try:
+        build_fmus = importlib.import_module("build_fmus")
+    except ImportError as e:
+        print(f"rifi build: build_fmus.py not importable from {root}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        build_fmus.build_all()
+    except Exception as e:  # noqa: BLE001 - BuildError and friends: report, exit 1
+        print(f"rifi build: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _progress_factory(quiet):
+    if quiet:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+
+    def factory(total):
+        # delay: the bar only shows on runs longer than about a second
+        return tqdm(total=total, unit="step", delay=1.0, leave=False, file=sys.stderr)
+    return factory
+
+
+def _theory_fn():
+    """cosim.theory.predict if it can be imported (it needs controllers/, plant/)."""
+    try:
+        from .theory import predict
+    except ImportError as e:
+        return lambda sc: {"available": False, "reason": f"cosim.theory: {e}"}
+
+    def safe(sc):
+        try:
+            return predict(sc)
+        except Exception as e:  # noqa: BLE001 - the theory record must not stop a run
+            return {"available": False, "reason": f"{type(e).__name__}: {e}"}
+    return safe
+
+
+def _cmd_run(args):
+    from .master import Master
+    sc = load_scenario(args.scenario, args.set)
+    master = Master(sc)                        # algebraic loops are refused here
+    out = None
+    if not args.no_log and sc.log_mcap:
+        out = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
+    # the theory record is computed before any FMU is loaded: the project's controllers/
+    # and plant/ are then the modules in sys.modules, not an FMU's bundled copies
+    theory = _theory_fn()(sc) if out is not None else None
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    res = master.run(out, progress=_progress_factory(args.quiet), theory=theory)
+    if not args.quiet:
+        rt = res.realtime_factor
+        print(f"{sc.path.name}: {res.status}: {res.message}")
+        print(f"  {len(res.time)} points, loop {res.loop_time:.3f} s "
+              f"({rt:.1f}x real time), total {res.wall_time:.3f} s"
+              + (f", {res.n_messages} messages -> {res.out}" if res.out else ""))
+    return EXIT_OK if res.ok else EXIT_FAILED
+
+
+def _cmd_theory(args):
+    sc = load_scenario(args.scenario, args.set)
+    from .master import schedule
+    schedule(sc)                               # refuse an algebraic loop here too
+    try:
+        from .theory import predict
+    except ImportError as e:
+        print(f"rifi theory: the theory module needs controllers/ and plant/: {e}",
+              file=sys.stderr)
+        return EXIT_FAILED
+    data = predict(sc)
+    if args.json:
+        print(json.dumps(data, indent=2, default=str))
+    else:
+        from .theory import format_text
+        print(format_text(data))
+    return EXIT_OK
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="rifi", description="FMI co-simulation of robust "
+                                "internal-force impedance control of two PUMA 560 arms")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    b = sub.add_parser("build", help="build and validate all FMUs into fmus/dist/")
+    b.set_defaults(func=_cmd_build)
+    r = sub.add_parser("run", help="one co-simulation, logged to MCAP")
+    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("-o", "--output", metavar="RUN.mcap",
+                   help="MCAP file to write (default runs/<scenario>.mcap)")
+    _add_set(r)
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    r.add_argument("--no-log", action="store_true", help="write no MCAP file")
+    r.set_defaults(func=_cmd_run)
+    t = sub.add_parser("theory", help="predicted eigenvalues and bounds for the scenario")
+    t.add_argument("scenario")
+    _add_set(t)
+    t.add_argument("--json", action="store_true", help="print JSON")
+    t.set_defaults(func=_cmd_theory)
+    for name, module in EXTENSIONS.items():
+        if importlib.util.find_spec(module) is not None:
+            mod = importlib.import_module(module)
+            e = sub.add_parser(name, help=(mod.__doc__ or name).strip().splitlines()[0])
+            mod.configure(e)
+            e.set_defaults(func=mod.main)
+        else:
+            e = sub.add_parser(name, help="(not available yet)")
+            e.set_defaults(func=lambda args, n=name: _missing(n))
+    return p
+
+
+def _missing(name):
+    print(f"rifi {name}: not available in this version", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def main(argv=None):
+    """Entry point; returns the exit status (0 ok, 1 diverged/failed, 2 bad input)."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as e:                 # includes AlgebraicLoopError
+        print(f"rifi {args.command}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except FMUError as e:                      # instantiate / initialise: a bad parameter
+        print(f"rifi {args.command}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"rifi {args.command}: interrupted", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""Figures as the paper plots them (matplotlib, Agg backend, one PNG per figure).
+
+Each experiment figure has the layout of the paper's Figs. 7-22: force and moment
+against time (the end-point wrench for one arm, the internal wrench in object axes for
+two), and the position and orientation errors against time. Pure plotting over arrays.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_response", "plot_bound_vs_stiffness"]
+
+_AXES = ("x", "y", "z")
+
+
+def plot_response(path, t, wrench, position_error, orientation_error, title: str,
+                  wrench_label: str = "end-point", desired=None, t_step: float | None = None):
+    """Write one figure: force, moment, position error and orientation error vs time.
+
+    Parameters
+    ----------
+    path : PNG file to write.
+    t : (N,) s.
+    wrench : (N, 6) [fx fy fz mx my mz] (N, N m).
+    position_error : (N, 3) m, plotted in mm (components and norm).
+    orientation_error : (N,) rad, plotted in degrees (axis-angle magnitude, as the paper).
+    desired : optional (N, 6) set-point, drawn dashed.
+    """
+    t = np.asarray(t, dtype=float)
+    w = np.asarray(wrench, dtype=float).reshape(t.size, 6)
+    pe = np.asarray(position_error, dtype=float).reshape(t.size, -1)
+    oe = np.asarray(orientation_error, dtype=float).reshape(t.size)
+    fig, ax = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    colors = ("tab:blue", "tab:orange", "tab:green")
+    for i in range(3):
+        ax[0, 0].plot(t, w[:, i], color=colors[i], label=f"f{_AXES[i]}")
+        ax[0, 1].plot(t, w[:, 3 + i], color=colors[i], label=f"m{_AXES[i]}")
+        if desired is not None:
+            d = np.asarray(desired, dtype=float).reshape(t.size, 6)
+            if np.any(d[:, i]):
+                ax[0, 0].plot(t, d[:, i], "--", color=colors[i], lw=0.8)
+            if np.any(d[:, 3 + i]):
+                ax[0, 1].plot(t, d[:, 3 + i], "--", color=colors[i], lw=0.8)
+        if i < pe.shape[1]:
+            ax[1, 0].plot(t, 1e3 * pe[:, i], color=colors[i], label=f"e{_AXES[i]}")
+    ax[1, 0].plot(t, 1e3 * np.linalg.norm(pe, axis=1), color="k", lw=0.8, label="|e|")
+    ax[1, 1].plot(t, np.degrees(oe), color="k")
+    ax[0, 0].set_ylabel(f"{wrench_label} force (N)")
+    ax[0, 1].set_ylabel(f"{wrench_label} moment (N m)")
+    ax[1, 0].set_ylabel("position error (mm)")
+    ax[1, 1].set_ylabel("orientation error (deg)")
+    for a in ax.flat:
+        a.grid(True, lw=0.3)
+        if t_step is not None:
+            a.axvline(t_step, color="0.6", lw=0.6, ls=":")
+    for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
+        a.legend(loc="best", fontsize=8)
+    ax[1, 0].set_xlabel("time (s)")
+    ax[1, 1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_bound_vs_stiffness(path, series: list[dict], title: str, ylabel: str = "kappa bound",
+                            hlines: list[tuple] = ()):
+    """Write the bound-against-stiffness figure.
+
+    series : dicts with keys ``stiffness`` (list, N/m), ``bound`` (list; nan = not found),
+        ``label`` and optionally ``style`` (matplotlib format, e.g. "o-" simulated,
+        "--" predicted).
+    hlines : (value, label, style) reference lines (the rigid theory, the paper's numbers).
+    """
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for s in series:
+        k = np.asarray(s["stiffness"], dtype=float)
+        b = np.asarray([math.nan if v is None else v for v in s["bound"]], dtype=float)
+        ax.semilogx(k, b, s.get("style", "o-"), label=s["label"])
+    for value, label, style in hlines:
+        ax.axhline(value, ls=style, color="0.4", lw=0.9)
+        ax.annotate(label, (ax.get_xlim()[0], value), textcoords="offset points", xytext=(4, 3), fontsize=8)
+    ax.set_xlabel("contact / grasp stiffness (N/m)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

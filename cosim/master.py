@@ -1,0 +1,691 @@
+"""Fixed-step co-simulation master on fmpy's FMU2Slave.
+
+One macro step at communication point t_k = t0 + k h (from the step count, never t += h):
+
+1. timed events due at k set inputs or tunable parameters;
+2. values propagate along the connections in the order of direct feedthrough read from each
+   modelDescription.xml (ModelStructure/Outputs dependencies), at variable level: a graph of
+   (instance, output) and (instance, input) nodes, sorted in layers; per layer one
+   fmi2GetReal per FMU for its outputs, then one fmi2SetReal per FMU for its inputs.
+   A cycle is an algebraic loop: refused with AlgebraicLoopError naming it.
+   With algorithm = "jacobi" each FMU sees the others' outputs as they stood at the start
+   of the step: outputs without direct feedthrough are read (y(t_k)), every input is set
+   from them and from the feedthrough outputs read at t_k-1, then the feedthrough outputs
+   are read with the new inputs (used at t_k+1).  Each connection is one step old, and a
+   sampled controller's tau_k-1 (what it committed) reaches the plant at t_k: one extra
+   sample in every loop, as the theory assumes for Jacobi masters;
+3. the point is logged and checked against the stop conditions;
+4. fmi2DoStep(t_k, h) on every FMU.
+
+So a controller samples y(t_k) and the plant holds its tau_k over [t_k, t_k+1): the one-sample
+delay of eqs. (27) and (31).  Any further delay is an explicit CommsDelay instance.
+
+The run logs n_steps + 1 points t_0 .. t_N (the last one propagated but not stepped).
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import math
+import platform
+import shutil
+import sys
+import time as _time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from fmpy import calloc, extract, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from .errors import AlgebraicLoopError, FMUError, ScenarioError
+from .scenario import Scenario
+
+__all__ = ["Master", "RunResult", "run", "schedule"]
+
+_CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
+_GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
+_SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
+
+# -- FMU files are extracted once per process ---------------------------------------------
+_EXTRACTED = {}
+_LOADED = []          # FMU2Slave objects whose libraries stay loaded (see _Slave.close)
+
+
+def _unzip(path):
+    p = Path(path).resolve()
+    st = p.stat()
+    key = (str(p), st.st_mtime_ns, st.st_size)
+    d = _EXTRACTED.get(key)
+    if d is None:
+        d = _EXTRACTED[key] = extract(str(p))
+    return d
+
+
+@atexit.register
+def _cleanup_extracted():
+    for d in _EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)
+    _EXTRACTED.clear()
+
+
+# -- the dependency graph -----------------------------------------------------------------
+def _needed_outputs(scenario, extra):
+    """Outputs the master must read: connection sources plus extra (logged, stop) signals."""
+    need = {(si, sv) for si, sv, _, _ in scenario.connections}
+    for iname, ref in extra:
+        model = scenario.instances[iname].model
+        for n in model.expand(ref):
+            if model.vars[n].causality == "output":
+                need.add((iname, n))
+    return need
+
+
+def schedule(scenario, extra=()):
+    """Layers of variable nodes in direct-feedthrough order.
+
+    Returns a list of layers; a layer is (gets, sets) with gets: list of (instance, output)
+    and sets: list of (instance, input).  Raises AlgebraicLoopError on a cycle.
+    """
+    outs = _needed_outputs(scenario, extra)
+    ins = {(di, dv) for _, _, di, dv in scenario.connections}
+    nodes = [("o",) + o for o in sorted(outs)] + [("i",) + i for i in sorted(ins)]
+    succ = defaultdict(list)
+    indeg = {n: 0 for n in nodes}
+
+    def edge(a, b):
+        succ[a].append(b)
+        indeg[b] += 1
+
+    for si, sv, di, dv in scenario.connections:
+        edge(("o", si, sv), ("i", di, dv))
+    for iname, y in outs:
+        inst = scenario.instances[iname]
+        if not inst.model.has_feedthrough(inst.parameters):
+            continue                          # e.g. CommsDelay with delay_samples >= 1
+        ft = inst.model.feedthrough.get(y, [])
+        for u in ft:
+            if (iname, u) in ins:            # an unconnected input is a constant here
+                edge(("i", iname, u), ("o", iname, y))
+    layers = []
+    ready = [n for n in nodes if indeg[n] == 0]
+    done = 0
+    while ready:
+        layers.append(([(n[1], n[2]) for n in ready if n[0] == "o"],
+                       [(n[1], n[2]) for n in ready if n[0] == "i"]))
+        done += len(ready)
+        nxt = []
+        for n in ready:
+            for m in succ[n]:
+                indeg[m] -= 1
+                if indeg[m] == 0:
+                    nxt.append(m)
+        ready = nxt
+    if done < len(nodes):
+        left = {n for n in nodes if indeg[n] > 0}
+        raise AlgebraicLoopError(scenario.path, _find_cycle(left, succ))
+    return layers
+
+
+def _find_cycle(left, succ):
+    """One cycle among the nodes Kahn's algorithm could not order, as 'inst.var' names."""
+    start = min(left)
+    path, seen = [start], {start: 0}
+    n = start
+    while True:
+        n = next(m for m in succ[n] if m in left)
+        if n in seen:
+            cyc = path[seen[n]:] + [n]
+            return [f"{c[1]}.{c[2]}" for c in cyc]
+        seen[n] = len(path)
+        path.append(n)
+
+
+# -- results ------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    """The outcome of one run.
+
+    status: 'completed' | 'diverged' | 'failed' | 'interrupted'; message says why (with t).
+    time: (n,) communication points logged; signals: 'instance.variable' -> (n,) or (n, m)
+    arrays of every value the master read or set (vectors by base name, FMI order).
+    """
+    status: str
+    message: str
+    t_end: float
+    time: np.ndarray
+    signals: dict
+    scenario: Scenario
+    out: Path | None = None
+    wall_time: float = 0.0
+    loop_time: float = 0.0
+    guids: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+    n_messages: int = 0
+
+    @property
+    def ok(self):
+        return self.status == "completed"
+
+    def __getitem__(self, name):
+        return self.signals[name]
+
+    def __contains__(self, name):
+        return name in self.signals
+
+    @property
+    def realtime_factor(self):
+        """Simulated time / wall time of the stepping loop (logging included)."""
+        sim = self.time[-1] - self.time[0] if len(self.time) > 1 else 0.0
+        return sim / self.loop_time if self.loop_time > 0 else math.inf
+
+
+# -- the master ---------------------------------------------------------------------------
+class _Slave:
+    """One FMU instance: fmpy's FMU2Slave plus raw ctypes entry points with checked status."""
+
+    def __init__(self, inst, callbacks, log):
+        m = inst.model
+        self.name = inst.name
+        self.model = m
+        self.log = log
+        self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=_unzip(m.path),
+                             modelIdentifier=m.model_identifier, instanceName=inst.name)
+        self.fn = self.fmu._functions
+        self.callbacks = callbacks
+        self.instantiated = False
+        self.initialized = False
+        self.broken = False             # after fmi2Error/fmi2Fatal only fmi2FreeInstance
+
+    def check(self, fname, status):
+        if status > 1:                      # fmi2Discard, fmi2Error, fmi2Fatal
+            self.broken = status >= 3
+            raise FMUError(self.name, fname, status, self.log)
+
+    def instantiate(self):
+        try:
+            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+        except Exception:
+            raise FMUError(self.name, "fmi2Instantiate", 3, self.log) from None
+        self.instantiated = True
+        self.c = self.fmu.component
+
+    def call(self, fname, *args):
+        self.check(fname, self.fn[fname](self.c, *args))
+
+    def set_values(self, pairs):
+        """Typed fmi2Set* of [(scalar name, value), ...] (start values, events)."""
+        by_type = defaultdict(list)
+        for n, v in pairs:
+            var = self.model.vars[n]
+            by_type[var.type].append((var.vr, v))
+        for t, items in by_type.items():
+            vrs = (ctypes.c_uint * len(items))(*[vr for vr, _ in items])
+            if t == "Real":
+                vals = (ctypes.c_double * len(items))(*[float(v) for _, v in items])
+                self.call("fmi2SetReal", vrs, len(items), vals)
+            elif t in ("Integer", "Enumeration"):
+                vals = (ctypes.c_int * len(items))(*[int(v) for _, v in items])
+                self.call("fmi2SetInteger", vrs, len(items), vals)
+            elif t == "Boolean":
+                vals = (ctypes.c_int * len(items))(*[1 if v else 0 for _, v in items])
+                self.call("fmi2SetBoolean", vrs, len(items), vals)
+            else:
+                vals = (ctypes.c_char_p * len(items))(*[str(v).encode() for _, v in items])
+                self.call("fmi2SetString", vrs, len(items), vals)
+
+    def close(self):
+        """Terminate (if initialised) and free; never raises, collects what went wrong."""
+        errors = []
+        if self.instantiated:
+            if self.initialized and not self.broken:
+                try:
+                    st = self.fn["fmi2Terminate"](self.c)
+                    if st > 1:
+                        errors.append(f"{self.name}: fmi2Terminate returned {st}")
+                except Exception as e:  # noqa: BLE001 - cleanup must go on for every FMU
+                    errors.append(f"{self.name}: fmi2Terminate: {e}")
+            try:
+                self.fn["fmi2FreeInstance"](self.c)
+            except Exception as e:  # noqa: BLE001
+                errors.append(f"{self.name}: fmi2FreeInstance: {e}")
+            self.instantiated = False
+        # The shared library stays loaded (no dlclose): pythonfmu's binary embeds Python
+        # objects, and unloading it while the interpreter still holds them corrupts the heap
+        # at exit.  The OS reclaims it with the process; a reloaded FMU reuses the handle.
+        _LOADED.append(self.fmu)
+        return errors
+
+
+class Master:
+    """Builds the schedule of a scenario and runs it.  Use :func:`run` for one call."""
+
+    def __init__(self, scenario, signals=()):
+        self.scenario = scenario
+        from .mcap_log import required_signals
+        extra = list(required_signals(scenario))
+        for ref in signals:
+            iname, var = scenario._split(ref, f"signals: {ref}")
+            if scenario.instances[iname].model.expand(var) is None:
+                raise ScenarioError(scenario.path, f"signals: {ref}", "a variable of "
+                                    f"{scenario.instances[iname].model.model_name}", var)
+            extra.append((iname, var))
+        extra += list(scenario.log_signals)
+        extra += [(s.instance, n) for s in scenario.stops for n in s.names]
+        self.extra = extra
+        self.layers = schedule(scenario, extra)
+        self._build_slots(extra)
+
+    # -- V: every scalar value the master reads or sets, one float64 slot each ----------
+    def _build_slots(self, extra):
+        sc = self.scenario
+        self.slot = {}
+        order = []
+        for gets, sets in self.layers:
+            order += gets + sets
+        for iname, ref in extra:
+            model = sc.instances[iname].model
+            for n in model.expand(ref):
+                if model.vars[n].type in _CTYPE:
+                    order.append((iname, n))
+        for key in order:
+            if key not in self.slot:
+                self.slot[key] = len(self.slot)
+        self.n_slots = len(self.slot)
+        # groups by base name: 'inst.base' -> slot list in FMI element order
+        groups = {}
+        for (iname, n), s in self.slot.items():
+            model = sc.instances[iname].model
+            base = n.split("[")[0] if n not in model.vectors else n
+            groups.setdefault(f"{iname}.{base}", []).append((n, s))
+        self.groups = {}
+        for g, items in groups.items():
+            iname, _, base = g.partition(".")
+            model = sc.instances[iname].model
+            if base in model.vectors:
+                order_ = {n: i for i, n in enumerate(model.vectors[base])}
+                items.sort(key=lambda it: order_.get(it[0], 0))
+                # a group from a partial vector keeps the elements present
+            self.groups[g] = [s for _, s in items]
+        for key in list(self.groups):
+            iname, _, base = key.partition(".")
+            model = sc.instances[iname].model
+            if base in model.vectors and len(self.groups[key]) != len(model.vectors[base]):
+                # partial: name the elements individually instead
+                for n in model.vectors[base]:
+                    if (iname, n) in self.slot:
+                        self.groups[f"{iname}.{n}"] = [self.slot[iname, n]]
+                del self.groups[key]
+        self.vector_groups = {g for g in self.groups
+                              if g.partition(".")[2] in sc.instances[g.partition(".")[0]].model.vectors}
+
+    def _batch(self, slave, names, kind, V):
+        """A prebuilt get/set batch: ctypes vr/value arrays plus the numpy slot indices."""
+        by_type = defaultdict(list)
+        for n in names:
+            by_type[slave.model.vars[n].type].append(n)
+        ops = []
+        for t, ns in by_type.items():
+            ct = _CTYPE[t]
+            vrs = (ctypes.c_uint * len(ns))(*[slave.model.vars[n].vr for n in ns])
+            buf = (ct * len(ns))()
+            view = np.frombuffer(buf, dtype=np.float64 if t == "Real" else np.int32)
+            idx = np.array([self.slot[slave.name, n] for n in ns], dtype=np.intp)
+            fname = _GET[t] if kind == "get" else _SET[t]
+            ops.append((slave, slave.fn[fname], fname, vrs, len(ns), buf, view, idx))
+        return ops
+
+    def _compile(self, slaves, V, algorithm=None):
+        """The per-step list of operations: ('get'|'set', batch) in schedule order."""
+        sc = self.scenario
+        algorithm = algorithm or sc.algorithm
+        src_of = {(di, dv): self.slot[si, sv] for si, sv, di, dv in sc.connections}
+        steps = []
+        layers = self.layers
+        if algorithm == "jacobi":
+            # outputs that no connected input feeds are current at t_k (layer 0); the
+            # others (direct feedthrough) still hold the values read at t_k-1 when the
+            # inputs are set, and are read after them: every connection is one step old
+            gets0 = list(layers[0][0])
+            later = [g for lay in layers[1:] for g in lay[0]]
+            sets = [s for lay in layers for s in lay[1]]
+            layers = [(gets0, sets), (later, [])]
+        for gets, sets in layers:
+            by_inst = defaultdict(list)
+            for iname, n in gets:
+                by_inst[iname].append(n)
+            for iname, ns in by_inst.items():
+                for op in self._batch(slaves[iname], ns, "get", V):
+                    steps.append(("get", op, None))
+            by_inst = defaultdict(list)
+            for iname, n in sets:
+                by_inst[iname].append(n)
+            for iname, ns in by_inst.items():
+                for op in self._batch(slaves[iname], ns, "set", V):
+                    src = np.array([src_of[iname, n] for n in ns], dtype=np.intp)
+                    steps.append(("set", op, src))
+        return steps
+
+    def run(self, out=None, *, progress=None, theory=None, log=True, callback=None):
+        """Run the scenario; see :func:`run`."""
+        return _run(self, out, progress=progress, theory=theory, log=log, callback=callback)
+
+
+def _versions():
+    import fmpy
+    import mcap
+    v = {"python": sys.version.split()[0], "platform": platform.platform(),
+         "fmpy": fmpy.__version__, "numpy": np.__version__,
+         "mcap": getattr(mcap, "__version__", "?")}
+    try:
+        from importlib.metadata import version
+        v["rifi"] = version("rifi")
+        v["mcap"] = version("mcap")
+    except Exception:  # noqa: BLE001 - a non-installed tree still runs
+        pass
+    return v
+
+
+def _make_callbacks(logs):
+    """fmi2CallbackFunctions whose logger keeps each instance's messages (for FMUError)."""
+    def logger(env, instance_name, status, category, message):
+        name = instance_name.decode(errors="replace") if instance_name else "?"
+        text = message.decode(errors="replace") if message else ""
+        logs.setdefault(name, []).append(text)
+        del logs[name][:-50]
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:
+        from fmpy.logging import addLoggerProxy   # formats the variadic message in C
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:  # noqa: BLE001 - without the proxy the raw format string is kept
+        pass
+    return cb, logger
+
+
+def _init_slaves(master, slaves, logs, callbacks):
+    """Instantiate, set start values, enter initialisation mode (every FMU)."""
+    sc = master.scenario
+    for name, inst in sc.instances.items():
+        logs.setdefault(name, [])
+        s = _Slave(inst, callbacks, logs[name])
+        slaves[name] = s
+        s.instantiate()
+        # fixed and tunable parameters and input start values before initialisation
+        s.set_values(list(inst.parameters.items()) + list(inst.inputs.items()))
+        s.check("fmi2SetupExperiment", s.fn["fmi2SetupExperiment"](
+            s.c, 0, ctypes.c_double(0.0), ctypes.c_double(sc.start_time), 1,
+            ctypes.c_double(sc.stop_time)))
+        s.call("fmi2EnterInitializationMode")
+
+
+def _exit_init(master, slaves, V):
+    """Propagate the outputs valid in initialisation mode, then exit it.
+
+    Outputs that no connected input feeds (plant states, a CommsDelay with N >= 1) are
+    read, and the inputs they feed are set, before fmi2ExitInitializationMode: an FMU that
+    latches its inputs at initialisation (CommsDelay pre-fills its buffer with u) then starts
+    from the connected values y(t_0), not from start values.  Feedthrough outputs (a
+    controller's tau) are not evaluated before the first communication point.
+    """
+    first = set(master.layers[0][0]) if master.layers else set()
+    src_slot = {}
+    for si, sv, di, dv in master.scenario.connections:
+        if (si, sv) in first:
+            src_slot[di, dv] = master.slot[si, sv]
+    by_inst = defaultdict(list)
+    for iname, n in sorted(first):
+        by_inst[iname].append(n)
+    ops = [("get", op, None) for iname, ns in by_inst.items()
+           for op in master._batch(slaves[iname], ns, "get", V)]
+    by_inst = defaultdict(list)
+    for (iname, n) in sorted(src_slot):
+        by_inst[iname].append(n)
+    for iname, ns in by_inst.items():
+        for op in master._batch(slaves[iname], ns, "set", V):
+            ops.append(("set", op, np.array([src_slot[iname, n] for n in ns], dtype=np.intp)))
+    for kind, (slave, fn, fname, vrs, nv, buf, view, idx), src in ops:
+        if kind == "set":
+            V[idx] = V[src]
+            view[:] = V[idx]
+        st = fn(slave.c, vrs, nv, buf)
+        if st > 1:
+            slave.check(fname + " (initialization mode)", st)
+        if kind == "get":
+            V[idx] = view
+    for s in slaves.values():
+        s.call("fmi2ExitInitializationMode")
+        s.initialized = True
+
+
+def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=None,
+        signals=()):
+    """Run a scenario through its FMUs.
+
+    Parameters
+    ----------
+    scenario : Scenario or path
+    out : path of the MCAP file to write (None: no file)
+    progress : None, or a tqdm-like factory ``progress(total=n)`` for a progress bar
+    theory : dict (or callable scenario -> dict) stored as the MCAP `theory` metadata
+    log : False skips the MCAP file even if out is given
+    callback : called as callback(k, t) after each logged point (may raise KeyboardInterrupt)
+    signals : extra 'INSTANCE.VARIABLE' to record in the RunResult (e.g. 'arm1.H_hat')
+
+    Returns
+    -------
+    RunResult.  Raises ScenarioError / AlgebraicLoopError before anything is written, and
+    FMUError when an FMU fails to instantiate or initialise (bad parameter): then no file is
+    written either.  Errors during stepping end the run with status 'failed'.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = Scenario.load(scenario)
+    return Master(scenario, signals=signals).run(out, progress=progress, theory=theory,
+                                                 log=log, callback=callback)
+
+
+def _run(master, out, *, progress, theory, log, callback):
+    sc = master.scenario
+    wall0 = _time.perf_counter()
+    slaves, logs = {}, {}
+    callbacks, _keep = _make_callbacks(logs)
+    logger = None
+    status, message, k_last, loop_time = "failed", "not started", -1, 0.0
+    H = np.full((sc.n_steps + 1, master.n_slots), np.nan)
+    events_done = []
+    bar = None
+    try:
+        try:
+            _init_slaves(master, slaves, logs, callbacks)
+            V = _start_vector(master)
+            _exit_init(master, slaves, V)
+        except (FMUError, KeyboardInterrupt):
+            _close_all(slaves)               # nothing written yet: bad parameter = bad input
+            raise
+        steps = master._compile(slaves, V)
+        theory_data = theory(sc) if callable(theory) else theory
+        if log and out is not None:
+            from .mcap_log import McapLogger
+            logger = McapLogger(out, sc, master.groups)
+            logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
+            logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
+            if sc.text:
+                logger.attach(sc.path.name, sc.text.encode())
+        if progress is not None:
+            bar = progress(total=sc.n_steps)
+        status, k_last, loop_time, message = _loop(master, sc, slaves, steps, V, H, logger,
+                                                   callback, bar, events_done)
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user (Ctrl-C)"
+    except Exception as e:  # noqa: BLE001 - recorded as the run's status, file finished below
+        if not slaves and logger is None:
+            raise
+        status, message = "failed", f"{type(e).__name__}: {e}"
+    finally:
+        if bar is not None:
+            bar.close()
+        t_end = sc.start_time + max(k_last, 0) * sc.step_size
+        close_errors = _close_all(slaves)
+        if close_errors and status == "completed":
+            status, message = "failed", "; ".join(close_errors)
+        if logger is not None:
+            try:
+                logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
+                             level="info" if status == "completed" else "error")
+                logger.metadata("run", {
+                    "status": status, "message": message, "t_end": repr(t_end),
+                    "points": str(k_last + 1), "algorithm": sc.algorithm,
+                    "step_size": repr(sc.step_size),
+                    "versions": json_dumps(_versions()),
+                    "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}),
+                    "events": json_dumps(events_done)})
+            finally:
+                logger.finish()
+    n = k_last + 1
+    time_ = sc.start_time + np.arange(n) * sc.step_size
+    signals = {}
+    for g, slots in master.groups.items():
+        a = H[:n, slots]
+        signals[g] = a if g in master.vector_groups else a[:, 0]
+    return RunResult(status=status, message=message, t_end=t_end, time=time_, signals=signals,
+                     scenario=sc, out=Path(out) if logger is not None else None,
+                     wall_time=_time.perf_counter() - wall0, loop_time=loop_time,
+                     guids={n: i.model.guid for n, i in sc.instances.items()},
+                     events=events_done,
+                     n_messages=logger.n_messages if logger is not None else 0)
+
+
+def _start_vector(master):
+    """V at start: scenario start values (else the FMUs' start) of every slot."""
+    sc = master.scenario
+    V = np.zeros(master.n_slots)
+    for (iname, n), s in master.slot.items():
+        inst = sc.instances[iname]
+        var = inst.model.vars[n]
+        v = inst.inputs.get(n, inst.parameters.get(n, var.start))
+        if var.type == "Boolean":
+            V[s] = 1.0 if v in (True, "true", 1, "1") else 0.0
+            continue
+        try:
+            V[s] = float(v) if v is not None else 0.0
+        except (TypeError, ValueError):
+            V[s] = 0.0
+    return V
+
+
+def json_dumps(obj):
+    import json
+    return json.dumps(obj, default=str, allow_nan=True)
+
+
+def _close_all(slaves):
+    errors = []
+    for s in slaves.values():
+        errors += s.close()
+    slaves.clear()
+    return errors
+
+
+def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
+    """The stepping loop.  Returns (status, last logged k, loop time, message)."""
+    h = sc.step_size
+    t0 = sc.start_time
+    N = sc.n_steps
+    events = defaultdict(list)
+    for ev in sc.events:
+        events[ev.k].append(ev)
+    slot = master.slot
+    # stop conditions as slot index arrays
+    stops = []
+    for s in sc.stops:
+        idx = np.array([slot[s.instance, n] for n in s.names], dtype=np.intp)
+        stops.append((s, idx))
+    do_steps = [(s, s.fn["fmi2DoStep"], s.c) for s in slaves.values()]
+    # flatten the schedule into closures-free tuples for speed
+    gets_sets = []
+    for kind, (slave, fn, fname, vrs, nv, buf, view, idx), src in steps:
+        gets_sets.append((kind == "get", slave, fn, fname, slave.c, vrs, nv, buf, view, idx, src))
+    isfinite = np.isfinite
+    c_double = ctypes.c_double
+    hh = c_double(h)
+    loop0 = _time.perf_counter()
+    k = 0
+    logged = -1
+    try:
+        for k in range(N + 1):
+            t = t0 + k * h                       # time from the step count, never t += h
+            t_ns = int(round(t * 1e9))
+            for ev in events.get(k, ()):
+                _apply_event(master, slaves, V, ev)
+                events_done.append({"t": t, "message": ev.message})
+                if logger is not None:
+                    logger.event(t_ns, ev.message)
+            for is_get, slave, fn, fname, c, vrs, nv, buf, view, idx, src in gets_sets:
+                if is_get:
+                    st = fn(c, vrs, nv, buf)
+                    if st > 1:
+                        slave.check(fname, st)
+                    V[idx] = view
+                else:
+                    V[idx] = V[src]
+                    view[:] = V[idx]
+                    st = fn(c, vrs, nv, buf)
+                    if st > 1:
+                        slave.check(fname, st)
+            H[k] = V
+            logged = k
+            finite = bool(isfinite(V).all())
+            if logger is not None:
+                logger.step(t_ns, V.tolist(), finite)
+            if callback is not None:
+                callback(k, t)
+            if not finite:
+                bad = [f"{i}.{n}" for (i, n), s in slot.items() if not math.isfinite(V[s])]
+                return ("diverged", k, _time.perf_counter() - loop0,
+                        f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}")
+            for s, idx in stops:
+                x = V[idx]
+                val = float(np.abs(x).max()) if s.kind == "abs_max" else float(np.sqrt(x @ x))
+                if val > s.limit:
+                    what = "|x|max" if s.kind == "abs_max" else "norm"
+                    return ("diverged", k, _time.perf_counter() - loop0,
+                            f"diverged at t = {t:.6g} s: {what} of {s.signal} = {val:.6g} "
+                            f"> {s.limit:g} ({s.key})")
+            if k == N:
+                break
+            tk = c_double(t)
+            for slave, fn, c in do_steps:
+                st = fn(c, tk, hh, 1)
+                if st > 1:
+                    slave.check("fmi2DoStep", st)
+            if bar is not None:
+                bar.update(1)
+    except FMUError as e:
+        t = t0 + k * h
+        return ("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}")
+    except (ArithmeticError, ValueError, OSError) as e:
+        t = t0 + k * h
+        return ("failed", logged, _time.perf_counter() - loop0,
+                f"failed at t = {t:.6g} s: {type(e).__name__}: {e}")
+    except KeyboardInterrupt:
+        t = t0 + k * h
+        return ("interrupted", logged, _time.perf_counter() - loop0,
+                f"interrupted by the user at t = {t:.6g} s")
+    return ("completed", N, _time.perf_counter() - loop0, f"completed at t = {t0 + N * h:.6g} s")
+
+
+def _apply_event(master, slaves, V, ev):
+    by_inst = defaultdict(list)
+    for iname, n, v in ev.sets:
+        by_inst[iname].append((n, v))
+        s = master.slot.get((iname, n))
+        if s is not None:
+            V[s] = float(v)
+    for iname, pairs in by_inst.items():
+        slaves[iname].set_values(pairs)

@@ -1,0 +1,335 @@
+"""MCAP logging of a co-simulation run (JSON messages, jsonschema schemas, Foxglove-ready).
+
+The logger watches the master from outside: the master hands it the vector V of every value
+it read or set at a communication point, and the logger writes one message per topic per
+step with log time = simulation time (ns).  Topic names and fields are a contract
+(DESIGN.md "Logs"): fields may be added, never renamed.
+
+Messages are formatted from prebuilt %-templates (faster than json.dumps): data topics use
+'%.17g' (round-trips every float64 exactly), /tf uses '%.9g' (1e-9 relative, visual only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time as _time
+from dataclasses import dataclass
+from operator import itemgetter
+
+from mcap.writer import CompressionType, Writer
+
+__all__ = ["TOPIC_NAMES", "Topic", "layout", "McapLogger", "topic_known"]
+
+TOPIC_NAMES = ["/armN/joints", "/armN/wrench", "/armN/tracking", "/object/pose",
+               "/object/setpoint", "/object/internal_wrench", "/object/tracking",
+               "/surface/contact", "/tf", "/events"]
+
+LOG_LEVEL = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+
+
+def topic_known(name):
+    """True for a topic of TOPIC_NAMES (armN matches /arm1, /arm2, ...)."""
+    return re.sub(r"^/arm\d+/", "/armN/", name) in TOPIC_NAMES
+
+
+def _vec(n, desc):
+    return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,
+            "description": desc}
+
+
+def _num(desc):
+    return {"type": "number", "description": desc}
+
+
+@dataclass
+class Field:
+    """One JSON field: name, kind ('vec' | 'num' | 'bool' | 'norm'), signal, element count."""
+    name: str
+    kind: str
+    signal: str          # "instance.variable" (base name of a vector) ; for 'norm': the vector
+    n: int
+    desc: str
+    part: tuple = None   # (a, b): elements a..b-1 of the signal (0-based) when only part is used
+
+
+@dataclass
+class Topic:
+    name: str
+    schema_name: str
+    fields: list
+
+
+def _model_instances(scenario, model_name):
+    return [n for n, i in scenario.instances.items() if i.model.model_name == model_name]
+
+
+def _arm_index(scenario, name):
+    inst = scenario.instances[name]
+    if "arm_index" in inst.model.vars:
+        v = scenario.value(f"{name}.arm_index")
+        if isinstance(v, int) and v > 0:
+            return v
+    m = re.search(r"(\d+)$", name)
+    return int(m.group(1)) if m else 1
+
+
+def layout(scenario):
+    """The topics of DESIGN.md's table that this scenario can fill, from instance models.
+
+    Returns (topics, tf) where tf is a list of (child_frame_id, signal, offset) with offset
+    the 0-based first element of a 7-number pose inside the signal.
+    """
+    arms = sorted(_model_instances(scenario, "ArmController"),
+                  key=lambda n: _arm_index(scenario, n))
+    duals = _model_instances(scenario, "DualArmObjectPlant")
+    singles = _model_instances(scenario, "SurfaceContactPlant")
+    plant = duals[0] if duals else (singles[0] if singles else None)
+    dual = bool(duals)
+    topics, tf = [], []
+
+    def has(sig):
+        iname, _, var = sig.partition(".")
+        return iname in scenario.instances and scenario.instances[iname].model.expand(var)
+
+    def add(name, schema, fields):
+        if all(has(f.signal) for f in fields):
+            topics.append(Topic(name, schema, fields))
+
+    for arm in arms:
+        i = _arm_index(scenario, arm)
+        sfx = str(i) if dual else ""
+        q = f"{plant}.q{sfx}" if plant else f"{arm}.q"
+        add(f"/arm{i}/joints", "rifi.ArmJoints", [
+            Field("q", "vec", q, 6, "joint angles (rad)"),
+            Field("qd", "vec", f"{plant}.qd{sfx}", 6, "joint rates (rad/s)") if plant else
+            Field("qd", "vec", q, 6, "joint rates unavailable: q repeated"),
+            Field("tau", "vec", f"{arm}.tau", 6, "commanded joint torques (N m), held over the step")])
+        add(f"/arm{i}/wrench", "rifi.ArmWrench", [
+            Field("measured", "vec", f"{plant}.wrench{sfx}" if plant else f"{arm}.wrench", 6,
+                  "sensor wrench the end effector exerts, world axes (N, N m)"),
+            Field("internal", "vec", f"{arm}.internal_wrench", 6, "internal wrench, world axes (eq. 14)"),
+            Field("internal_desired", "vec", f"{arm}.internal_wrench_desired", 6,
+                  "desired internal wrench, world axes (eq. 17)"),
+            Field("force_error", "vec", f"{arm}.force_error", 6, "force error used by the law")])
+        if not dual:
+            add(f"/arm{i}/tracking", "rifi.Tracking", [
+                Field("position_error", "vec", f"{arm}.position_error", 3, "tool position error (m)"),
+                Field("position_error_norm", "norm", f"{arm}.position_error", 3, "its norm (m)"),
+                Field("orientation_error", "num", f"{arm}.orientation_error", 1,
+                      "axis-angle magnitude of R_d R^T (rad)")])
+        lp = f"{plant}.arm{i}_link_poses" if dual else f"{plant}.link_poses"
+        if plant and has(lp):
+            names = ["link1", "link2", "link3", "link4", "link5", "link6", "tool"]
+            tf += [(f"arm{i}/{n}", lp, 7 * j) for j, n in enumerate(names)]
+
+    if dual:
+        a1 = arms[0] if arms else None
+        add("/object/pose", "rifi.ObjectPose", [
+            Field("position", "vec", f"{plant}.object_pose", 3, "object position, world (m)", (0, 3)),
+            Field("quaternion", "vec", f"{plant}.object_pose", 4, "[x y z w], world", (3, 7)),
+            Field("twist", "vec", f"{plant}.object_twist", 6, "[v w], world (m/s, rad/s)")])
+        tf.append(("object", f"{plant}.object_pose", 0))
+        if a1:
+            add("/object/setpoint", "rifi.ObjectPose", [
+                Field("position", "vec", f"{a1}.desired_pose", 3, "desired object position (m)", (0, 3)),
+                Field("quaternion", "vec", f"{a1}.desired_pose", 4, "desired [x y z w]", (3, 7))])
+            add("/object/internal_wrench", "rifi.InternalWrench", [
+                Field("measured", "vec", f"{a1}.xi_measured", 6, "internal wrench, object axes"),
+                Field("desired", "vec", f"{a1}.xi", 6, "xi, object axes")])
+            add("/object/tracking", "rifi.Tracking", [
+                Field("position_error", "vec", f"{a1}.position_error", 3, "object position error (m)"),
+                Field("position_error_norm", "norm", f"{a1}.position_error", 3, "its norm (m)"),
+                Field("orientation_error", "num", f"{a1}.orientation_error", 1,
+                      "axis-angle magnitude of R_d R^T (rad)")])
+    elif plant:
+        add("/surface/contact", "rifi.SurfaceContact", [
+            Field("wrench", "vec", f"{plant}.wrench", 6, "wrench the tip exerts on the surface, world"),
+            Field("tip_position", "vec", f"{plant}.tip_position", 3, "tip position, world (m)"),
+            Field("in_contact", "bool", f"{plant}.in_contact", 1, "tip touches the surface")])
+    if scenario.log_topics is not None:
+        wanted = set(scenario.log_topics)
+        topics = [t for t in topics if t.name in wanted]
+        if "/tf" not in wanted:
+            tf = []
+    return topics, tf
+
+
+def _schema(topic):
+    props = {}
+    for f in topic.fields:
+        if f.kind == "vec":
+            props[f.name] = _vec(f.n, f.desc)
+        elif f.kind == "bool":
+            props[f.name] = {"type": "boolean", "description": f.desc}
+        else:
+            props[f.name] = _num(f.desc)
+    return {"title": topic.schema_name, "type": "object", "properties": props,
+            "required": [f.name for f in topic.fields]}
+
+
+FRAME_TRANSFORMS_SCHEMA = {
+    "title": "foxglove.FrameTransforms", "description": "An array of FrameTransform messages",
+    "type": "object",
+    "properties": {"transforms": {"type": "array", "items": {
+        "title": "foxglove.FrameTransform", "type": "object",
+        "properties": {
+            "timestamp": {"type": "object", "title": "time", "properties": {
+                "sec": {"type": "integer", "minimum": 0},
+                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+            "parent_frame_id": {"type": "string"},
+            "child_frame_id": {"type": "string"},
+            "translation": {"title": "foxglove.Vector3", "type": "object", "properties": {
+                "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
+            "rotation": {"title": "foxglove.Quaternion", "type": "object", "properties": {
+                "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"},
+                "w": {"type": "number"}}}}}}}}
+
+LOG_SCHEMA = {
+    "title": "foxglove.Log", "description": "A log message", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "title": "time", "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+        "level": {"title": "foxglove.LogLevel", "oneOf": [
+            {"title": t, "const": i} for i, t in
+            enumerate(["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"])]},
+        "message": {"type": "string"}, "name": {"type": "string"},
+        "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}}
+
+_NONFINITE = re.compile(r"(?<![\w.])-?(nan|inf)(?![\w.])")
+
+
+def required_signals(scenario):
+    """(instance, variable) pairs the logger reads, in topic order."""
+    topics, tf = layout(scenario)
+    out = []
+    for t in topics:
+        for f in t.fields:
+            i, _, v = f.signal.partition(".")
+            out.append((i, v))
+    for _, sig, _ in tf:
+        i, _, v = sig.partition(".")
+        out.append((i, v))
+    seen, uniq = set(), []
+    for s in out:
+        if s not in seen:
+            seen.add(s)
+            uniq.append(s)
+    return uniq
+
+
+class McapLogger:
+    """Writes one run to one MCAP file; always leaves a finished file (call finish())."""
+
+    def __init__(self, path, scenario, slots, compression=CompressionType.ZSTD):
+        """slots: dict 'instance.variable' -> list of indices into the master's V."""
+        self.path = str(path)
+        self.scenario = scenario
+        self._stream = open(self.path, "wb")
+        self.writer = Writer(self._stream, compression=compression)
+        self.writer.start(profile="", library="rifi cosim")
+        self.n_messages = 0
+        self._finished = False
+        topics, tf = layout(scenario)
+        self._plans = []
+        for t in topics:
+            sid = self.writer.register_schema(t.schema_name, "jsonschema",
+                                              json.dumps(_schema(t)).encode())
+            cid = self.writer.register_channel(t.name, "json", sid)
+            parts, idx, derived = [], [], []
+            for f in t.fields:
+                s = slots[f.signal]
+                if f.part:
+                    s = s[f.part[0]:f.part[1]]
+                if f.kind == "vec":
+                    parts.append(f'"{f.name}":[' + ",".join(["%.17g"] * len(s)) + "]")
+                    idx += s
+                elif f.kind == "num":
+                    parts.append(f'"{f.name}":%.17g')
+                    idx += s[:1]
+                elif f.kind == "bool":
+                    parts.append(f'"{f.name}":%s')
+                    derived.append(("bool", len(idx), s[0]))
+                    idx += s[:1]
+                elif f.kind == "norm":
+                    parts.append(f'"{f.name}":%.17g')
+                    derived.append(("norm", len(idx), tuple(s)))
+                    idx += s[:1]
+            self._plans.append((cid, "{" + ",".join(parts) + "}", _getter(idx), derived))
+        self._tf = None
+        if tf:
+            sid = self.writer.register_schema("foxglove.FrameTransforms", "jsonschema",
+                                              json.dumps(FRAME_TRANSFORMS_SCHEMA).encode())
+            cid = self.writer.register_channel("/tf", "json", sid)
+            one = ('{"timestamp":%(ts)s,"parent_frame_id":"world","child_frame_id":"FRAME",'
+                   '"translation":{"x":%%.9g,"y":%%.9g,"z":%%.9g},'
+                   '"rotation":{"x":%%.9g,"y":%%.9g,"z":%%.9g,"w":%%.9g}}')
+            items, idx = [], []
+            for frame, sig, off in tf:
+                items.append(one.replace("FRAME", frame))
+                idx += slots[sig][off:off + 7]
+            self._tf = (cid, '{"transforms":[' + ",".join(items) + "]}", _getter(idx))
+        sid = self.writer.register_schema("foxglove.Log", "jsonschema",
+                                          json.dumps(LOG_SCHEMA).encode())
+        self._events = self.writer.register_channel("/events", "json", sid)
+
+    # -- records -------------------------------------------------------------------------
+    def metadata(self, name, data):
+        """A metadata record; values are converted to str (JSON for non-strings)."""
+        self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v)
+                                        for k, v in data.items()})
+
+    def attach(self, name, data, media_type="application/toml"):
+        now = _time.time_ns()
+        self.writer.add_attachment(now, 0, name, media_type, data)
+
+    def step(self, t_ns, values, finite=True):
+        """One message per topic for the communication point at t_ns (values = V.tolist())."""
+        add = self.writer.add_message
+        for cid, fmt, get, derived in self._plans:
+            vals = list(get(values))
+            for kind, pos, s in derived:
+                if kind == "bool":
+                    vals[pos] = "true" if values[s] else "false"
+                else:
+                    vals[pos] = math.sqrt(sum(values[j] * values[j] for j in s))
+            txt = fmt % tuple(vals)
+            if not finite:
+                txt = _NONFINITE.sub("null", txt)
+            add(cid, t_ns, txt.encode(), t_ns)
+        if self._tf is not None:
+            cid, fmt, get = self._tf
+            ts = '{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000)
+            txt = (fmt % {"ts": ts}) % get(values)
+            if not finite:
+                txt = _NONFINITE.sub("null", txt)
+            add(cid, t_ns, txt.encode(), t_ns)
+        self.n_messages += len(self._plans) + (self._tf is not None)
+
+    def event(self, t_ns, message, level="info", name="cosim"):
+        """A foxglove.Log message on /events."""
+        sec, nsec = divmod(max(int(t_ns), 0), 1_000_000_000)
+        msg = {"timestamp": {"sec": sec, "nsec": nsec}, "level": LOG_LEVEL[level],
+               "message": message, "name": name, "file": "", "line": 0}
+        self.writer.add_message(self._events, int(t_ns), json.dumps(msg).encode(), int(t_ns))
+        self.n_messages += 1
+
+    def finish(self):
+        """Write the summary and close the file (idempotent)."""
+        if self._finished:
+            return
+        self._finished = True
+        try:
+            self.writer.finish()
+        finally:
+            self._stream.close()
+
+
+def _getter(idx):
+    """A callable list -> tuple of list[idx...] (itemgetter returns a scalar for one index)."""
+    if len(idx) == 1:
+        i = idx[0]
+        return lambda v: (v[i],)
+    return itemgetter(*idx)

@@ -1,0 +1,849 @@
+"""Every experiment of the paper's section V, from the built FMUs: ``rifi reproduce [-o DIR]``.
+
+Writes DIR/report.md, one PNG per figure (Figs. 7-22, the motion runs again with a one-sample
+CommsDelay between the controllers, the bound against stiffness), the MCAP of every run
+(figure runs and every bisection probe) and DIR/results.json, the results the report's tables
+are generated from.
+
+Where the numbers come from
+- Simulated numbers: co-simulations of the FMUs of fmus/dist/ (copied to DIR/fmus/ first, so that a
+  rebuild during the reproduction cannot mix binaries) driven by cosim.master, judged by
+  cosim.metrics (the stability criterion, step and tracking metrics). Bounds by the bisection of
+  cosim.bound; each table row carries the command that reruns it.
+- Theory columns: controllers.stability (through cosim.theory.predict for the rigid theorems)
+  at the scenario's own configuration (the plant's initial q); the linearised compliant-contact
+  prediction for the single arm (stability.compliant_kappa_bound). The theory is not the FMU path.
+- The paper's own numbers appear only in PAPER below and are labelled "paper (quoted)".
+
+Independent jobs (bisections, figure runs) run in a process pool of 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .bound import (BoundError, BoundSpec, contact_flag, find_bound, force_error, is_dual, jsonable,
+                    step_time)
+from .metrics import (PAPER_TRACKING_CLAIMS, StabilityCriterion, assess_stability, step_metrics,
+                      tracking_metrics)
+
+__all__ = ["PAPER", "Case", "BoundCase", "figure_cases", "bound_cases", "run_case", "run_bound",
+           "reproduce", "render_report", "configure", "main"]
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+
+#: The paper's own numbers (section V), quoted: the only numbers of the report not computed here.
+PAPER = {
+    "T1_kappa": {"theory": 0.5, "experiment": 0.8},
+    "T1_diagonal": {"theory": (36.0, 1.3), "experiment": (23.0, 0.8)},
+    "T2_kappa": {"theory": 0.5, "experiment": 0.9},
+    "T2_diagonal": {"theory": (18.0, 0.6), "experiment": (11.0, 0.4)},
+    "tracking": {"position_mm": 1.0, "orientation_deg": 1.0, "force_band_pct": 20.0},
+}
+
+#: A diagonal-M ray (m1, m2) on which Theorem 2 has a finite bound at this project's dual-arm
+#: configuration (along the paper's (18, 0.6) it has none: an eigenvalue of the loop gain has a
+#: negative real part, stability.gain_bound returns inf).
+ALT_RAY_T2 = (18.0, 2.0)
+
+#: Stiffnesses of the compliant-contact / compliant-grasp sweep (N/m).
+STIFFNESSES = (1e5, 1e6, 1e7, 1e8, 1e9)
+
+
+# --------------------------------------------------------------------------- the experiments
+
+
+@dataclass(frozen=True)
+class Case:
+    """One co-simulation run of a figure."""
+
+    key: str
+    figure: int | None
+    title: str
+    scenario: str  # file name in scenarios/
+    overrides: dict
+    kind: str  # "step" | "motion"
+    group: str
+    label: str
+    stop_time: float | None = None  # None: the scenario's own
+
+    def command(self, out: str | None = None) -> str:
+        parts = ["rifi run", f"scenarios/{self.scenario}"]
+        for k, v in self.overrides.items():
+            parts += ["--set", f"{k}={_toml(v)}"]
+        if self.stop_time is not None:
+            parts += ["--set", f"stop_time={self.stop_time:g}"]
+        if out:
+            parts += ["-o", out]
+        return " ".join(parts)
+
+
+@dataclass(frozen=True)
+class BoundCase:
+    """One bisection row: a theorem, an M form, a contact model."""
+
+    key: str
+    theorem: int
+    form: str  # "kappa" | "diagonal"
+    contact: str  # "rigid" | "compliant"
+    stiffness: float | None
+    spec: BoundSpec
+    label: str
+    paper: str | None  # key of PAPER
+    expand: int = 0
+
+
+def _toml(v) -> str:
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_toml(x) for x in v) + "]"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _both(arms, values):
+    return {f"{a}.{k}": v for a in arms for k, v in values.items()}
+
+
+def figure_cases(stop_time: float | None = None, motion_stop_time: float | None = None) -> list[Case]:
+    """Figs. 7-22 and the motion runs with a one-sample CommsDelay between the controllers."""
+    cases = []
+    one, two = ("arm1",), ("arm1", "arm2")
+    for n, kappa in zip((7, 8, 9), (0.9, 1.0, 2.0)):
+        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: single-arm step response, M = {kappa:g} J^-T D_bar J^-1",
+                          "single_arm_step.toml", _both(one, {"impedance_form": "kappa", "kappa": kappa}),
+                          "step", "single, kappa", f"kappa = {kappa:g}", stop_time))
+    for n, (m1, m2) in zip((10, 11, 12), ((23.0, 0.8), (36.0, 1.3), (50.0, 1.8))):
+        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: single-arm step response, (m1, m2) = ({m1:g}, {m2:g})",
+                          "single_arm_step.toml",
+                          _both(one, {"impedance_form": "diagonal", "m_trans": m1, "m_rot": m2}),
+                          "step", "single, diagonal", f"(m1, m2) = ({m1:g}, {m2:g})", stop_time))
+    for n, kappa in zip((13, 14, 15), (0.9, 1.0, 2.0)):
+        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: dual-arm step response, M_i = {kappa:g} J_i^-T D_bar_i J_i^-1",
+                          "dual_arm_step.toml", _both(two, {"impedance_form": "kappa", "kappa": kappa}),
+                          "step", "dual, kappa", f"kappa = {kappa:g}", stop_time))
+    for n, (m1, m2) in zip((16, 17, 18), ((11.0, 0.4), (18.0, 0.6), (37.0, 1.3))):
+        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: dual-arm step response, (m1, m2) = ({m1:g}, {m2:g})",
+                          "dual_arm_step.toml",
+                          _both(two, {"impedance_form": "diagonal", "m_trans": m1, "m_rot": m2}),
+                          "step", "dual, diagonal", f"(m1, m2) = ({m1:g}, {m2:g})", stop_time))
+    motion = [(19, 8.0, 0.0), (20, 8.0, 20.0), (21, 30.0, 0.0), (22, 30.0, 20.0)]
+    for delay in (False, True):
+        for n, w, xi in motion:
+            ov = {"plant.object_weight": w}
+            ov.update(_both(two, {"impedance_form": "kappa", "kappa": 2.0,
+                                  "xi": [xi, 0.0, 0.0, 0.0, 0.0, 0.0]}))
+            key = f"fig{n:02d}" + ("_delay" if delay else "")
+            title = (f"Fig. {n}: dual-arm motion, object {w:g} N, xi = {xi:g} N"
+                     + (", one-sample CommsDelay between the controllers" if delay else ""))
+            cases.append(Case(key, n, title,
+                              "dual_arm_motion_delay.toml" if delay else "dual_arm_motion.toml",
+                              ov, "motion", "motion, delayed link" if delay else "motion",
+                              f"object {w:g} N, xi = {xi:g} N", motion_stop_time))
+    return cases
+
+
+def bound_cases(horizon: float = 2.0, rtol: float = 0.005, stiffnesses=STIFFNESSES,
+                compliant: bool = True) -> list[BoundCase]:
+    """The rows of the bounds tables (rigid) and of the stiffness sweep (compliant)."""
+    single = str(SCENARIOS / "single_arm_step.toml")
+    dual = str(SCENARIOS / "dual_arm_step.toml")
+    weld = {"plant.contact_model": "weld"}
+    clamped = {"plant.grasp_model": "rigid", "plant.object_constraint": "clamped"}
+    kap1 = {"arm1.impedance_form": "kappa"}
+    kap2 = {"arm1.impedance_form": "kappa", "arm2.impedance_form": "kappa"}
+    dia1 = {"arm1.impedance_form": "diagonal"}
+    dia2 = {"arm1.impedance_form": "diagonal", "arm2.impedance_form": "diagonal"}
+    r1, r2 = PAPER["T1_diagonal"]["theory"], PAPER["T2_diagonal"]["theory"]
+    out = [
+        BoundCase("T1_kappa", 1, "kappa", "rigid", None,
+                  BoundSpec(single, ("arm1.kappa",), 0.3, 1.2, overrides={**weld, **kap1},
+                            horizon=horizon, rtol=rtol),
+                  "Theorem 1, M = kappa J^-T D_bar J^-1, weld", "T1_kappa"),
+        BoundCase("T1_diagonal", 1, "diagonal", "rigid", None,
+                  BoundSpec(single, ("arm1.m_trans", "arm1.m_rot"), 0.5, 2.0, ray=r1,
+                            overrides={**weld, **dia1}, horizon=horizon, rtol=rtol),
+                  "Theorem 1, M = diag(m1 I3, m2 I3) along (36, 1.3), weld", "T1_diagonal"),
+        BoundCase("T2_kappa", 2, "kappa", "rigid", None,
+                  BoundSpec(dual, ("arm1.kappa", "arm2.kappa"), 0.3, 1.2, overrides={**clamped, **kap2},
+                            horizon=horizon, rtol=rtol),
+                  "Theorem 2, M_i = kappa J_i^-T D_bar_i J_i^-1, rigid grasp, clamped rod", "T2_kappa"),
+        BoundCase("T2_diagonal", 2, "diagonal", "rigid", None,
+                  BoundSpec(dual, ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"), 0.5, 2.0,
+                            ray=r2 + r2, overrides={**clamped, **dia2}, horizon=horizon, rtol=rtol),
+                  "Theorem 2, M_i = diag(m1 I3, m2 I3) along (18, 0.6), rigid grasp, clamped rod",
+                  "T2_diagonal", expand=3),
+        BoundCase("T2_diagonal_alt", 2, "diagonal", "rigid", None,
+                  BoundSpec(dual, ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"), 0.5, 3.0,
+                            ray=ALT_RAY_T2 + ALT_RAY_T2, overrides={**clamped, **dia2}, horizon=horizon, rtol=rtol),
+                  f"Theorem 2, M_i = diag(m1 I3, m2 I3) along ({ALT_RAY_T2[0]:g}, {ALT_RAY_T2[1]:g}), "
+                  "rigid grasp, clamped rod (a ray with a finite bound at this configuration)", None),
+        BoundCase("T1_kappa_delay", 1, "kappa", "rigid", None,
+                  BoundSpec(str(SCENARIOS / "single_arm_step_delay.toml"), ("arm1.kappa",), 0.5, 2.0,
+                            overrides={**weld, **kap1}, horizon=horizon, rtol=rtol),
+                  "Theorem 1 with one extra sample of delay (CommsDelay on the sensor path), weld", None),
+    ]
+    if compliant:
+        for k in stiffnesses:
+            out.append(BoundCase(
+                f"T1_kappa_k{k:.0e}", 1, "kappa", "compliant", k,
+                BoundSpec(single, ("arm1.kappa",), 0.4, 1.6,
+                          overrides={"plant.contact_model": "compliant", "plant.contact_stiffness": k, **kap1},
+                          horizon=horizon, rtol=4 * rtol),
+                f"Theorem 1 set-up, compliant surface k = {k:.0e} N/m", "T1_kappa", expand=3))
+            out.append(BoundCase(
+                f"T2_kappa_k{k:.0e}", 2, "kappa", "compliant", k,
+                BoundSpec(dual, ("arm1.kappa", "arm2.kappa"), 0.4, 1.6,
+                          overrides={"plant.grasp_model": "compliant", "plant.grasp_stiffness": k,
+                                     "plant.object_constraint": "clamped", **kap2},
+                          horizon=horizon, rtol=4 * rtol),
+                f"Theorem 2 set-up, compliant grasp k = {k:.0e} N/m, clamped rod", "T2_kappa", expand=3))
+    return out
+
+
+# --------------------------------------------------------------------------- theory
+
+
+def _theory(scenario_path, overrides) -> dict:
+    """cosim.theory.predict at the scenario's own configuration (rigid Theorems 1 and 2)."""
+    from .scenario import Scenario
+    from .theory import predict
+    sc = Scenario.load(scenario_path).with_values(dict(overrides))
+    return predict(sc)
+
+
+def _compliant_prediction(spec: BoundSpec, k: float) -> dict:
+    """Linearised single-arm contact loop (stability.compliant_kappa_bound) at the plant's q0."""
+    from controllers import stability as st
+    from plant.puma560 import Puma560, pose_to_se3
+
+    from .scenario import Scenario
+    sc = Scenario.load(spec.scenario).with_values(dict(spec.overrides))
+    v = lambda ref: np.asarray(sc.value(ref), dtype=float)  # noqa: E731
+    robot = Puma560(pedestal=bool(sc.value("plant.pedestal")), tool=pose_to_se3(v("plant.tool")),
+                    base=pose_to_se3(v("plant.base")))
+    q0 = v("plant.q0")
+    J, D = robot.jacobian(q0), robot.inertia(q0)
+    c = float(sc.value("plant.contact_damping"))
+    try:
+        kb = st.compliant_kappa_bound(J, D, v("arm1.D_bar"), k, c, sc.step_size,
+                                      b_ratio=float(sc.value("arm1.b_ratio")),
+                                      k_ratio=float(sc.value("arm1.k_ratio")),
+                                      normal=tuple(v("plant.surface_normal")))
+    except Exception as e:  # noqa: BLE001 - a prediction that cannot be made is reported as such
+        return {"kappa_bound": None, "damping": c, "note": f"{type(e).__name__}: {e}"}
+    return {"kappa_bound": kb if math.isfinite(kb) else None, "damping": c,
+            "note": "" if math.isfinite(kb) else "no kappa stabilises the linearised loop"}
+
+
+# --------------------------------------------------------------------------- jobs
+
+
+def _signals(res, dual: bool) -> dict:
+    """The arrays a figure and the metrics need, from a RunResult."""
+    g = res.signals
+    if dual:
+        wrench, desired = g["arm1.xi_measured"], g["arm1.xi"]
+    else:
+        wrench = g["plant.wrench"]
+        desired = g["arm1.wrench"] - g["arm1.force_error"]  # f_d = f - df (eq. 24)
+    return {"t": res.time, "wrench": wrench, "desired": desired, "pe": g["arm1.position_error"],
+            "oe": g["arm1.orientation_error"]}
+
+
+def _quat_angle(qa, qb):
+    """Angle (rad) between unit quaternions [x y z w], row by row."""
+    d = np.abs(np.sum(np.asarray(qa) * np.asarray(qb), axis=1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def run_case(case: Case, outdir: str) -> dict:
+    """Run one figure case through the master: MCAP, PNG, metrics (a plain dict)."""
+    from .figures import plot_response
+    from .master import run
+    from .scenario import Scenario
+    out = Path(outdir)
+    sc = Scenario.load(SCENARIOS / case.scenario).with_values(dict(case.overrides))
+    if case.stop_time is not None:
+        sc = sc.with_values({"stop_time": case.stop_time})
+    mcap = out / "mcap" / f"{case.key}.mcap"
+    mcap.parent.mkdir(parents=True, exist_ok=True)
+    res = run(sc, out=mcap, theory=_theory_or_none)
+    dual = is_dual(sc)
+    rec = {"key": case.key, "figure": case.figure, "title": case.title, "group": case.group,
+           "label": case.label, "scenario": case.scenario, "overrides": case.overrides,
+           "kind": case.kind, "status": res.status, "message": res.message, "t_end": res.t_end,
+           "wall_time": res.wall_time, "mcap": str(mcap.relative_to(out)),
+           "command": case.command(f"{case.key}.mcap")}
+    s = _signals(res, dual)
+    png = out / f"{case.key}.png"
+    plot_response(png, s["t"], s["wrench"], s["pe"], s["oe"], case.title,
+                  wrench_label="internal (object axes)" if dual else "end-point",
+                  desired=s["desired"], t_step=step_time(sc) if case.kind == "step" else None)
+    rec["png"] = png.name
+    if case.kind == "step":
+        ts = step_time(sc)
+        dfd = s["desired"][-1] - s["desired"][0]
+        direction = dfd / np.linalg.norm(dfd)
+        y = s["wrench"] @ direction  # the response along the commanded step
+        rec["step"] = step_metrics(s["t"], y, ts).as_dict() if res.ok else None
+        v = assess_stability(s["t"], force_error(res), ts, "completed" if res.ok else res.status,
+                             in_contact=contact_flag(res))
+        rec["stability"] = v.as_dict()
+        th = _theory(SCENARIOS / case.scenario, case.overrides)
+        rec["theory"] = {"spectral_radius": th.get("spectral_radius"), "stable": th.get("stable")}
+    else:
+        g = res.signals
+        events = [e for e in sc.events if any(n.startswith("setpoint") for _, n, _ in e.sets)]
+        t_from = events[0].t if events else 0.0
+        tm = tracking_metrics(s["t"], s["pe"], s["oe"], g["arm1.xi_measured"], g["arm1.xi"], t_from=t_from)
+        rec["tracking"] = tm.as_dict()
+        rec["tracking"]["t_from"] = t_from
+        # the true object pose against the trajectory (plant output vs arm 1's desired pose)
+        sel = s["t"] >= t_from - 1e-9
+        op, dp = g["plant.object_pose"][sel], g["arm1.desired_pose"][sel]
+        rec["tracking"]["true_max_position_error"] = float(np.linalg.norm(op[:, :3] - dp[:, :3], axis=1).max())
+        rec["tracking"]["true_max_orientation_error"] = float(_quat_angle(op[:, 3:], dp[:, 3:]).max())
+    return jsonable(rec)
+
+
+def _theory_or_none(sc):
+    try:
+        from .theory import predict
+        return predict(sc)
+    except Exception as e:  # noqa: BLE001 - the MCAP theory record must not stop a run
+        return {"available": False, "reason": f"{type(e).__name__}: {e}"}
+
+
+def run_bound(case: BoundCase, outdir: str) -> dict:
+    """One bisection row: the simulated bound (every probe logged to MCAP) and the theory."""
+    out = Path(outdir)
+    rec = {"key": case.key, "theorem": case.theorem, "form": case.form, "contact": case.contact,
+           "stiffness": case.stiffness, "label": case.label, "paper": case.paper,
+           "scenario": Path(case.spec.scenario).name, "command": case.spec.command(),
+           "ray": list(case.spec.ray) if case.spec.ray else None, "params": list(case.spec.params)}
+    t0 = time.perf_counter()
+    try:
+        res = find_bound(case.spec, mcap_dir=out / "mcap" / case.key, expand=case.expand)
+        rec["simulated"] = res.as_dict()
+        rec["simulated"]["bound_values"] = case.spec.values(res.bound)
+    except BoundError as e:
+        rec["simulated"] = {"bound": None, "error": str(e)}
+    rec["wall_time"] = time.perf_counter() - t0
+    if case.contact == "rigid":
+        ov = dict(case.spec.overrides)
+        if case.spec.ray:
+            ov.update(case.spec.values(1.0))  # the ray direction: theory's diagonal_bound scale
+        th = _theory(case.spec.scenario, ov)
+        rec["theory"] = {"bound": th["kappa_bound"] if case.form == "kappa" else th["diagonal_bound"]["scale"],
+                         "extra_delay": th["extra_delay"]}
+    elif case.theorem == 1:
+        rec["theory"] = {"predicted": _compliant_prediction(case.spec, case.stiffness)}
+    return jsonable(rec)
+
+
+def _job(args):
+    kind, obj, outdir = args
+    t0 = time.perf_counter()
+    try:
+        rec = run_case(obj, outdir) if kind == "run" else run_bound(obj, outdir)
+    except Exception as e:  # noqa: BLE001 - one failed experiment is reported, the rest go on
+        import traceback
+        rec = {"key": obj.key, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
+    rec["job_time"] = time.perf_counter() - t0
+    return kind, rec
+
+
+# --------------------------------------------------------------------------- the driver
+
+
+def _crossing(ks, bounds, target):
+    """Stiffness where the bound crosses target (log-linear interpolation); None if it does not."""
+    pts = [(math.log10(k), b) for k, b in zip(ks, bounds) if b is not None and math.isfinite(b)]
+    for (x0, b0), (x1, b1) in zip(pts, pts[1:]):
+        if (b0 - target) * (b1 - target) <= 0 and b0 != b1:
+            return 10 ** (x0 + (target - b0) * (x1 - x0) / (b1 - b0))
+    return None
+
+
+def reproduce(outdir, jobs: int = 2, cases=None, bounds=None, followup: bool = True,
+              progress=None) -> dict:
+    """Run the experiments, write figures, results.json and report.md; return the results."""
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    fmu_dir, guids = _snapshot_fmus(out)
+    old_env = os.environ.get("RIFI_FMU_DIR")
+    os.environ["RIFI_FMU_DIR"] = str(fmu_dir)  # the workers (spawned) inherit it
+    try:
+        return _reproduce(out, t0, jobs, cases, bounds, followup, progress, guids)
+    finally:
+        if old_env is None:
+            os.environ.pop("RIFI_FMU_DIR", None)
+        else:
+            os.environ["RIFI_FMU_DIR"] = old_env
+
+
+def _snapshot_fmus(out: Path):
+    """Copy the built FMUs to DIR/fmus/: every run of one reproduction uses the same binaries
+    even if fmus/dist/ is rebuilt meanwhile. Returns (folder, {model: guid})."""
+    import shutil
+
+    from .scenario import default_fmu_dir, model_info
+    src = default_fmu_dir()
+    dst = out / "fmus"
+    dst.mkdir(parents=True, exist_ok=True)
+    guids = {}
+    for f in sorted(src.glob("*.fmu")):
+        shutil.copy2(f, dst / f.name)
+        guids[f.stem] = model_info(dst / f.name).guid
+    return dst.resolve(), guids
+
+
+def _reproduce(out, t0, jobs, cases, bounds, followup, progress, guids):
+    cases = figure_cases() if cases is None else cases
+    bounds = bound_cases() if bounds is None else bounds
+    # longest first: bisections, the stiffest compliant ones first
+    work = [("bound", b, str(out)) for b in sorted(bounds, key=lambda b: -(b.stiffness or 0.0))]
+    work += [("run", c, str(out)) for c in cases]
+    results = {"runs": [], "bounds": []}
+    _pool(work, jobs, results, progress)
+    if followup:
+        extra = _followup_cases(results)
+        _pool([("bound", b, str(out)) for b in extra], jobs, results, progress)
+    results["runs"].sort(key=lambda r: (r.get("figure") or 0, r["key"]))
+    order = {b.key: i for i, b in enumerate(bounds)}
+    results["bounds"].sort(key=lambda r: order.get(r["key"], len(order)))
+    results["meta"] = {"wall_time": time.perf_counter() - t0, "jobs": jobs,
+                       "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+                       "criterion": vars(StabilityCriterion()), "paper": PAPER,
+                       "fmu_guids": guids, "cpu_count": os.cpu_count()}
+    _bound_figures(results, out)
+    results = jsonable(results)
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    (out / "report.md").write_text(render_report(results))
+    return results
+
+
+def _pool(work, jobs, results, progress):
+    if not work:
+        return
+    if jobs <= 1:
+        it = map(_job, work)
+        for kind, rec in it:
+            _collect(kind, rec, results, progress)
+        return
+    import multiprocessing as mp
+    with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+        for kind, rec in pool.map(_job, work):
+            _collect(kind, rec, results, progress)
+
+
+def _collect(kind, rec, results, progress):
+    results["runs" if kind == "run" else "bounds"].append(rec)
+    if progress is not None:
+        progress(kind, rec)
+
+
+def _followup_cases(results) -> list[BoundCase]:
+    """Diagonal-M bisections at the stiffness that reproduces the paper's experimental kappa
+    bound: does compliance alone also move the diagonal bound to the experiment's?"""
+    extra = []
+    rigid = {b["key"]: b for b in results["bounds"] if b.get("contact") == "rigid"}
+    for th, scen, paper_k, paper_d, params, ray, ov in (
+            (1, "single_arm_step.toml", "T1_kappa", "T1_diagonal", ("arm1.m_trans", "arm1.m_rot"),
+             PAPER["T1_diagonal"]["theory"], {"arm1.impedance_form": "diagonal", "plant.contact_model": "compliant"}),
+            (2, "dual_arm_step.toml", "T2_kappa", "T2_diagonal",
+             ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"),
+             PAPER["T2_diagonal"]["theory"] * 2,
+             {"arm1.impedance_form": "diagonal", "arm2.impedance_form": "diagonal",
+              "plant.grasp_model": "compliant", "plant.object_constraint": "clamped"})):
+        sweep = sorted((b for b in results["bounds"] if b.get("contact") == "compliant"
+                        and b.get("theorem") == th and b.get("form") == "kappa"), key=lambda b: b["stiffness"])
+        ks = [b["stiffness"] for b in sweep]
+        bs = [(b.get("simulated") or {}).get("bound") for b in sweep]
+        k_star = _crossing(ks, bs, PAPER[paper_k]["experiment"])
+        if k_star is None or paper_d not in rigid:
+            continue
+        key = "plant.contact_stiffness" if th == 1 else "plant.grasp_stiffness"
+        ref = rigid[paper_d]["spec"] if "spec" in rigid[paper_d] else None  # noqa: F841
+        extra.append(BoundCase(
+            f"T{th}_diagonal_kstar", th, "diagonal", "compliant", float(f"{k_star:.3g}"),
+            BoundSpec(str(SCENARIOS / scen), params, 0.3, 2.0, ray=tuple(ray),
+                      overrides={**ov, key: float(f"{k_star:.3g}")}, rtol=0.02),
+            f"Theorem {th} set-up, diagonal M, compliant at the k that gives the paper's kappa bound",
+            paper_d, expand=3))
+    return extra
+
+
+def _bound_figures(results, out: Path):
+    from .figures import plot_bound_vs_stiffness
+    for th, name in ((1, "single arm, compliant surface"), (2, "dual arm, compliant grasp (clamped rod)")):
+        sweep = sorted((b for b in results["bounds"] if b.get("contact") == "compliant"
+                        and b.get("theorem") == th and b.get("form") == "kappa"), key=lambda b: b["stiffness"])
+        if not sweep:
+            continue
+        ks = [b["stiffness"] for b in sweep]
+        series = [{"stiffness": ks, "bound": [(b.get("simulated") or {}).get("bound") for b in sweep],
+                   "label": "simulated (bisection on the FMUs)", "style": "o-"}]
+        if th == 1:
+            series.append({"stiffness": ks, "bound": [b["theory"]["predicted"]["kappa_bound"] for b in sweep],
+                           "label": "predicted (linearised contact loop, stability.py)", "style": "s--"})
+        rigid = next((b for b in results["bounds"] if b["key"] == f"T{th}_kappa"), None)
+        hl = []
+        if rigid is not None:
+            hl.append((rigid["theory"]["bound"], "rigid theory (stability.py)", ":"))
+        hl.append((PAPER[f"T{th}_kappa"]["experiment"], "paper experiment (quoted)", "-."))
+        png = out / f"bound_vs_stiffness_T{th}.png"
+        plot_bound_vs_stiffness(png, series, f"kappa bound vs stiffness: {name}", hlines=hl)
+        results.setdefault("bound_figures", {})[f"T{th}"] = png.name
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def fmt(x, digits: int = 4) -> str:
+    """A number as the report prints it (the tests compare against this)."""
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    x = float(x)
+    if math.isinf(x):
+        return "inf"
+    if math.isnan(x):
+        return "nan"
+    return f"{x:.{digits}g}"
+
+
+def _pair(s, ray, digits=3):
+    if s is None or ray is None:
+        return "n/a"
+    return f"({fmt(s * ray[0], digits)}, {fmt(s * ray[1], digits)})"
+
+
+def _quoted(v):
+    if isinstance(v, (list, tuple)):
+        return f"({fmt(v[0], 3)}, {fmt(v[1], 3)})"
+    return fmt(v, 3)
+
+
+def bound_row(b) -> dict:
+    """The cells of one bounds-table row, from a result record (used by the report and tests)."""
+    sim = b.get("simulated") or {}
+    theory_rec = b.get("theory") or {}
+    th = theory_rec.get("bound")
+    th_inf = "bound" in theory_rec and th is None  # jsonable() stores inf as None
+    s = sim.get("bound")
+    ray = b.get("ray")
+    if th_inf:
+        theory = "inf (no stabilising scale)"
+    elif b["form"] == "kappa":
+        theory = fmt(th)
+    else:
+        theory = f"s = {fmt(th)}: {_pair(th, ray)}"
+    if s is None:
+        simulated = "none found" + (f" ({sim['error']})" if sim.get("error") else "")
+    elif b["form"] == "kappa":
+        simulated = fmt(s)
+    else:
+        simulated = f"s = {fmt(s)}: {_pair(s, ray)}"
+    rel = (s - th) / th if (s is not None and th) else None
+    if rel is not None:
+        agree = abs(rel) <= 0.02
+    elif th_inf:
+        agree = s is None
+    else:
+        agree = None
+    return {"theory": theory, "simulated": simulated, "rel": fmt(100 * rel, 3) if rel is not None else "n/a",
+            "agree": agree,
+            "bracket": (f"[{fmt(sim['bracket'][0])}, {fmt(sim['bracket'][1])}]" if sim.get("bracket") else "n/a"),
+            "runs": str(sim.get("n_runs", "n/a"))}
+
+
+def render_report(results: dict) -> str:
+    """report.md from the results (every number formatted from a result record)."""
+    meta = results.get("meta", {})
+    L = []
+    w = L.append
+    w("# Reproduction of section V: robust internal-force impedance control of two PUMA 560 arms\n")
+    w(f"Generated by `rifi reproduce` on {meta.get('date', '?')} in {fmt(meta.get('wall_time'), 4)} s "
+      f"of wall time with a process pool of {meta.get('jobs', '?')}. Every simulated number below comes from "
+      "the FMUs built in `fmus/dist/` (copied to `fmus/` of this folder at the start, so that every run uses the "
+      "same binaries; GUIDs: " + ", ".join(f"{k} `{v}`" for k, v in sorted((meta.get("fmu_guids") or {}).items()))
+      + ") driven by the co-simulation master (`cosim/master.py`); theory columns come from "
+      "`controllers/stability.py` at each scenario's own configuration (the plant's initial q); numbers marked "
+      "**paper (quoted)** are the paper's. `results.json` holds every record the tables are generated from, and "
+      "`mcap/` the MCAP log of every run, bisection probes included.\n")
+    crit = meta.get("criterion", {})
+    w("## Stability criterion (\"the force error decays\")\n")
+    w("Defined in `cosim/metrics.py`. e_k is the force error (single arm: f - f_d, end point, world axes; "
+      "dual arm: the internal wrench in object axes minus xi), moments divided by a lever of "
+      f"{fmt(crit.get('moment_length'))} m. e_inf is its mean over the last {fmt(crit.get('window'))} s. "
+      f"A_first = max ||e_k - e_inf|| over the first {fmt(crit.get('window'))} s after the step, A_last the same "
+      f"over the last {fmt(crit.get('window'))} s. A run is stable iff it completed (no divergence stop, no NaN, "
+      f"no FMU error) and A_last <= {fmt(crit.get('ratio'))} A_first + {fmt(crit.get('floor'))} N. Bound probes "
+      "simulate a fixed horizon after the step (column *horizon*); the bisection stops when the bracket is narrower "
+      "than rtol times its midpoint, and the bound is the midpoint.\n")
+    _bounds_section(results, w)
+    _compliant_section(results, w)
+    _oscillation_section(results, w)
+    _tracking_section(results, w)
+    _figures_section(results, w)
+    _deviations_section(results, w)
+    return "\n".join(L) + "\n"
+
+
+def _bounds_section(results, w):
+    rows = [b for b in results["bounds"] if b.get("contact") == "rigid"]
+    w("## Bounds: Theorems 1 and 2 (rigid weld / rigid grasp of a clamped rod)\n")
+    w("Scenarios `scenarios/single_arm_step.toml` (weld) and `scenarios/dual_arm_step.toml` (rigid grasp, "
+      "clamped rod). Kappa form: the bound is kappa*. Diagonal form: the bound is the scale s* along the ray "
+      "(m1, m2) of the paper's theoretical bound, i.e. (s* m1, s* m2). *agree* = |simulated - theory| <= 2 % "
+      "of theory.\n")
+    w("| row | theory (stability.py) | simulated (FMUs, bisection) | diff % | agree | final bracket | runs "
+      "| paper theory (quoted) | paper experiment (quoted) |")
+    w("|---|---|---|---|---|---|---|---|---|")
+    for b in rows:
+        c = bound_row(b)
+        p = PAPER.get(b.get("paper") or "", {})
+        w(f"| {b['label']} | {c['theory']} | {c['simulated']} | {c['rel']} | {fmt(c['agree'])} | {c['bracket']} "
+          f"| {c['runs']} | {_quoted(p.get('theory'))} | {_quoted(p.get('experiment'))} |")
+    w("\nRerun one row:\n")
+    for b in rows:
+        w(f"- {b['label']}: `{b['command']}`")
+    errs = [b for b in rows if (b.get("simulated") or {}).get("error") or b.get("error")]
+    for b in errs:
+        w(f"- **{b['key']} failed**: {(b.get('simulated') or {}).get('error') or b.get('error')}")
+    w("")
+
+
+def _compliant_section(results, w):
+    comp = [b for b in results["bounds"] if b.get("contact") == "compliant" and b["form"] == "kappa"]
+    if not comp:
+        return
+    w("## Bound against contact / grasp stiffness (compliant models)\n")
+    w("Single arm: `scenarios/single_arm_step.toml` with `plant.contact_model = \"compliant\"` (unilateral "
+      "spring-damper surface, the scenario's contact damping). Dual arm: `scenarios/dual_arm_step.toml` with "
+      "`plant.grasp_model = \"compliant\"`, clamped rod. The linearised prediction is "
+      "`stability.compliant_kappa_bound` (exact sampled linearisation of the single-arm contact loop with the "
+      "time-delay estimator); n/a = no kappa stabilises the linearised loop, or no bound found in the bracket.\n")
+    w("| stiffness (N/m) | damping (N s/m) | single arm: simulated kappa* | single arm: linearised prediction "
+      "| dual arm: simulated kappa* |")
+    w("|---|---|---|---|---|")
+    ks = sorted({b["stiffness"] for b in comp})
+    by = {(b["theorem"], b["stiffness"]): b for b in comp}
+    for k in ks:
+        s1, s2 = by.get((1, k)), by.get((2, k))
+        sim1 = fmt((s1.get("simulated") or {}).get("bound")) if s1 else "n/a"
+        pred = s1["theory"]["predicted"] if s1 else {}
+        sim2 = fmt((s2.get("simulated") or {}).get("bound")) if s2 else "n/a"
+        w(f"| {fmt(k, 3)} | {fmt(pred.get('damping'))} | {sim1} | {fmt(pred.get('kappa_bound'))} | {sim2} |")
+    w("\nRerun one row:\n")
+    for b in comp:
+        note = (b.get("simulated") or {}).get("error")
+        w(f"- {b['label']}: `{b['command']}`" + (f" (bisection: {note})" if note else ""))
+    for key, fig in sorted((results.get("bound_figures") or {}).items()):
+        w(f"\n![bound vs stiffness {key}]({fig})")
+    w("")
+    w("### Which stiffness reproduces the paper's experimental bounds, and does compliance alone explain the gap?\n")
+    for th in (1, 2):
+        sweep = sorted((b for b in comp if b["theorem"] == th), key=lambda b: b["stiffness"])
+        ks_ = [b["stiffness"] for b in sweep]
+        bs = [(b.get("simulated") or {}).get("bound") for b in sweep]
+        target = PAPER[f"T{th}_kappa"]["experiment"]
+        k_star = _crossing(ks_, bs, target)
+        who = "single arm" if th == 1 else "dual arm"
+        if k_star is None:
+            w(f"- {who}: the simulated kappa* does not cross the paper's experimental {fmt(target, 3)} "
+              f"(quoted) between {fmt(ks_[0], 3)} and {fmt(ks_[-1], 3)} N/m.")
+            continue
+        damp = sweep[0]["theory"]["predicted"]["damping"] if th == 1 else None
+        w(f"- {who}: kappa* = {fmt(target, 3)} (paper experiment, quoted) is crossed at k = {fmt(k_star, 3)} N/m "
+          f"(log-linear interpolation of the simulated sweep)"
+          + (f", with the scenario's contact damping c = {fmt(damp)} N s/m." if damp is not None else "."))
+        fol = next((b for b in results["bounds"] if b["key"] == f"T{th}_diagonal_kstar"), None)
+        if fol is not None:
+            sim = fol.get("simulated") or {}
+            p = PAPER[f"T{th}_diagonal"]
+            w(f"  At that stiffness the diagonal-M bound along ({fmt(p['theory'][0], 3)}, {fmt(p['theory'][1], 3)}) is "
+              f"s* = {fmt(sim.get('bound'))}: {_pair(sim.get('bound'), fol.get('ray'))}, against the experiment's "
+              f"{_quoted(p['experiment'])} (quoted). Rerun: `{fol['command']}`.")
+    w("")
+
+
+def _oscillation_section(results, w):
+    steps = [r for r in results["runs"] if r.get("kind") == "step"]
+    if not steps:
+        return
+    w("## Oscillation: overshoot, settling time and decay ratio (Figs. 7-18)\n")
+    w("The response is the measured force along the commanded step (single arm: end-point force; dual arm: internal "
+      "force in object axes). Overshoot in % of the step; settling time to the 5 % band, from the step; decay ratio = "
+      "geometric mean of the ratios of successive half-cycle peaks (`cosim/metrics.py`; 0 = no oscillation). The "
+      "rigid theory's spectral radius (stability.py, this configuration) is what the decay ratio of a pure sampled "
+      "mode equals. Scenario defaults: weld (single) and rigid grasp of a clamped rod (dual).\n")
+    w("| figure | set-up | case | overshoot % | settling time (s) | decay ratio | theory spectral radius "
+      "| stable (criterion) | run status |")
+    w("|---|---|---|---|---|---|---|---|---|")
+    for r in steps:
+        m = r.get("step") or {}
+        th = r.get("theory") or {}
+        stab = (r.get("stability") or {}).get("stable")
+        w(f"| {r['figure']} | {r['group']} | {r['label']} | {fmt(100 * m['overshoot'], 3) if m.get('overshoot') is not None else 'n/a'} "
+          f"| {fmt(m.get('settling_time'), 3)} | {fmt(m.get('decay_ratio'), 3)} | {fmt(th.get('spectral_radius'), 3)} "
+          f"| {fmt(stab)} | {r.get('status', r.get('error', '?'))} |")
+    w("\nRerun one row: e.g. " + ", ".join(f"`{r['command']}`" for r in steps[:1]) + "; every row's command is in "
+      "`results.json` (`runs[].command`) and under its figure below.\n")
+
+
+def _tracking_section(results, w):
+    mot = [r for r in results["runs"] if r.get("kind") == "motion"]
+    if not mot:
+        return
+    c = PAPER["tracking"]
+    w("## Tracking (Figs. 19-22): pose (41) -> (42) in 2 s, M_i = 2 J_i^-T D_bar_i J_i^-1\n")
+    w(f"Scenario `scenarios/dual_arm_motion.toml` (held rod, rigid grasp), and `scenarios/dual_arm_motion_delay.toml` "
+      f"(one-sample CommsDelay on the link between the controllers). The 30 N runs use the same controller "
+      f"parameters as the 8 N runs (only `plant.object_weight` changes). Errors from the motion start on; position "
+      f"and orientation errors as arm 1's controller measures them (what the paper plots), and the plant's true object "
+      f"pose against the trajectory. The force band is the internal-force error (forces, object axes) relative to the "
+      f"set-point |xi|, or to 20 N when xi = 0. Paper claims (quoted): position < {fmt(c['position_mm'])} mm, "
+      f"orientation < {fmt(c['orientation_deg'])} deg, internal force within +-{fmt(c['force_band_pct'])} %.\n")
+    w("| figure | link | case | max position error (mm) | max orientation error (deg) | true object: position (mm) "
+      "| true object: orientation (deg) | force band % | force band (N) | claims met (pos / ori / force) | run status |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in mot:
+        t = r.get("tracking") or {}
+        if not t:
+            w(f"| {r.get('figure')} | | {r.get('label', r['key'])} | n/a | n/a | n/a | n/a | n/a | n/a | n/a "
+              f"| {r.get('status', r.get('error'))} |")
+            continue
+        mc = t["meets_claims"]
+        w(f"| {r['figure']} | {'1-sample delay' if 'delay' in r['key'] else 'direct'} | {r['label']} "
+          f"| {fmt(1e3 * t['max_position_error'], 3)} | {fmt(math.degrees(t['max_orientation_error']), 3)} "
+          f"| {fmt(1e3 * t['true_max_position_error'], 3)} | {fmt(math.degrees(t['true_max_orientation_error']), 3)} "
+          f"| [{fmt(100 * t['force_band'][0], 3)}, {fmt(100 * t['force_band'][1], 3)}] "
+          f"| [{fmt(t['force_band_newton'][0], 3)}, {fmt(t['force_band_newton'][1], 3)}] "
+          f"| {fmt(mc['position'])} / {fmt(mc['orientation'])} / {fmt(mc['force'])} | {r['status']} |")
+    w("\nRerun one row: " + ", ".join(f"`{r['command']}`" for r in mot[:2]) + " (all in `results.json`).\n")
+
+
+def _figures_section(results, w):
+    w("## Figures\n")
+    for r in results["runs"]:
+        if r.get("png"):
+            w(f"### {r['title']}\n")
+            w(f"![{r['key']}]({r['png']})\n")
+            w(f"`{r['command']}` (log: `{r['mcap']}`; status {r['status']})\n")
+        elif r.get("error"):
+            w(f"### {r['key']}: FAILED\n\n{r['error']}\n")
+
+
+def _deviations_section(results, w):
+    w("## Deviations from the paper\n")
+    rig = {b["key"]: b for b in results["bounds"] if b.get("contact") == "rigid"}
+    for key in ("T1_kappa", "T1_diagonal", "T2_kappa", "T2_diagonal"):
+        b = rig.get(key)
+        if b is None:
+            continue
+        c = bound_row(b)
+        p = PAPER[key]
+        w(f"- {b['label']}: the simulated rigid bound ({c['simulated']}) is the rigid theory's ({c['theory']}, "
+          f"{c['rel']} % apart), not the paper's experiment ({_quoted(p['experiment'])}, quoted): the simulation "
+          "has the rigid weld / rigid grasp the theorem assumes, the experiment a real, compliant surface or rod and "
+          "arms with flexible joints and noncollocated sensors, which the rigid-body PUMA model leaves out.")
+    steps = {r["key"]: r for r in results["runs"] if r.get("kind") == "step"}
+    f7 = steps.get("fig07")
+    if f7 is not None:
+        st = (f7.get("stability") or {}).get("stable")
+        w(f"- Fig. 7 (kappa = 0.9, single arm): stable in the experiment although its bound was about 0.8 (quoted). "
+          f"With the rigid weld the theory's bound is {fmt((rig.get('T1_kappa') or {}).get('theory', {}).get('bound'))}, "
+          f"so 0.9 is well inside the stable range; the simulated run is {'stable' if st else 'not stable'} by the "
+          "criterion. The experiment's near-limit-cycle behaviour is therefore not expected with a weld; it needs the "
+          "compliant surface (table above).")
+    f13 = steps.get("fig13")
+    if f13 is not None:
+        st = (f13.get("stability") or {}).get("stable")
+        w(f"- Fig. 13 (kappa = 0.9, dual arm): the paper reports the boundary at about 0.9 (quoted); with the rigid "
+          f"clamped model the simulated run is {'stable' if st else 'not stable'}.")
+    mot = [r for r in results["runs"] if r.get("kind") == "motion" and r.get("tracking")]
+    bad = [r for r in mot if not all(r["tracking"]["meets_claims"].values())]
+    if mot:
+        w(f"- Tracking: {len(mot) - len(bad)} of {len(mot)} motion runs meet all three claims of section V-C."
+          + ("" if not bad else " Not met: " + "; ".join(
+              f"{r['key']} ({', '.join(k for k, v in r['tracking']['meets_claims'].items() if not v)})" for r in bad)
+             + "."))
+    w("- The internal-force band for xi = 0 is given relative to 20 N (the paper's other set-point), since +-20 % "
+      "of zero is empty; the paper does not say what its band refers to in the xi = 0 runs.")
+    failed = [r for r in results["runs"] + results["bounds"] if r.get("error")]
+    for r in failed:
+        w(f"- **{r['key']}** could not be produced: {r['error']}")
+    w("")
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def configure(p: argparse.ArgumentParser):
+    """Arguments of ``rifi reproduce`` (cosim.cli extension protocol)."""
+    p.add_argument("-o", "--output", default="runs/reproduce", metavar="DIR",
+                   help="output folder (default runs/reproduce)")
+    p.add_argument("--jobs", type=int, default=2, help="process pool size (default 2)")
+    p.add_argument("--quick", action="store_true",
+                   help="rigid bounds and Figs. 7, 13, 19 only, shortened runs (a smoke test)")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def main(args) -> int:
+    """``rifi reproduce``: 0 if every experiment ran, 1 if one failed, 2 on bad input."""
+    from .scenario import default_fmu_dir
+    missing = [m for m in ("ArmController", "SurfaceContactPlant", "DualArmObjectPlant", "CommsDelay")
+               if not (default_fmu_dir() / f"{m}.fmu").is_file()]
+    if missing:
+        print(f"rifi reproduce: missing FMUs in {default_fmu_dir()}: {', '.join(missing)} (run `rifi build`)",
+              file=sys.stderr)
+        return 2
+    if args.jobs < 1:
+        print(f"rifi reproduce: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
+
+    def progress(kind, rec):
+        if args.quiet:
+            return
+        if kind == "bound":
+            sim = rec.get("simulated") or {}
+            msg = f"bound {rec['key']}: {fmt(sim.get('bound'))} ({sim.get('n_runs', 0)} runs)"
+        else:
+            msg = f"run {rec['key']}: {rec.get('status', 'error')}"
+        if rec.get("error") or (rec.get("simulated") or {}).get("error"):
+            msg += f" ERROR {rec.get('error') or rec['simulated']['error']}"
+        print(f"[{rec.get('job_time', 0):6.1f} s] {msg}", file=sys.stderr)
+
+    kw = {}
+    if args.quick:
+        kw = {"cases": [c for c in figure_cases(stop_time=0.6, motion_stop_time=2.2)
+                        if c.key in ("fig07", "fig13", "fig19")],
+              "bounds": bound_cases(compliant=False), "followup": False}
+    res = reproduce(args.output, jobs=args.jobs, progress=progress, **kw)
+    if not args.quiet:
+        print(f"rifi reproduce: {Path(args.output) / 'report.md'} in {res['meta']['wall_time']:.1f} s", file=sys.stderr)
+    bad = [r for r in res["runs"] + res["bounds"] if r.get("error") or r.get("status") not in (None, "completed")]
+    return 1 if any(r.get("error") for r in bad) else 0
+
+
+if __name__ == "__main__":
+    _p = configure(argparse.ArgumentParser(prog="rifi reproduce"))
+    sys.exit(main(_p.parse_args()))

@@ -1,0 +1,615 @@
+"""Scenario files (TOML): load, validate against the FMUs' modelDescription.xml, override.
+
+A scenario names FMU instances, their parameter and input start values, the connections
+between outputs and inputs, the step size, the stop time, timed events, stop conditions and
+what to log.  Every validation error is a :class:`~cosim.errors.ScenarioError` naming the
+file, the key path and what was expected.  See ``scenarios/README`` section of the project
+README (format spec) and :func:`Scenario.load`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fmpy import read_model_description
+
+from .errors import ScenarioError
+
+__all__ = ["Scenario", "Instance", "ModelInfo", "Event", "Stop", "model_info",
+           "parse_value", "default_fmu_dir", "ALGORITHMS"]
+
+ALGORITHMS = ("feedthrough", "jacobi")
+_TOP_KEYS = {"description", "step_size", "stop_time", "start_time", "algorithm", "fmu_dir",
+             "instances", "connections", "events", "stop", "log"}
+_INSTANCE_KEYS = {"fmu", "parameters", "inputs"}
+_CONNECTION_KEYS = {"from", "to"}
+_EVENT_KEYS = {"t", "set", "message"}
+_STOP_KEYS = {"signal", "abs_max", "norm_max"}
+_LOG_KEYS = {"mcap", "topics", "signals"}
+_INDEXED = re.compile(r"^(?P<base>.+)\[(?P<i>\d+)\]$")
+_REF = re.compile(r"^(?P<base>[^\[\]]+)(\[(?P<a>\d+)(:(?P<b>\d+))?\])?$")
+
+
+def default_fmu_dir():
+    """fmus/dist/ of the project (overridden by the RIFI_FMU_DIR environment variable)."""
+    env = os.environ.get("RIFI_FMU_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "fmus" / "dist"
+
+
+@dataclass(frozen=True)
+class VarInfo:
+    """One FMI scalar variable as declared in modelDescription.xml."""
+    name: str
+    vr: int
+    type: str            # Real | Integer | Boolean | String | Enumeration
+    causality: str       # parameter | input | output | local | independent | calculatedParameter
+    variability: str     # constant | fixed | tunable | discrete | continuous
+    start: object
+
+
+class ModelInfo:
+    """What the master needs from one FMU's modelDescription.xml."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        md = read_model_description(str(self.path), validate=False)
+        if md.coSimulation is None:
+            raise ValueError(f"{self.path}: not a co-simulation FMU")
+        self.md = md
+        self.guid = md.guid
+        self.model_name = md.modelName
+        self.model_identifier = md.coSimulation.modelIdentifier
+        self.generation_tool = md.generationTool
+        self.vars = {}
+        for v in md.modelVariables:
+            self.vars[v.name] = VarInfo(v.name, v.valueReference, v.type, v.causality,
+                                        v.variability, v.start)
+        # vectors: base name -> element names ordered by index name[1]..name[n]
+        groups = {}
+        for name in self.vars:
+            m = _INDEXED.match(name)
+            if m:
+                groups.setdefault(m["base"], []).append((int(m["i"]), name))
+        self.vectors = {b: [n for _, n in sorted(els)] for b, els in groups.items()}
+        inputs = [n for n, v in self.vars.items() if v.causality == "input"]
+        # direct feedthrough (ModelStructure/Outputs): a missing dependencies attribute
+        # means "depends on all inputs" (FMI 2.0 section 2.2.8)
+        self.feedthrough = {}
+        for u in md.outputs:
+            if u.dependencies is None:
+                deps = list(inputs)
+            else:
+                deps = [d.name for d in u.dependencies if d.causality == "input"]
+            self.feedthrough[u.variable.name] = deps
+        for n, v in self.vars.items():
+            if v.causality == "output" and n not in self.feedthrough:
+                self.feedthrough[n] = list(inputs)
+        self.feedthrough_when = _feedthrough_annotation(self.path)
+
+    def has_feedthrough(self, values):
+        """False when the rifi vendor annotation says this instance has no direct feedthrough.
+
+        ``<VendorAnnotations><Tool name="rifi"><DirectFeedthrough parameter="P"
+        whenEqual="V"/></Tool></VendorAnnotations>``: the declared dependencies hold only
+        while parameter P equals V (CommsDelay: delay_samples = 0); otherwise no output
+        depends on an input.  values: the instance's scenario values (scalar name -> value).
+        """
+        if self.feedthrough_when is None:
+            return True
+        par, when = self.feedthrough_when
+        var = self.vars.get(par)
+        if var is None:
+            return True
+        v = values.get(par, _start(var))
+        return str(v).strip().lower() == when.strip().lower()
+
+    def expand(self, ref):
+        """Scalar names for 'x', 'x[3]' or the inclusive 1-based slice 'x[2:4]'; None if unknown."""
+        if ref in self.vars:
+            return [ref]
+        m = _REF.match(ref)
+        if not m:
+            return None
+        base = m["base"]
+        if base not in self.vectors:
+            return None
+        els = self.vectors[base]
+        if m["a"] is None:
+            return list(els)
+        a = int(m["a"])
+        b = int(m["b"]) if m["b"] is not None else a
+        if not 1 <= a <= b <= len(els):
+            return None
+        return els[a - 1:b]
+
+
+def _feedthrough_annotation(path):
+    """(parameter, whenEqual) of the rifi DirectFeedthrough vendor annotation, or None."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    try:
+        with zipfile.ZipFile(path) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return None
+    for tool in root.findall("VendorAnnotations/Tool"):
+        if tool.get("name") == "rifi":
+            el = tool.find("DirectFeedthrough")
+            if el is not None and el.get("parameter") and el.get("whenEqual") is not None:
+                return el.get("parameter"), el.get("whenEqual")
+    return None
+
+
+_MODEL_CACHE = {}
+
+
+def model_info(path):
+    """ModelInfo for an FMU file, cached per (path, mtime, size)."""
+    p = Path(path).resolve()
+    st = p.stat()
+    key = (str(p), st.st_mtime_ns, st.st_size)
+    info = _MODEL_CACHE.get(key)
+    if info is None:
+        info = _MODEL_CACHE[key] = ModelInfo(p)
+    return info
+
+
+def parse_value(text):
+    """A --set value: any TOML value ('0.9', '[20,0,0,0,0,0]', 'true', '"weld"'); else a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+@dataclass
+class Instance:
+    """One FMU instance of a scenario with its scalar start values."""
+    name: str
+    fmu: Path
+    model: ModelInfo
+    parameters: dict = field(default_factory=dict)   # scalar name -> value
+    inputs: dict = field(default_factory=dict)       # scalar name -> value
+
+
+@dataclass(frozen=True)
+class Event:
+    """Set inputs or tunable parameters at communication point k (t = t0 + k h)."""
+    t: float
+    k: int
+    sets: tuple          # ((instance, scalar name, value), ...)
+    message: str
+    key: str
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Divergence limit on an output: |x_i| > abs_max or ||x|| > norm_max -> diverged."""
+    signal: str
+    instance: str
+    names: tuple
+    kind: str            # abs_max | norm_max
+    limit: float
+    key: str
+
+
+def _type_name(v):
+    return type(v).__name__
+
+
+class Scenario:
+    """A validated scenario.  Build with :meth:`load`; derive variants with :meth:`with_values`."""
+
+    def __init__(self, raw, path, text=None, overrides=None):
+        self.path = Path(path)
+        self.text = text if text is not None else ""
+        self.raw = raw
+        self.overrides = dict(overrides or {})   # key path -> 'INSTANCE.VARIABLE' overridden
+        self._validate()
+
+    # -- construction ------------------------------------------------------------------
+    @classmethod
+    def load(cls, path):
+        """Read and validate a TOML scenario file."""
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as e:
+            raise ScenarioError(path, "<file>", "a readable TOML file", str(e)) from None
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ScenarioError(path, "<file>", "valid TOML", str(e)) from None
+        return cls(raw, path, text)
+
+    def with_values(self, values):
+        """A new Scenario with values overridden: {'arm1.kappa': 0.9, 'stop_time': 0.5, ...}.
+
+        'INSTANCE.VARIABLE' goes to the instance's parameters or inputs according to the
+        variable's causality; top-level keys (step_size, stop_time, start_time, algorithm)
+        replace the scenario's own.
+        """
+        raw = copy.deepcopy(self.raw)
+        overrides = dict(self.overrides)
+        for key, value in values.items():
+            if key in ("step_size", "stop_time", "start_time", "algorithm", "description"):
+                raw[key] = value
+                overrides[key] = key
+                continue
+            inst, _, var = key.partition(".")
+            if not var:
+                raise ScenarioError(self.path, f"--set {key}", "INSTANCE.VARIABLE=VALUE or a top-level key")
+            spec = raw.get("instances", {}).get(inst)
+            if not isinstance(spec, dict):
+                raise ScenarioError(self.path, f"--set {key}",
+                                    f"an instance among {sorted(raw.get('instances', {}))}", inst)
+            model = self._model_for(raw, inst, f"instances.{inst}.fmu")
+            names = model.expand(var)
+            if names is None:
+                raise ScenarioError(self.path, f"--set {key}",
+                                    f"a variable of {model.model_name}", var)
+            caus = model.vars[names[0]].causality
+            table = "inputs" if caus == "input" else "parameters"
+            spec.setdefault(table, {})[var] = value
+            overrides[f"instances.{inst}.{table}.{var}"] = key
+        return Scenario(raw, self.path, self.text, overrides)
+
+    # -- validation --------------------------------------------------------------------
+    def _err(self, key, expected, got=None):
+        ref = self.overrides.get(key)
+        if ref is not None:
+            key = f"{key} (override {ref})"
+        return ScenarioError(self.path, key, expected, got)
+
+    def _check_keys(self, table, allowed, where):
+        for k in table:
+            if k not in allowed:
+                raise self._err(f"{where}.{k}" if where else k,
+                                f"one of the keys {sorted(allowed)}", "unknown key")
+
+    def _number(self, table, key, where, required=True, default=None, positive=False):
+        if key not in table:
+            if required:
+                raise self._err(f"{where}{key}", "a number (required)", "missing")
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self._err(f"{where}{key}", "a finite number", v)
+        if positive and v <= 0:
+            raise self._err(f"{where}{key}", "a number > 0", v)
+        return float(v)
+
+    def _fmu_dir(self, raw):
+        d = raw.get("fmu_dir")
+        if d is None:
+            return default_fmu_dir()
+        if not isinstance(d, str):
+            raise self._err("fmu_dir", "a string (folder path)", d)
+        return (self.path.parent / d).resolve()
+
+    def _model_for(self, raw, inst, key):
+        spec = raw["instances"][inst]
+        ref = spec.get("fmu")
+        if not isinstance(ref, str) or not ref:
+            raise self._err(key, "a string: model name in fmu_dir or a path to an .fmu", ref)
+        if ref.endswith(".fmu") or "/" in ref:
+            p = (self.path.parent / ref).resolve()
+        else:
+            p = self._fmu_dir(raw) / f"{ref}.fmu"
+        if not p.is_file():
+            raise self._err(key, "an existing FMU file (run `rifi build`?)", str(p))
+        try:
+            return model_info(p)
+        except Exception as e:  # unreadable zip or modelDescription
+            raise self._err(key, "a readable FMI 2.0 co-simulation FMU", f"{p}: {e}") from None
+
+    def _typed(self, var, value, key):
+        """Check one scalar value against the FMI type of the variable."""
+        t = var.type
+        if t == "Real":
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            exp = "a number (Real)"
+        elif t in ("Integer", "Enumeration"):
+            ok = isinstance(value, int) and not isinstance(value, bool)
+            exp = "an integer (Integer)"
+        elif t == "Boolean":
+            ok = isinstance(value, bool)
+            exp = "true or false (Boolean)"
+        else:
+            ok = isinstance(value, str)
+            exp = "a string (String)"
+        if not ok:
+            raise self._err(key, f"{exp} for {var.name}", value)
+        return float(value) if t == "Real" else value
+
+    def _scalars(self, model, ref, value, key):
+        """Expand 'name' = value (array for a vector) into [(scalar name, value), ...]."""
+        names = model.expand(ref)
+        if names is None:
+            raise self._err(key, f"a variable of {model.model_name}", ref)
+        if len(names) == 1 and not isinstance(value, list):
+            return [(names[0], self._typed(model.vars[names[0]], value, key))]
+        if not isinstance(value, list) or len(value) != len(names):
+            raise self._err(key, f"an array of {len(names)} values for {ref}", value)
+        return [(n, self._typed(model.vars[n], v, f"{key}[{i + 1}]"))
+                for i, (n, v) in enumerate(zip(names, value))]
+
+    def _validate(self):
+        raw = self.raw
+        self._check_keys(raw, _TOP_KEYS, "")
+        self.description = raw.get("description", "")
+        if not isinstance(self.description, str):
+            raise self._err("description", "a string", self.description)
+        self.step_size = self._number(raw, "step_size", "", positive=True)
+        self.start_time = self._number(raw, "start_time", "", required=False, default=0.0)
+        self.stop_time = self._number(raw, "stop_time", "")
+        if self.stop_time <= self.start_time:
+            raise self._err("stop_time", f"a time > start_time = {self.start_time}", self.stop_time)
+        n = (self.stop_time - self.start_time) / self.step_size
+        self.n_steps = int(round(n))
+        if abs(n - self.n_steps) > 1e-9 * max(1.0, n):
+            raise self._err("stop_time", "start_time + an integer number of step_size",
+                            self.stop_time)
+        self.algorithm = raw.get("algorithm", "feedthrough")
+        if self.algorithm not in ALGORITHMS:
+            raise self._err("algorithm", f"one of {list(ALGORITHMS)}", self.algorithm)
+
+        # instances
+        insts = raw.get("instances")
+        if not isinstance(insts, dict) or not insts:
+            raise self._err("instances", "a table of one or more [instances.NAME]", insts)
+        self.instances = {}
+        for name, spec in insts.items():
+            where = f"instances.{name}"
+            if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
+                raise self._err(where, "an instance name of letters, digits and _", name)
+            if not isinstance(spec, dict):
+                raise self._err(where, "a table", spec)
+            self._check_keys(spec, _INSTANCE_KEYS, where)
+            model = self._model_for(raw, name, f"{where}.fmu")
+            inst = Instance(name, model.path, model)
+            for table, caus in (("parameters", ("parameter",)), ("inputs", ("input",))):
+                vals = spec.get(table, {})
+                if not isinstance(vals, dict):
+                    raise self._err(f"{where}.{table}", "a table of VARIABLE = VALUE", vals)
+                for ref, value in vals.items():
+                    key = f"{where}.{table}.{ref}"
+                    for sname, v in self._scalars(model, ref, value, key):
+                        var = model.vars[sname]
+                        if var.causality not in caus:
+                            raise self._err(key, f"a variable of causality {caus[0]} "
+                                            f"({sname} is {var.causality})", ref)
+                        getattr(inst, table)[sname] = v
+            self.instances[name] = inst
+
+        # connections
+        conns = raw.get("connections", [])
+        if not isinstance(conns, list):
+            raise self._err("connections", "an array of tables [[connections]]", conns)
+        self.connections = []
+        sources = {}
+        for i, c in enumerate(conns):
+            where = f"connections[{i}]"
+            if not isinstance(c, dict):
+                raise self._err(where, "a table with from and to", c)
+            self._check_keys(c, _CONNECTION_KEYS, where)
+            src = self._endpoints(c, "from", where, "output")
+            dst = self._endpoints(c, "to", where, "input")
+            if len(src) != len(dst):
+                raise self._err(f"{where}.to", f"{len(src)} scalars to match from", len(dst))
+            for (si, sv), (di, dv) in zip(src, dst):
+                st = self.instances[si].model.vars[sv].type
+                dt = self.instances[di].model.vars[dv].type
+                if st not in ("Real", "Integer", "Boolean"):
+                    raise self._err(f"{where}.from", "a Real, Integer or Boolean output",
+                                    f"{si}.{sv} of type {st}")
+                if st != dt:
+                    raise self._err(f"{where}.to", f"an input of type {st} for {si}.{sv}",
+                                    f"{di}.{dv} of type {dt}")
+                if (di, dv) in sources:
+                    raise self._err(f"{where}.to", "an input with one source only",
+                                    f"{di}.{dv} already fed by {sources[di, dv]}")
+                if dv in self.instances[di].inputs:
+                    raise self._err(f"{where}.to", "an input without a start value in "
+                                    f"instances.{di}.inputs (it is connected)", dv)
+                sources[di, dv] = f"{si}.{sv}"
+                self.connections.append((si, sv, di, dv))
+        self.sources = sources
+
+        # the communication step is the controllers' sample period
+        for name, inst in self.instances.items():
+            var = inst.model.vars.get("sample_period")
+            if var is None or var.causality != "parameter":
+                continue
+            sp = inst.parameters.get("sample_period", var.start)
+            sp = float(sp) if sp is not None else None
+            if sp is None or abs(sp - self.step_size) > 1e-12 * max(1.0, self.step_size):
+                key = (f"instances.{name}.parameters.sample_period"
+                       if "sample_period" in inst.parameters else "step_size")
+                raise self._err(key, f"step_size ({self.step_size}) equal to "
+                                f"{name}.sample_period ({sp})", sp)
+
+        # events
+        evs = raw.get("events", [])
+        if not isinstance(evs, list):
+            raise self._err("events", "an array of tables [[events]]", evs)
+        self.events = []
+        for i, e in enumerate(evs):
+            where = f"events[{i}]"
+            if not isinstance(e, dict):
+                raise self._err(where, "a table with t and set", e)
+            self._check_keys(e, _EVENT_KEYS, where)
+            t = self._number(e, "t", f"{where}.")
+            if t < self.start_time:       # an event after stop_time never fires
+                raise self._err(f"{where}.t", f"a time >= start_time = {self.start_time}", t)
+            # the first communication point at or after t
+            k = int(math.ceil((t - self.start_time) / self.step_size - 1e-9))
+            sets = e.get("set")
+            if not isinstance(sets, dict) or not sets:
+                raise self._err(f"{where}.set", 'a table {"INSTANCE.VARIABLE" = VALUE, ...}', sets)
+            out = []
+            for ref, value in sets.items():
+                key = f'{where}.set."{ref}"'
+                iname, var = self._split(ref, key)
+                model = self.instances[iname].model
+                for sname, v in self._scalars(model, var, value, key):
+                    vi = model.vars[sname]
+                    settable = ((vi.causality == "input" and (iname, sname) not in sources)
+                                or (vi.causality == "parameter" and vi.variability == "tunable"))
+                    if not settable:
+                        raise self._err(key, "an unconnected input or a tunable parameter",
+                                        f"{iname}.{sname} ({vi.causality}, {vi.variability})")
+                    out.append((iname, sname, v))
+            msg = e.get("message", "")
+            if not isinstance(msg, str):
+                raise self._err(f"{where}.message", "a string", msg)
+            if not msg:
+                msg = "set " + ", ".join(f"{r} = {v}" for r, v in sets.items())
+            self.events.append(Event(t, k, tuple(out), msg, where))
+        self.events.sort(key=lambda ev: ev.k)
+
+        # stop conditions
+        stops = raw.get("stop", [])
+        if not isinstance(stops, list):
+            raise self._err("stop", "an array of tables [[stop]]", stops)
+        self.stops = []
+        for i, s in enumerate(stops):
+            where = f"stop[{i}]"
+            if not isinstance(s, dict):
+                raise self._err(where, "a table with signal and abs_max or norm_max", s)
+            self._check_keys(s, _STOP_KEYS, where)
+            sig = s.get("signal")
+            if not isinstance(sig, str):
+                raise self._err(f"{where}.signal", "a string INSTANCE.OUTPUT", sig)
+            iname, var = self._split(sig, f"{where}.signal")
+            model = self.instances[iname].model
+            names = model.expand(var)
+            if names is None or any(model.vars[n].causality != "output"
+                                    or model.vars[n].type != "Real" for n in names):
+                raise self._err(f"{where}.signal", f"a Real output of {model.model_name}", var)
+            kinds = [k for k in ("abs_max", "norm_max") if k in s]
+            if len(kinds) != 1:
+                raise self._err(where, "exactly one of abs_max, norm_max", sorted(s))
+            lim = self._number(s, kinds[0], f"{where}.", positive=True)
+            self.stops.append(Stop(sig, iname, tuple(names), kinds[0], lim, where))
+
+        # log
+        log = raw.get("log", {})
+        if not isinstance(log, dict):
+            raise self._err("log", "a table", log)
+        self._check_keys(log, _LOG_KEYS, "log")
+        self.log_mcap = log.get("mcap", True)
+        if not isinstance(self.log_mcap, bool):
+            raise self._err("log.mcap", "true or false", self.log_mcap)
+        self.log_topics = log.get("topics")
+        if self.log_topics is not None:
+            from .mcap_log import TOPIC_NAMES, topic_known
+            if not isinstance(self.log_topics, list) or any(
+                    not isinstance(t, str) or not topic_known(t)
+                    for t in self.log_topics):
+                raise self._err("log.topics", f"an array of topic names among {TOPIC_NAMES}",
+                                self.log_topics)
+        self.log_signals = []
+        for i, sig in enumerate(log.get("signals", [])):
+            key = f"log.signals[{i}]"
+            if not isinstance(sig, str):
+                raise self._err(key, "a string INSTANCE.VARIABLE", sig)
+            iname, var = self._split(sig, key)
+            model = self.instances[iname].model
+            names = model.expand(var)
+            if names is None:
+                raise self._err(key, f"a variable of {model.model_name}", var)
+            self.log_signals.append((iname, var))
+
+    def _split(self, ref, key):
+        iname, _, var = ref.partition(".")
+        if not var:
+            raise self._err(key, "INSTANCE.VARIABLE", ref)
+        if iname not in self.instances:
+            raise self._err(key, f"an instance among {sorted(self.instances)}", iname)
+        return iname, var
+
+    def _endpoints(self, c, side, where, causality):
+        refs = c.get(side)
+        key = f"{where}.{side}"
+        if isinstance(refs, str):
+            refs = [refs]
+        if not isinstance(refs, list) or not refs or not all(isinstance(r, str) for r in refs):
+            raise self._err(key, "a string INSTANCE.VARIABLE or an array of them", c.get(side))
+        out = []
+        for ref in refs:
+            iname, var = self._split(ref, key)
+            model = self.instances[iname].model
+            names = model.expand(var)
+            if names is None:
+                raise self._err(key, f"a variable of {model.model_name} "
+                                "(name, name[i] or inclusive slice name[a:b])", ref)
+            for n in names:
+                vi = model.vars[n]
+                if vi.causality != causality:
+                    raise self._err(key, f"an {causality}", f"{iname}.{n} is {vi.causality}")
+                out.append((iname, n))
+        return out
+
+    # -- views -------------------------------------------------------------------------
+    def value(self, ref):
+        """The start value of 'INSTANCE.VARIABLE' (scenario value, else the FMU's start)."""
+        iname, var = self._split(ref, ref)
+        inst = self.instances[iname]
+        names = inst.model.expand(var)
+        if names is None:
+            raise self._err(ref, f"a variable of {inst.model.model_name}", var)
+        vals = []
+        for n in names:
+            if n in inst.parameters:
+                vals.append(inst.parameters[n])
+            elif n in inst.inputs:
+                vals.append(inst.inputs[n])
+            else:
+                vals.append(_start(inst.model.vars[n]))
+        return vals[0] if len(names) == 1 and names[0] == var else vals
+
+    def resolved(self):
+        """The resolved scenario as plain data (for the MCAP `scenario` metadata)."""
+        return {
+            "file": str(self.path),
+            "description": self.description,
+            "step_size": self.step_size,
+            "start_time": self.start_time,
+            "stop_time": self.stop_time,
+            "n_steps": self.n_steps,
+            "algorithm": self.algorithm,
+            "instances": {
+                n: {"fmu": str(i.fmu), "model": i.model.model_name, "guid": i.model.guid,
+                    "parameters": dict(i.parameters), "inputs": dict(i.inputs)}
+                for n, i in self.instances.items()},
+            "connections": [f"{a}.{b} -> {c}.{d}" for a, b, c, d in self.connections],
+            "events": [{"t": e.t, "k": e.k, "message": e.message,
+                        "set": {f"{i}.{n}": v for i, n, v in e.sets}} for e in self.events],
+            "stop": [{"signal": s.signal, s.kind: s.limit} for s in self.stops],
+        }
+
+    def __repr__(self):
+        return (f"Scenario({str(self.path)!r}, instances={list(self.instances)}, "
+                f"h={self.step_size}, stop_time={self.stop_time}, algorithm={self.algorithm!r})")
+
+
+def _start(var):
+    s = var.start
+    if s is None:
+        return {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}.get(var.type)
+    if var.type == "Real":
+        return float(s)
+    if var.type in ("Integer", "Enumeration"):
+        return int(s)
+    if var.type == "Boolean":
+        return s in (True, "true", "1", 1)
+    return s

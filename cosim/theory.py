@@ -1,0 +1,196 @@
+"""Theory record of a scenario: the eigenvalues and bounds controllers.stability predicts.
+
+This is the one module of cosim/ (besides the benchmark's in-process path) that imports
+controllers/ and plant/: it is the theory side of the CLI (`rifi theory`) and fills the
+MCAP `theory` metadata.  The master itself never imports it; the CLI passes
+:func:`predict` to :func:`cosim.master.run` as a callable.
+
+The configuration is the scenario's own: D_bar, the impedance form and its parameters,
+the arms' Jacobians at the initial pose, and the extra loop delay e counted from the
+scenario (algorithm = "jacobi" adds one sample to every connection; every CommsDelay on
+a path adds its delay_samples).  Rigid-body theory only (weld / rigid grasp).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["predict", "format_text", "loop_delays"]
+
+
+def _arms(sc):
+    return sorted((n for n, i in sc.instances.items() if i.model.model_name == "ArmController"),
+                  key=lambda n: int(sc.value(f"{n}.arm_index")))
+
+
+def _path_delay(sc, inst, var, seen=()):
+    """Samples of explicit delay on the path that feeds input inst.var (CommsDelay chain)."""
+    src = sc.sources.get((inst, var))
+    if src is None:
+        return 0
+    si, _, sv = src.partition(".")
+    model = sc.instances[si].model
+    if model.feedthrough_when is None or si in seen:
+        return 0
+    par, _ = model.feedthrough_when
+    n = int(sc.value(f"{si}.{par}"))
+    # the output depends on the inputs its dependencies name (elementwise for CommsDelay)
+    deps = model.feedthrough.get(sv, [])
+    return n + max((_path_delay(sc, si, u, seen + (si,)) for u in deps), default=0)
+
+
+def loop_delays(sc):
+    """Extra samples of delay in each arm's force loop and on its peer path.
+
+    Returns {arm: {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e}} where e = e_s + e_t
+    (+1 for jacobi) is the e of z^e (z - 1) + g = 0 for the arm's own force loop.
+    """
+    jac = 1 if sc.algorithm == "jacobi" else 0
+    plant = _plant(sc)
+    out = {}
+    for arm in _arms(sc):
+        e_s = max(_path_delay(sc, arm, "wrench[1]"), _path_delay(sc, arm, "q[1]"))
+        e_t = 0
+        for (di, dv), src in sc.sources.items():
+            if src.startswith(f"{arm}.tau"):
+                e_t = max(e_t, 0)
+        if plant:
+            for (di, dv), src in sc.sources.items():
+                if di == plant and dv.startswith("tau"):
+                    e_t = max(e_t, _path_delay(sc, di, dv))
+        e_p = _path_delay(sc, arm, "peer_wrench[1]")
+        out[arm] = {"sensor": e_s, "torque": e_t, "peer": e_p + (jac if e_p or _has_peer(sc, arm) else 0),
+                    "loop": e_s + e_t + jac}
+    return out
+
+
+def _has_peer(sc, arm):
+    return (arm, "peer_wrench[1]") in sc.sources
+
+
+def _plant(sc):
+    for n, i in sc.instances.items():
+        if i.model.model_name in ("DualArmObjectPlant", "SurfaceContactPlant"):
+            return n
+    return None
+
+
+def _vec(sc, ref):
+    return np.asarray(sc.value(ref), dtype=float)
+
+
+def _impedance(sc, arm, J, D_bar):
+    from controllers import stability as st
+    form = sc.value(f"{arm}.impedance_form")
+    if form == "kappa":
+        kappa = float(sc.value(f"{arm}.kappa"))
+        return form, kappa * st.cartesian_inertia(J, D_bar), {"kappa": kappa}  # M = kappa J^-T D_bar J^-1
+    if form == "diagonal":
+        m = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
+        return form, st.diagonal_impedance(m), {"m_trans": m[0], "m_rot": m[1]}
+    M = _vec(sc, f"{arm}.M_full").reshape(6, 6)
+    return form, M, {}
+
+
+def _arm_jacobian(sc, arm, plant):
+    """J of one arm at the scenario's initial configuration (plant parameters)."""
+    from plant.puma560 import Puma560, pose_to_se3
+    base = pose_to_se3(_vec(sc, f"{arm}.base"))
+    tool = pose_to_se3(_vec(sc, f"{arm}.tool"))
+    robot = Puma560(pedestal=bool(sc.value(f"{arm}.pedestal")), tool=tool, base=base)
+    pm = sc.instances[plant].model.model_name
+    if pm == "SurfaceContactPlant":
+        q = _vec(sc, f"{plant}.q0")
+        return robot, q, robot.jacobian(q)
+    from plant import layout
+    i = int(sc.value(f"{arm}.arm_index"))
+    obj = pose_to_se3(_vec(sc, f"{plant}.object_pose0"))
+    grasp = pose_to_se3(_vec(sc, f"{arm}.grasp"))
+    T = (obj * grasp.inverse()).homogeneous       # tool frame of arm i in world
+    seed = layout.Q1_SEED if i == 1 else layout.Q2_SEED
+    q = robot.ikine(T, seed)
+    return robot, q, robot.jacobian(q)
+
+
+def predict(sc):
+    """Eigenvalues and bounds for the scenario (dict, JSON-ready)."""
+    from controllers import stability as st
+    arms = _arms(sc)
+    plant = _plant(sc)
+    delays = loop_delays(sc)
+    rec = {"available": True, "rigid_theory": True, "algorithm": sc.algorithm,
+           "delays": delays, "arms": {}}
+    if not arms or plant is None:
+        return {"available": False, "reason": "no ArmController / plant instance"}
+    data = {}
+    for arm in arms:
+        D_bar = _vec(sc, f"{arm}.D_bar")
+        robot, q, J = _arm_jacobian(sc, arm, plant)
+        form, M, imp = _impedance(sc, arm, J, D_bar)
+        data[arm] = (robot, q, J, D_bar, M)
+        rec["arms"][arm] = {"impedance_form": form, **imp, "q": q.tolist(),
+                            "D_bar": D_bar.tolist()}
+    e = max(d["loop"] for d in delays.values())
+    dual = sc.instances[plant].model.model_name == "DualArmObjectPlant" and len(arms) == 2
+    if dual:
+        (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = data[arms[0]], data[arms[1]]
+        obj = _vec(sc, f"{plant}.object_pose0")[:3]
+        p1 = obj - r1.fkine(q1)[:3, 3]            # end effector -> object frame (eq. 16)
+        p2 = obj - r2.fkine(q2)[:3, 3]
+        G = st.theorem2_loop_gain(J1, J2, D1, D2, M1, M2, p1, p2)     # I - A11 (eq. 37)
+        rec["theorem"] = 2
+        rec["A11_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
+    else:
+        arm = arms[0]
+        robot, q, J, D_bar, M = data[arm]
+        G = st.theorem1_loop_gain(J, D_bar, M)                       # I - Phi_cl (eq. 28)
+        rec["theorem"] = 1
+        rec["Phi_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
+    g = np.linalg.eigvals(G)
+    rec["extra_delay"] = e
+    rec["loop_gain_eigenvalues"] = _cplx(g)
+    rec["spectral_radius_e0"] = float(np.abs(1.0 - g).max())
+    rec["spectral_radius"] = max(st.delay_loop_radius(x, e) for x in g)   # z^e (z-1) + g = 0
+    rec["stable"] = rec["spectral_radius"] < 1.0
+    rec["kappa_bound"] = st.kappa_bound(e)
+    rec["kappa_bound_e0"] = st.kappa_bound(0)
+    arm = arms[0]
+    ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
+    if dual:
+        (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = data[arms[0]], data[arms[1]]
+        s = st.diagonal_bound(J1, D1, ray, e, J2=J2, D_bar2=D2, p1=p1, p2=p2)
+    else:
+        s = st.diagonal_bound(data[arm][2], data[arm][3], ray, e)
+    rec["diagonal_bound"] = {"ray": list(ray), "scale": s, "m_trans": s * ray[0], "m_rot": s * ray[1]}
+    if any(d["peer"] for d in delays.values()):
+        rec["note"] = ("a delay on the peer path is not covered by Theorem 2's rigid model; "
+                       "the bound shown is for the own-force loop delay only")
+    return rec
+
+
+def _cplx(z):
+    return [[float(np.real(x)), float(np.imag(x))] for x in z]
+
+
+def format_text(rec):
+    """Human-readable summary of predict()."""
+    if not rec.get("available"):
+        return f"theory not available: {rec.get('reason')}"
+    lines = [f"Theorem {rec['theorem']} (rigid), algorithm {rec['algorithm']}, "
+             f"extra loop delay e = {rec['extra_delay']} sample(s)"]
+    for arm, a in rec["arms"].items():
+        imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
+        lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
+    key = "Phi_eigenvalues" if rec["theorem"] == 1 else "A11_eigenvalues"
+    ev = ", ".join(f"{re:.4g}{im:+.3g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in rec[key])
+    lines.append(f"  eig({'Phi_cl' if rec['theorem'] == 1 else 'A11'}) = {ev}")
+    lines.append(f"  spectral radius with e = {rec['extra_delay']}: {rec['spectral_radius']:.4f}"
+                 f" -> {'stable' if rec['stable'] else 'UNSTABLE'}")
+    lines.append(f"  kappa* = {rec['kappa_bound']:.4f} (e = {rec['extra_delay']}; "
+                 f"{rec['kappa_bound_e0']:.3f} for e = 0)")
+    d = rec["diagonal_bound"]
+    lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): "
+                 f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
+    if "note" in rec:
+        lines.append(f"  note: {rec['note']}")
+    return "\n".join(lines)

@@ -1,0 +1,577 @@
+"""Shared machinery of the FMU adapters: a declared table of variables -> a pythonfmu slave.
+
+An adapter is three parts (STYLE.md): the table ``VARIABLES`` (a tuple of :class:`Var`),
+a frozen parameter dataclass built from the variables' values, and a call into
+``controllers/`` or ``plant/``.  :class:`TableSlave` does the rest:
+
+* registration from the table; a vector ``name`` of size n becomes the scalars
+  ``name[1]`` .. ``name[n]``; value references follow table order (snapshot in tests);
+* one flat value list ``self._rv`` indexed by value reference.  ``get_real`` is one list
+  comprehension over it, ``set_real`` one loop: pythonfmu calls them on every
+  fmi2GetReal / fmi2SetReal, so they are kept minimal;
+* lazy outputs: an output belongs to a *group*; setting an input that the group depends
+  on marks the group stale, and the adapter's ``_refresh(group)`` recomputes it the first
+  time one of its outputs is read (ArmController: tau is evaluated lazily, committed in
+  do_step);
+* the error funnel :meth:`TableSlave._fail`: every exception leaving an FMI call is logged
+  (status error, message naming the variable and the value, prefixed by the instance name)
+  and re-raised.  pythonfmu 0.7.0 turns a Python exception into fmi2Fatal (see _KEEPALIVE);
+* FMU state = the value list plus the library object's ``get_state()`` plus the adapter's
+  own state (delay buffers): nothing is left out, nothing is serialised to JSON;
+* :func:`complete_model_description`: units, min/max, initial, ModelStructure with real
+  dependencies and a complete InitialUnknowns, DefaultExperiment, capability flags.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+from fmus.errors import FmuError
+
+__all__ = [
+    "Var", "TableSlave", "complete_model_description", "layout_of", "UNITS",
+    "sensor_rows", "sensor_kwargs",
+    "WRENCH_UNITS", "WRENCH_LABELS", "POSE_UNITS", "POSE_LABELS", "TWIST_UNITS", "TWIST_LABELS",
+    "JOINT_LABELS", "LINK_POSES_UNITS", "LINK_POSES_LABELS", "M6_UNITS", "M6_LABELS",
+]
+
+# ---------------------------------------------------------------------------------------
+# Units: name -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "Hz": {"s": -1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "kg": {"kg": 1},
+    "kg.m": {"kg": 1, "m": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+}
+
+JOINT_LABELS = tuple(f"joint {i}" for i in range(1, 7))
+WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+WRENCH_LABELS = ("fx", "fy", "fz", "mx", "my", "mz")
+POSE_UNITS = ("m", "m", "m", "1", "1", "1", "1")
+POSE_LABELS = ("px", "py", "pz", "qx", "qy", "qz", "qw")
+TWIST_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+TWIST_LABELS = ("vx", "vy", "vz", "wx", "wy", "wz")
+_FRAMES = ("link1", "link2", "link3", "link4", "link5", "link6", "tool")
+LINK_POSES_UNITS = POSE_UNITS * 7
+LINK_POSES_LABELS = tuple(f"{f} {c}" for f in _FRAMES for c in POSE_LABELS)
+# 6x6 Cartesian inertia, row-major, rows/columns [v; w]: kg, kg.m (coupling), kg.m2
+M6_UNITS = tuple("kg" if (r < 3 and c < 3) else "kg.m2" if (r >= 3 and c >= 3) else "kg.m"
+                 for r in range(6) for c in range(6))
+M6_LABELS = tuple(f"row {r + 1} column {c + 1}" for r in range(6) for c in range(6))
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
+              "output": Fmi2Causality.output}
+_VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunable,
+                "discrete": Fmi2Variability.discrete, "continuous": Fmi2Variability.continuous}
+
+#: Objects that pythonfmu 0.7.0's C wrapper releases one time too many.  On a Python
+#: exception its handle_py_exception() calls cleanPyObject(): Py_XDECREF of the slave
+#: class, the instance and the log queue, without clearing the pointers; fmi2FreeInstance
+#: later calls cleanPyObject() again.  Every exception therefore steals one reference of
+#: each; _fail() hands one over here first, so a bad parameter never ends in a
+#: use-after-free (the failed instance is kept alive: a small, bounded leak per failure).
+_KEEPALIVE: list = []
+
+
+@dataclass(frozen=True)
+class Var:
+    """One row of an adapter's variable table (a scalar, or a vector ``name[1..size]``)."""
+
+    name: str
+    type: str                  # "Real" | "Integer" | "Boolean" | "String"
+    causality: str             # "parameter" | "input" | "output"
+    variability: str           # "fixed" | "tunable" | "discrete" | "continuous"
+    unit: str | tuple          # Real: a unit of UNITS, or one per element; others: "" (FMI 2: no unit)
+    description: str
+    start: Any = 0.0           # parameters and inputs: scalar, or one value per element
+    size: int = 0              # 0: scalar, n: vector name[1..n]
+    min: float | None = None
+    max: float | None = None
+    labels: tuple = ()         # per-element description suffix
+    depends: tuple | None = None   # outputs: names of the inputs it depends on (direct feedthrough)
+    elementwise: bool = False  # outputs: element i depends on element i of each input in depends
+    group: str = ""            # outputs: lazy group refreshed by TableSlave._refresh(group)
+
+    def scalars(self):
+        """(scalar name, element index or None, start, unit, label) of each scalar."""
+        if self.size == 0:
+            yield self.name, None, self.start, self.unit, ""
+            return
+        starts = self.start if isinstance(self.start, (list, tuple)) else (self.start,) * self.size
+        units = self.unit if isinstance(self.unit, tuple) else (self.unit,) * self.size
+        if len(starts) != self.size or len(units) != self.size:
+            raise FmuError(f"table row {self.name}: {len(starts)} starts / {len(units)} units "
+                           f"for size {self.size}")
+        for i in range(self.size):
+            label = self.labels[i] if self.labels else f"element {i + 1}"
+            yield f"{self.name}[{i + 1}]", i, starts[i], units[i], label
+
+
+@dataclass
+class _Layout:
+    """Per-class index tables derived once from VARIABLES (value reference = list index)."""
+
+    names: list = field(default_factory=list)        # scalar name by vr
+    rows: list = field(default_factory=list)         # Var by vr
+    starts: list = field(default_factory=list)
+    units: list = field(default_factory=list)
+    labels: list = field(default_factory=list)
+    where: dict = field(default_factory=dict)        # var name -> slice (vector) or int (scalar)
+    readable: dict = field(default_factory=dict)     # type -> frozenset of vrs
+    settable: dict = field(default_factory=dict)     # type -> frozenset of parameter/input vrs
+    fixed: frozenset = frozenset()
+    tunable: frozenset = frozenset()
+    group_vrs: dict = field(default_factory=dict)    # group -> frozenset of its output vrs
+    group_triggers: dict = field(default_factory=dict)  # group -> frozenset of input vrs
+
+
+_LAYOUTS: dict = {}
+
+
+def layout_of(cls) -> _Layout:
+    """The index tables of a TableSlave subclass (built on first use, then cached)."""
+    key = (cls.__module__, cls.__qualname__, id(cls.VARIABLES))
+    lay = _LAYOUTS.get(key)
+    if lay is not None:
+        return lay
+    lay = _Layout()
+    seen = set()
+    for row in cls.VARIABLES:
+        if row.name in seen:
+            raise FmuError(f"{cls.__name__}: variable {row.name} declared twice")
+        seen.add(row.name)
+        vr0 = len(lay.names)
+        for name, _i, start, unit, label in row.scalars():
+            lay.names.append(name)
+            lay.rows.append(row)
+            lay.starts.append(start)
+            lay.units.append(unit)
+            lay.labels.append(label)
+        lay.where[row.name] = slice(vr0, len(lay.names)) if row.size else vr0
+    vrs_of = {n: (range(w.start, w.stop) if isinstance(w, slice) else range(w, w + 1))
+              for n, w in lay.where.items()}
+    for t in _TYPES:
+        lay.readable[t] = frozenset(vr for vr, r in enumerate(lay.rows) if r.type == t)
+        lay.settable[t] = frozenset(vr for vr, r in enumerate(lay.rows)
+                                    if r.type == t and r.causality in ("parameter", "input"))
+    lay.fixed = frozenset(vr for vr, r in enumerate(lay.rows)
+                          if r.causality == "parameter" and r.variability == "fixed")
+    lay.tunable = frozenset(vr for vr, r in enumerate(lay.rows)
+                            if r.causality == "parameter" and r.variability == "tunable")
+    inputs = {r.name for r in cls.VARIABLES if r.causality == "input"}
+    groups: dict = {}
+    triggers: dict = {}
+    for row in cls.VARIABLES:
+        if row.causality != "output" or not row.group:
+            continue
+        groups.setdefault(row.group, set()).update(vrs_of[row.name])
+        deps = triggers.setdefault(row.group, set())
+        for d in row.depends or ():
+            if d not in inputs:
+                raise FmuError(f"{cls.__name__}: output {row.name} depends on {d}, not an input")
+            deps.update(vrs_of[d])
+    lay.group_vrs = {g: frozenset(v) for g, v in groups.items()}
+    lay.group_triggers = {g: frozenset(v) for g, v in triggers.items()}
+    _LAYOUTS[key] = lay
+    return lay
+
+
+class TableSlave(Fmi2Slave):
+    """pythonfmu slave whose variables come from the class attribute ``VARIABLES``.
+
+    Subclasses implement ``_make_core()`` (build the library object from the parameters,
+    raising on a bad one), ``_refresh(group)`` (write a lazy output group into
+    ``self._rv``), ``_step(t, h)`` and, if they hold state beyond the library object,
+    ``_extra_state()`` / ``_restore_extra(state)``.
+    """
+
+    VARIABLES: ClassVar[tuple] = ()
+    #: capability flags written into <CoSimulation> (pythonfmu defaults otherwise)
+    MODEL_OPTIONS: ClassVar[dict] = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": False}
+    default_experiment = DefaultExperiment(start_time=0.0, step_size=0.005)
+    #: extra XML placed under <VendorAnnotations><Tool name="rifi"> (see CommsDelay)
+    VENDOR_ANNOTATION: ClassVar[dict | None] = None
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        lay = layout_of(type(self))
+        self._lay = lay
+        self._rv = rv = list(lay.starts)
+        self._core = None           # the controllers/ or plant/ object, built from the parameters
+        self._initialized = False   # True after exit_initialization_mode
+        self._stale = set(lay.group_vrs)   # lazy output groups to recompute before they are read
+        self._retune_pending = False   # tunable parameters set, not yet given to the library
+        for vr, (name, row) in enumerate(zip(lay.names, lay.rows)):
+            cls = _TYPES[row.type]
+            kw = dict(causality=_CAUSALITY[row.causality], variability=_VARIABILITY[row.variability],
+                      description=self._describe(vr),
+                      getter=lambda vr=vr, rv=rv: rv[vr])
+            if row.causality == "output":
+                kw["initial"] = Fmi2Initial.calculated
+            else:
+                kw["setter"] = lambda v, vr=vr, t=row.type: self._set(t, [vr], [v])
+            self.register_variable(cls(name, **kw), nested=False)
+
+    def _describe(self, vr: int) -> str:
+        row = self._lay.rows[vr]
+        text = row.description
+        if row.size:
+            text = f"{text} ({self._lay.labels[vr]})"
+        if row.type != "Real" and row.unit:
+            text = f"{text} [{row.unit}]"
+        return text
+
+    # ---- values --------------------------------------------------------------------------
+    def value(self, name: str):
+        """Current value of a table variable: a scalar, or a list for a vector."""
+        return self._rv[self._lay.where[name]]
+
+    # ---- the error funnel ----------------------------------------------------------------
+    def _fail(self, where: str, exc: BaseException):
+        """Log ``exc`` (naming variable and value) as fmi2Error, then re-raise it."""
+        msg = f"{self.instance_name}: {where}: {exc}"
+        if not isinstance(exc, ValueError):
+            msg = f"{self.instance_name}: {where}: {type(exc).__name__}: {exc}"
+        self.log(msg, Fmi2Status.error)
+        _KEEPALIVE.append((type(self), self, self.log_queue))
+        if isinstance(exc, FmuError):
+            raise exc
+        raise FmuError(msg) from exc
+
+    def _bad_vrs(self, kind: str, vrs, allowed) -> FmuError:
+        bad = [vr for vr in vrs if vr not in allowed]
+        what = ", ".join(self._lay.names[vr] if 0 <= vr < len(self._lay.names) else f"vr {vr}"
+                         for vr in bad)
+        return FmuError(f"value reference(s) {bad} ({what}) cannot be {kind}")
+
+    # ---- getters (hot path: one call per fmi2GetXxx) -------------------------------------
+    def get_real(self, vrs):
+        if self._stale:
+            self._refresh_for(vrs)
+        if not self._lay.readable["Real"].issuperset(vrs):
+            self._fail("fmi2GetReal", self._bad_vrs("read as Real", vrs, self._lay.readable["Real"]))
+        rv = self._rv
+        return [rv[vr] for vr in vrs]
+
+    def _get(self, kind: str, vrs):
+        if self._stale:
+            self._refresh_for(vrs)
+        if not self._lay.readable[kind].issuperset(vrs):
+            self._fail(f"fmi2Get{kind}", self._bad_vrs(f"read as {kind}", vrs, self._lay.readable[kind]))
+        rv = self._rv
+        return [rv[vr] for vr in vrs]
+
+    def get_integer(self, vrs):
+        return self._get("Integer", vrs)
+
+    def get_boolean(self, vrs):
+        return self._get("Boolean", vrs)
+
+    def get_string(self, vrs):
+        return self._get("String", vrs)
+
+    def _refresh_for(self, vrs) -> None:
+        for group in tuple(self._stale):
+            if not self._lay.group_vrs[group].isdisjoint(vrs):
+                try:
+                    self._sync_tunables()
+                    self._refresh(group)
+                except Exception as exc:
+                    self._fail(f"computing {group} outputs", exc)
+                self._stale.discard(group)
+
+    # ---- setters (hot path) --------------------------------------------------------------
+    def set_real(self, vrs, values):
+        lay = self._lay
+        if not lay.settable["Real"].issuperset(vrs):
+            self._fail("fmi2SetReal", self._bad_vrs("set as Real", vrs, lay.settable["Real"]))
+        if self._initialized and not lay.fixed.isdisjoint(vrs):
+            self._fail("fmi2SetReal", self._fixed_error(vrs))
+        rv = self._rv
+        for vr, v in zip(vrs, values):
+            rv[vr] = v
+        self._invalidate(vrs)
+
+    def _set(self, kind: str, vrs, values):
+        lay = self._lay
+        if not lay.settable[kind].issuperset(vrs):
+            self._fail(f"fmi2Set{kind}", self._bad_vrs(f"set as {kind}", vrs, lay.settable[kind]))
+        if self._initialized and not lay.fixed.isdisjoint(vrs):
+            self._fail(f"fmi2Set{kind}", self._fixed_error(vrs))
+        rv = self._rv
+        for vr, v in zip(vrs, values):
+            rv[vr] = v
+        self._invalidate(vrs)
+
+    def set_integer(self, vrs, values):
+        self._set("Integer", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set("Boolean", vrs, [bool(v) for v in values])
+
+    def set_string(self, vrs, values):
+        self._set("String", vrs, values)
+
+    def _fixed_error(self, vrs) -> FmuError:
+        names = [self._lay.names[vr] for vr in vrs if vr in self._lay.fixed]
+        return FmuError(f"fixed parameter(s) {', '.join(names)} cannot change after initialization")
+
+    def _invalidate(self, vrs) -> None:
+        lay = self._lay
+        if not self._initialized:
+            if not lay.fixed.isdisjoint(vrs) or not lay.tunable.isdisjoint(vrs):
+                self._core = None     # a parameter changed in initialization mode: rebuild
+            self._stale.update(lay.group_vrs)
+            return
+        if not lay.tunable.isdisjoint(vrs):
+            self._retune_pending = True    # applied before the next evaluation or step, so a
+            self._stale.update(lay.group_vrs)  # master may set several tunables one by one
+            return
+        stale = self._stale
+        for group, trig in lay.group_triggers.items():
+            if group not in stale and not trig.isdisjoint(vrs):
+                stale.add(group)
+
+    # ---- life cycle ----------------------------------------------------------------------
+    def _ensure_core(self):
+        """The library object, built from the current parameter values on first need."""
+        if self._core is None:
+            self._check_bounds()
+            self._core = self._make_core()
+        return self._core
+
+    def _check_bounds(self) -> None:
+        """The table's min/max, checked for every parameter (names the variable)."""
+        for vr, row in enumerate(self._lay.rows):
+            if row.causality != "parameter" or row.type not in ("Real", "Integer"):
+                continue
+            v = self._rv[vr]
+            if v != v:
+                raise FmuError(f"parameter {self._lay.names[vr]} = {v} is not a number")
+            if row.min is not None and v < row.min:
+                raise FmuError(f"parameter {self._lay.names[vr]} = {v} is below its minimum {row.min}")
+            if row.max is not None and v > row.max:
+                raise FmuError(f"parameter {self._lay.names[vr]} = {v} is above its maximum {row.max}")
+
+    def exit_initialization_mode(self):
+        try:
+            self._ensure_core()
+            self._after_init()
+        except Exception as exc:
+            self._fail("fmi2ExitInitializationMode", exc)
+        self._initialized = True
+
+    def _after_init(self) -> None:
+        """Hook: runs once the library object exists (e.g. fill delay buffers)."""
+
+    def _make_core(self):
+        raise NotImplementedError
+
+    def _refresh(self, group: str) -> None:
+        raise NotImplementedError
+
+    def _sync_tunables(self) -> None:
+        if self._retune_pending:
+            if self._core is not None:
+                self._check_bounds()
+                self._retune()
+            self._retune_pending = False
+
+    def _retune(self) -> None:
+        """Hook: a tunable parameter was set after initialization."""
+        raise FmuError("this FMU has no tunable parameters")
+
+    def do_step(self, current_time, step_size):
+        try:
+            if not self._initialized:
+                raise FmuError("fmi2DoStep called before fmi2ExitInitializationMode")
+            self._sync_tunables()
+            return self._step(current_time, step_size)
+        except Exception as exc:
+            self._fail(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)
+
+    def _step(self, current_time: float, step_size: float) -> bool:
+        raise NotImplementedError
+
+    def terminate(self):
+        pass
+
+    # ---- FMU state: everything, as Python objects (never serialised) ----------------------
+    def _get_fmu_state(self):
+        core = self._core
+        try:
+            saved = None if core is None or not hasattr(core, "get_state") else core.get_state()
+        except Exception as exc:
+            self._fail("fmi2GetFMUstate", exc)
+        return (list(self._rv), frozenset(self._stale), self._initialized, self._retune_pending,
+                core, saved, self._extra_state())
+
+    def _set_fmu_state(self, state):
+        try:
+            rv, stale, initialized, retune, core, core_state, extra = state
+            self._rv[:] = rv
+            self._stale = set(stale)
+            self._initialized = initialized
+            self._retune_pending = retune
+            self._core = core
+            if core_state is not None:
+                core.set_state(core_state)
+            self._restore_extra(extra)
+        except Exception as exc:
+            self._fail("fmi2SetFMUstate", exc)
+
+    def _extra_state(self):
+        return None
+
+    def _restore_extra(self, extra) -> None:
+        pass
+
+    # ---- modelDescription.xml ------------------------------------------------------------
+    def to_xml(self, model_options=None):
+        root = super().to_xml(dict(model_options or {}, **self.MODEL_OPTIONS))
+        complete_model_description(root, type(self), self.resources)
+        return root
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, float):
+        return f"{v:.17g}"
+    return str(v)
+
+
+def complete_model_description(root: Element, cls, resources: str | None = None) -> Element:
+    """Complete pythonfmu's modelDescription.xml from the variable table of ``cls``.
+
+    Adds UnitDefinitions, unit/min/max on Real variables, ModelStructure/Outputs with their
+    direct-feedthrough ``dependencies`` and a complete InitialUnknowns; sets a GUID derived
+    from the bundled sources when the build left ``rifi_build.json`` in the resources.
+    """
+    lay = layout_of(cls)
+    if resources:
+        stamp = os.path.join(resources, "rifi_build.json")
+        if os.path.exists(stamp):
+            with open(stamp) as f:
+                root.set("guid", "{%s}" % json.load(f)["guid"])
+    root.set("description", (cls.__doc__ or cls.__name__).strip().splitlines()[0])
+    root.set("author", "rifi")
+    root.set("version", "0.1.0")
+
+    # UnitDefinitions: right after <CoSimulation> (FMI 2.0 schema order)
+    used = sorted({u for vr, u in enumerate(lay.units) if lay.rows[vr].type == "Real"})
+    units = Element("UnitDefinitions")
+    for name in used:
+        if name not in UNITS:
+            raise FmuError(f"{cls.__name__}: unit {name} has no definition in UNITS")
+        u = SubElement(units, "Unit", {"name": name})
+        SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+    pos = list(root).index(root.find("CoSimulation")) + 1
+    root.insert(pos, units)
+
+    if cls.VENDOR_ANNOTATION:
+        va = Element("VendorAnnotations")
+        tool = SubElement(va, "Tool", {"name": "rifi"})
+        for tag, attrib in cls.VENDOR_ANNOTATION.items():
+            SubElement(tool, tag, attrib)
+        root.insert(list(root).index(root.find("ModelVariables")), va)
+
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    for vr, sv in enumerate(svs):
+        row = lay.rows[vr]
+        if sv.get("name") != lay.names[vr] or int(sv.get("valueReference")) != vr:
+            raise FmuError(f"{cls.__name__}: ModelVariables out of table order at {sv.get('name')}")
+        typ = sv[0]
+        if row.type == "Real":
+            typ.set("unit", lay.units[vr])
+        if row.type in ("Real", "Integer"):
+            if row.min is not None:
+                typ.set("min", _fmt(row.min))
+            if row.max is not None:
+                typ.set("max", _fmt(row.max))
+        if row.causality == "parameter":
+            sv.set("initial", "exact")
+            if "start" not in typ.attrib:
+                typ.set("start", _fmt(lay.starts[vr]))
+        elif row.causality == "output":
+            sv.set("initial", "calculated")
+            typ.attrib.pop("start", None)
+
+    # ModelStructure: indices are 1-based positions in ModelVariables (= vr + 1)
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    index_of = {}
+    for vr, row in enumerate(lay.rows):
+        index_of.setdefault(row.name, []).append(vr + 1)
+    params = [vr + 1 for vr, r in enumerate(lay.rows) if r.causality == "parameter"]
+    outputs = [(vr, r) for vr, r in enumerate(lay.rows) if r.causality == "output"]
+    deps_of = {}
+    for vr, row in outputs:
+        deps = []
+        for d in row.depends or ():
+            if row.elementwise:
+                k = vr - lay.where[row.name].start
+                deps.append(index_of[d][k])
+            else:
+                deps.extend(index_of[d])
+        deps_of[vr] = sorted(deps)
+    if outputs:
+        node = SubElement(structure, "Outputs")
+        for vr, _row in outputs:
+            SubElement(node, "Unknown", {"index": str(vr + 1),
+                                         "dependencies": " ".join(map(str, deps_of[vr]))})
+        # Initialization: the same inputs plus the parameters (knowns with initial="exact")
+        node = SubElement(structure, "InitialUnknowns")
+        for vr, _row in outputs:
+            SubElement(node, "Unknown", {"index": str(vr + 1),
+                                         "dependencies": " ".join(map(str, sorted(deps_of[vr] + params)))})
+    return root
+
+
+# ---- table fragments shared by the plant adapters ------------------------------------------
+def sensor_rows(defaults, prefix: str = "", which: str = "") -> tuple:
+    """Table rows of plant.sensors.SensorParams (``defaults``) named ``<prefix>ft_bias`` ..."""
+    d, p, w = defaults, prefix, which
+    return (
+        Var(f"{p}ft_bias", "Real", "parameter", "fixed", WRENCH_UNITS,
+            f"constant bias added to the {w}force/torque sensor wrench", list(d.ft_bias), 6,
+            labels=WRENCH_LABELS),
+        Var(f"{p}ft_noise_std", "Real", "parameter", "fixed", "1", f"standard deviation of the "
+            f"{w}force/torque sensor's white noise, per component (N or N.m)", d.ft_noise_std, min=0.0),
+        Var(f"{p}ft_cutoff_hz", "Real", "parameter", "fixed", "Hz", f"first-order low-pass cut-off "
+            f"of the {w}force/torque sensor (0: no filter)", d.ft_cutoff_hz, min=0.0),
+        Var(f"{p}encoder_counts_per_rev", "Integer", "parameter", "fixed", "counts/rev",
+            f"{w}joint encoder resolution (0: no quantisation)", d.encoder_counts_per_rev, min=0),
+        Var(f"{p}seed", "Integer", "parameter", "fixed", "", f"{w}sensor noise seed", d.seed, min=0),
+    )
+
+
+def sensor_kwargs(value, prefix: str = "") -> dict:
+    """SensorParams keyword arguments from the variables' values (see sensor_rows)."""
+    return {k: value(prefix + k) for k in ("ft_bias", "ft_noise_std", "ft_cutoff_hz",
+                                           "encoder_counts_per_rev", "seed")}

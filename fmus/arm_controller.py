@@ -1,0 +1,187 @@
+"""ArmController FMU: the robust internal-force impedance law of one arm (controllers/).
+
+Adapter only: the variables below, ControllerParams from their values, and calls of
+controllers.impedance.ArmController.  Timing at communication point t_k (contract):
+the master sets the inputs and reads tau, which is computed lazily by ``evaluate`` from
+the current inputs and cached until an input changes; ``doStep(t_k, h)`` then commits the
+sample (``commit``), so the plant holds tau_k over [t_k, t_k+1): the one-sample delay of
+eqs. 27 and 31.  ``h`` must equal ``sample_period``.
+
+share_wrench (= the own sensor wrench) and share_ee_pose (nominal forward kinematics) are
+a separate lazy group that depends on q and wrench only, so the master can pass them to
+the peer before the peer data of this arm are known.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.impedance import ArmController as _Law
+from controllers.impedance import ControllerParams, PeerData
+from fmus._table import (JOINT_LABELS, M6_LABELS, M6_UNITS, POSE_LABELS, POSE_UNITS,
+                         WRENCH_LABELS, WRENCH_UNITS, TableSlave, Var)
+from fmus.errors import FmuError
+from plant.puma560 import se3_to_pose
+
+__all__ = ["ArmController", "params_from_values"]
+
+_D = ControllerParams()                      # the library's defaults are the FMU's start values
+_POSE = lambda M: se3_to_pose(M).tolist()     # noqa: E731
+_M_DIAG = np.diag([_D.m_trans] * 3 + [_D.m_rot] * 3).ravel().tolist()
+_INPUTS = ("q", "wrench", "peer_wrench", "peer_ee_pose", "xi", "setpoint")
+_R = "Real"
+
+VARIABLES = (
+    # fixed parameters: they fix the structure (kinematics, sampling, TDE)
+    Var("mode", "String", "parameter", "fixed", "", "'single' (eq. 24, one arm on a surface) or "
+        "'dual' (eq. 19, two arms holding an object)", _D.mode),
+    Var("arm_index", "Integer", "parameter", "fixed", "", "this arm's place 1 or 2 in eqs. 15-17",
+        _D.arm_index, min=1, max=2),
+    Var("sample_period", _R, "parameter", "fixed", "s", "controller sample period h = lambda; "
+        "must equal the communication step size", _D.sample_period, min=0.0),
+    Var("base", _R, "parameter", "fixed", POSE_UNITS, "arm base pose in world", _POSE(_D.base), 7,
+        labels=POSE_LABELS),
+    Var("tool", _R, "parameter", "fixed", POSE_UNITS, "tool point pose in the flange frame",
+        _POSE(_D.tool), 7, labels=POSE_LABELS),
+    Var("pedestal", "Boolean", "parameter", "fixed", "", "PUMA 560 mounted on its pedestal",
+        _D.pedestal),
+    Var("grasp", _R, "parameter", "fixed", POSE_UNITS, "object frame in the tool frame (dual mode)",
+        _POSE(_D.grasp), 7, labels=POSE_LABELS),
+    Var("D_bar", _R, "parameter", "fixed", "kg.m2", "diagonal of the constant inertia D-bar of "
+        "the time-delay estimate (eq. 8)", _D.D_bar.tolist(), 6, min=0.0, labels=JOINT_LABELS),
+    Var("tau_max", _R, "parameter", "fixed", "N.m", "joint torque saturation |tau| <= tau_max",
+        _D.tau_max.tolist(), 6, min=0.0, labels=JOINT_LABELS),
+    Var("motion_duration", _R, "parameter", "fixed", "s", "duration of the quintic/slerp motion "
+        "after a set-point change", _D.motion_duration, min=0.0),
+    # tunable parameters: the impedance (eqs. 13, 18) may change during a run
+    Var("impedance_form", "String", "parameter", "tunable", "", "target inertia M: 'kappa' "
+        "(M = kappa J^-T D_bar J^-1), 'diagonal' (m_trans, m_rot) or 'full' (M_full)",
+        _D.impedance_form),
+    Var("kappa", _R, "parameter", "tunable", "1", "kappa of M = kappa J^-T D_bar J^-1", _D.kappa,
+        min=0.0),
+    Var("m_trans", _R, "parameter", "tunable", "kg", "translational target inertia (diagonal form)",
+        _D.m_trans, min=0.0),
+    Var("m_rot", _R, "parameter", "tunable", "kg.m2", "rotational target inertia (diagonal form)",
+        _D.m_rot, min=0.0),
+    Var("M_full", _R, "parameter", "tunable", M6_UNITS, "full 6x6 SPD target inertia, row-major "
+        "(used when impedance_form = 'full')", _M_DIAG, 36, labels=M6_LABELS),
+    Var("b_ratio", _R, "parameter", "tunable", "1/s", "damping ratio: B = b_ratio M (paper 62.9)",
+        _D.b_ratio, min=0.0),
+    Var("k_ratio", _R, "parameter", "tunable", "1/s2", "stiffness ratio: K = k_ratio M (paper 631)",
+        _D.k_ratio, min=0.0),
+    # inputs
+    Var("q", _R, "input", "continuous", "rad", "joint positions (encoders)", [0.0] * 6, 6,
+        labels=JOINT_LABELS),
+    Var("wrench", _R, "input", "continuous", WRENCH_UNITS, "own force/torque sensor: wrench the "
+        "end effector exerts, world axes, about the tool point", [0.0] * 6, 6, labels=WRENCH_LABELS),
+    Var("peer_wrench", _R, "input", "continuous", WRENCH_UNITS, "the peer arm's sensor wrench, "
+        "world axes (dual mode)", [0.0] * 6, 6, labels=WRENCH_LABELS),
+    Var("peer_ee_pose", _R, "input", "continuous", POSE_UNITS, "the peer arm's end-effector pose, "
+        "world (dual mode)", [0.0] * 6 + [1.0], 7, labels=POSE_LABELS),
+    Var("xi", _R, "input", "continuous", WRENCH_UNITS, "dual: desired internal wrench, object "
+        "axes (eq. 17); single: desired end-point wrench f_d, world axes (eq. 24)", [0.0] * 6, 6,
+        labels=WRENCH_LABELS),
+    Var("setpoint", _R, "input", "continuous", POSE_UNITS, "pose goal (object in dual mode, tool "
+        "in single mode); all zeros = hold the pose of the first sample", [0.0] * 7, 7,
+        labels=POSE_LABELS),
+    # outputs
+    Var("tau", _R, "output", "discrete", "N.m", "joint torque command tau_k (eq. 19 / 24), "
+        "saturated", size=6, labels=JOINT_LABELS, depends=_INPUTS, group="law"),
+    Var("share_wrench", _R, "output", "discrete", WRENCH_UNITS, "own sensor wrench forwarded to "
+        "the peer", size=6, labels=WRENCH_LABELS, depends=("wrench",), elementwise=True,
+        group="share"),
+    Var("share_ee_pose", _R, "output", "discrete", POSE_UNITS, "own end-effector pose (nominal "
+        "kinematics) forwarded to the peer", size=7, labels=POSE_LABELS, depends=("q",),
+        group="share"),
+    Var("internal_wrench", _R, "output", "discrete", WRENCH_UNITS, "measured internal wrench "
+        "f_I of this arm, world axes (eq. 14)", size=6, labels=WRENCH_LABELS, depends=_INPUTS,
+        group="law"),
+    Var("internal_wrench_desired", _R, "output", "discrete", WRENCH_UNITS, "desired internal "
+        "wrench f_Id, world axes (eq. 17)", size=6, labels=WRENCH_LABELS, depends=_INPUTS,
+        group="law"),
+    Var("xi_measured", _R, "output", "discrete", WRENCH_UNITS, "measured internal wrench xi, "
+        "object axes", size=6, labels=WRENCH_LABELS, depends=_INPUTS, group="law"),
+    Var("desired_pose", _R, "output", "discrete", POSE_UNITS, "desired pose of the trajectory "
+        "(object in dual mode, tool in single mode)", size=7, labels=POSE_LABELS,
+        depends=_INPUTS, group="law"),
+    Var("position_error", _R, "output", "discrete", "m", "desired minus measured position",
+        size=3, labels=("x", "y", "z"), depends=_INPUTS, group="law"),
+    Var("orientation_error", _R, "output", "discrete", "rad", "angle of R_d R^T",
+        depends=_INPUTS, group="law"),
+    Var("H_hat", _R, "output", "discrete", "N.m", "time-delay estimate H-hat of the unknown "
+        "dynamics (eq. 8)", size=6, labels=JOINT_LABELS, depends=_INPUTS, group="law"),
+    Var("force_error", _R, "output", "discrete", WRENCH_UNITS, "wrench error df of eq. 18 "
+        "(internal in dual mode, total in single mode)", size=6, labels=WRENCH_LABELS,
+        depends=_INPUTS, group="law"),
+)
+
+_TUNABLE = ("impedance_form", "kappa", "m_trans", "m_rot", "b_ratio", "k_ratio")
+_DIAGNOSTICS = ("internal_wrench", "internal_wrench_desired", "xi_measured", "desired_pose",
+                "position_error", "H_hat", "force_error")
+
+
+def _tunables(value) -> dict:
+    """The tunable fields of ControllerParams from the variables' values."""
+    kw = {k: value(k) for k in _TUNABLE}
+    kw["M_full"] = np.reshape(value("M_full"), (6, 6)) if kw["impedance_form"] == "full" else None
+    return kw
+
+
+def params_from_values(value) -> ControllerParams:
+    """ControllerParams from ``value(name)`` (the FMU's variables); validated by the library."""
+    return ControllerParams(
+        mode=value("mode"), arm_index=value("arm_index"), sample_period=value("sample_period"),
+        base=np.array(value("base")), tool=np.array(value("tool")), pedestal=value("pedestal"),
+        grasp=np.array(value("grasp")), D_bar=np.array(value("D_bar")),
+        tau_max=np.array(value("tau_max")), motion_duration=value("motion_duration"),
+        **_tunables(value))
+
+
+class ArmController(TableSlave):
+    """Robust internal-force-based impedance controller of one PUMA 560 (eqs. 8, 11, 18, 19, 24)."""
+
+    VARIABLES = VARIABLES
+    MODEL_OPTIONS = dict(TableSlave.MODEL_OPTIONS, canHandleVariableCommunicationStepSize=False)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        w = self._lay.where
+        self._in = tuple(w[n] for n in _INPUTS)
+        self._out = tuple((w[n], n) for n in _DIAGNOSTICS)
+        self._tau = w["tau"]
+        self._orient = w["orientation_error"]
+        self._share_w, self._share_p = w["share_wrench"], w["share_ee_pose"]
+
+    def _make_core(self):
+        return _Law(params_from_values(self.value))
+
+    def _retune(self):
+        law = self._core
+        law.set_params(law.params.replace(**_tunables(self.value)))
+
+    def _refresh(self, group):
+        law = self._ensure_core()
+        rv = self._rv
+        if group == "share":
+            rv[self._share_w] = rv[self._in[1]]
+            rv[self._share_p] = law.ee_pose(rv[self._in[0]]).tolist()
+            return
+        q, wrench, peer_w, peer_p, xi, setpoint = (rv[s] for s in self._in)
+        peer = PeerData(np.array(peer_w), np.array(peer_p)) if law.params.mode == "dual" else None
+        tau, diag = law.evaluate(q, wrench, peer, setpoint, xi)
+        rv[self._tau] = tau.tolist()
+        for where, name in self._out:
+            rv[where] = diag[name].tolist()
+        rv[self._orient] = float(diag["orientation_error"])
+
+    def _step(self, current_time, step_size):
+        period = self._core.params.sample_period
+        if abs(step_size - period) > 1e-9 * period:
+            raise FmuError(f"sample_period = {period!r} s differs from the communication step "
+                           f"size {step_size!r} s")
+        if "law" in self._stale:
+            self._refresh("law")          # tau_k from the inputs at t_k, if nobody read it
+            self._stale.discard("law")
+        self._core.commit()               # q_k, tau_k become history (eq. 8)
+        self._stale.add("law")            # the next sample needs a new evaluation
+        return True

@@ -1,0 +1,100 @@
+"""Small helpers shared by the scenes: input checks, sub-step choice, constraint settings."""
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import PlantError
+from .puma560 import COULOMB_V0, VISCOUS, _COUL_DOWN, _COUL_UP
+
+# Cap of the sub-step of the rigid (constraint) models. The constraint dynamics are exact: no
+# contact stiffness limits the explicit step, only the smoothed Coulomb friction (see
+# friction_substep: ~6 ms at the layouts' configurations), the Baumgarte corrector (tuned to the
+# sub-step) and the accuracy of following the arms' motion under the controllers (poles up to
+# ~50 rad/s). Measured on the free dual rigid scene driven off equilibrium for 0.4 s, against a
+# 0.1 ms reference: 2.5 ms gives 5e-5 rad joint error (1 % of the motion) and 4e-4 N wrench error.
+RIGID_SUBSTEP_MAX = 2.5e-3  # s
+COMPLIANT_SUBSTEP_MAX = 1e-3  # s
+OMEGA_H = 0.2  # omega * h of the stiffest spring mode; semi-implicit Euler is stable below 2
+PROX = dict(accuracy=1e-14, mu=0.0, max_iter=1)  # full-rank constraints: one exact KKT solve
+
+
+def positive(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise PlantError(f"{name} must be a number > 0, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise PlantError(f"{name} must be a finite number > 0, got {value!r}")
+    return v
+
+
+def nonnegative(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise PlantError(f"{name} must be a number >= 0, got {value!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise PlantError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def vector(name, x, n):
+    if type(x) is np.ndarray and x.shape == (n,) and x.dtype == np.float64:  # fast path (hot)
+        if not np.isfinite(x).all():
+            raise PlantError(f"{name} must be finite, got {x.tolist()}")
+        return x.copy()
+    try:
+        a = np.array(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise PlantError(f"{name} must be {n} numbers, got {x!r}") from None
+    if a.shape != (n,):
+        raise PlantError(f"{name} must have {n} elements, got {np.shape(x)}: {x!r}")
+    if not np.all(np.isfinite(a)):
+        raise PlantError(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
+def friction_substep(D_diag):
+    """Largest stable explicit sub-step for the friction (half of 2 D_jj / slope_j).
+
+    The smoothed Coulomb term has slope |G Tc| / v0 at rest; with viscous G^2 B it acts as a
+    damper c_j on the joint inertia D_jj, and explicit Euler needs h < 2 D_jj / c_j.
+    """
+    slope = np.maximum(np.abs(_COUL_UP), np.abs(_COUL_DOWN)) / COULOMB_V0 + VISCOUS
+    D_diag = np.asarray(D_diag, dtype=float).reshape(-1, 6)
+    return 0.5 * float(np.min(2.0 * D_diag / slope))
+
+
+def n_substeps(dt, h):
+    """Number of equal sub-steps of length <= h covering dt."""
+    return max(1, int(math.ceil(dt / h - 1e-9)))
+
+
+def baumgarte_gains(h, baumgarte=None):
+    """(Kp, Kd) of the drift corrector: critically damped at omega_b = 0.2 / h by default."""
+    if baumgarte is not None:
+        kp, kd = baumgarte
+        return nonnegative("baumgarte[0] (kp)", kp), nonnegative("baumgarte[1] (kd)", kd)
+    wb = OMEGA_H / h
+    return wb * wb, 2.0 * wb
+
+
+def set_baumgarte(cmodel, kp, kd):
+    bp = cmodel.m_baumgarte_parameters
+    bp.Kp = float(kp)  # pin 4.1: scalar gains
+    bp.Kd = float(kd)
+    cmodel.setBaumgarteCorrectorParameters(bp)
+
+
+def prox_settings():
+    return pin.ProximalSettings(PROX["accuracy"], PROX["mu"], PROX["max_iter"])
+
+
+def check_dt(dt):
+    return positive("dt", dt)
+
+
+def check_tau(name, tau):
+    return vector(name, tau, 6)

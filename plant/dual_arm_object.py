@@ -1,0 +1,416 @@
+"""Two PUMA 560 arms holding one rod (paper section V, Fig. 6, Theorem 2).
+
+One Pinocchio model holds arm 1 (joints arm1_joint1..6), arm 2 (arm2_joint1..6) and, when the
+object is free, the rod as a free-flyer joint ("object"); q = [q1, q2, object pose (pos, quat
+xyzw)], v = [qd1, qd2, object twist (LOCAL: linear, angular)].
+
+Grasp models
+------------
+rigid
+    Closed kinematic chains: a CONTACT_6D pin.RigidConstraintModel between each arm's tool frame
+    (the grasp point, joint 6) and the object's grasp frame (object joint), LOCAL, solved by
+    pin.constraintDynamics (exact KKT solve of the 12 constraints) with Baumgarte correction.
+    `constraint_drift` reports the remaining violation. With object_constraint="clamped" the
+    object is held by the world: each tool frame is welded to its (fixed) grasp frame in world,
+    the fully constrained case of Theorem 2, and the two arms decouple.
+compliant
+    A six-axis spring-damper between each tool frame and the object's grasp frame (the force
+    sensor's compliance): on the tool, f = k (p_g - p_t) + c (v_g - v_t),
+    m = k_r R_t log3(R_t^T R_g) + c_r (w_g - w_t) (world axes, about the tool point); the object
+    gets the opposite wrench at the same point (momentum is conserved).
+
+The rod: mass = object_weight / 9.81, a solid aluminium cylinder of length object_length and
+radius ROD_RADIUS (Ixx = m r^2 / 2 along the rod, Iyy = Izz = m (3 r^2 + L^2) / 12 about its
+centre), grasped at its two ends.
+
+Integration: semi-implicit Euler with sub-steps (see surface_contact). Rigid default sub-step:
+RIGID_SUBSTEP_MAX (2.5 ms): the constraint dynamics are exact, nothing stiff is left. Compliant:
+the grasp springs are integrated linearly implicitly (see _compliant_dv), so their stiffness
+does not limit the step either; default 1 ms. `fastest_mode` (rad/s) is the fastest spring mode
+(rod between the two sensors: translation sqrt(2k/m), bending sqrt((2 k (L/2)^2 + 2 k_r)/I_t),
+twist sqrt(2 k_r / I_x); clamped: sqrt(k / m_t), m_t the smallest Cartesian mass at a tool
+point); pass substep = 0.2 / fastest_mode to resolve the sensor vibration itself (slow).
+Both default sub-steps also stay below the friction limit (_common.friction_substep).
+
+Outputs: wrench_i is the wrench end effector i EXERTS on the object, world axes, about its
+tool point, as acting during the last sub-step. Before the first step the held torques are
+tau_i = g_i(q_i) + J_i^T w_i with w_i = (0, 0, W/2, 0, 0, 0) (each arm carries half the
+weight: a static start for the free rigid object).
+"""
+
+import copy
+import math
+from collections import namedtuple
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from . import _common as C
+from . import layout
+from .errors import PlantError
+from .puma560 import FrictionModel, Puma560, add_arm, as_se3, pose_to_se3, se3_to_pose
+from .sensors import Encoder, ForceTorqueSensor, SensorParams
+
+__all__ = ["DualArmObjectParams", "DualArmObject", "DualOutputs", "GRASP_MODELS", "OBJECT_CONSTRAINTS",
+           "ROD_RADIUS", "GRAVITY"]
+
+GRASP_MODELS = ("rigid", "compliant")
+OBJECT_CONSTRAINTS = ("free", "clamped")
+GRAVITY = 9.81  # m/s^2
+ROD_RADIUS = 0.0159  # m: an 8 N aluminium (2700 kg/m^3) rod 0.38 m long
+ROT_STIFFNESS_RADIUS = ROD_RADIUS / math.sqrt(2.0)  # k_r = k r^2 / 2: twist mode = translation mode
+
+DualOutputs = namedtuple("DualOutputs", ["q1", "qd1", "wrench1", "q2", "qd2", "wrench2", "object_pose",
+                                         "object_twist", "constraint_drift"])
+
+
+@dataclass(frozen=True)
+class DualArmObjectParams:
+    """Parameters of :class:`DualArmObject` (SI units).
+
+    grasp_rot_stiffness None: k r^2 / 2 with r = ROD_RADIUS (the twist mode about the rod axis is
+    then no faster than the translational one). grasp_damping None: damping ratio 0.2 on half the
+    object mass, c = 0.4 sqrt(k m / 2); rotational damping c_r = c r^2 / 2 likewise.
+    grasp1/grasp2 None: layout.grasp_frames(object_length). q1_seed/q2_seed: ikine seeds.
+    baumgarte None: critically damped at 0.2 / h.
+    """
+
+    grasp_model: str = "rigid"
+    grasp_stiffness: float = 1e7  # N/m
+    grasp_rot_stiffness: float = None  # N m/rad
+    grasp_damping: float = None  # N s/m
+    object_constraint: str = "free"
+    object_weight: float = 8.0  # N
+    object_length: float = layout.OBJECT_LENGTH
+    object_pose0: tuple = tuple(float(x) for x in layout.OBJECT_POSE_41)
+    base1: pin.SE3 = field(default_factory=lambda: pin.SE3(layout.BASE1))
+    base2: pin.SE3 = field(default_factory=lambda: pin.SE3(layout.BASE2))
+    tool1: pin.SE3 = field(default_factory=lambda: pin.SE3(layout.GRASP_TOOL))
+    tool2: pin.SE3 = field(default_factory=lambda: pin.SE3(layout.GRASP_TOOL))
+    grasp1: pin.SE3 = None
+    grasp2: pin.SE3 = None
+    q1_seed: tuple = tuple(float(x) for x in layout.Q1_SEED)
+    q2_seed: tuple = tuple(float(x) for x in layout.Q2_SEED)
+    pedestal: bool = False
+    friction: bool = True
+    baumgarte: tuple = None
+    substep: float = None
+    sensors1: SensorParams = field(default_factory=SensorParams)
+    sensors2: SensorParams = field(default_factory=SensorParams)
+
+    def __post_init__(self):
+        if self.grasp_model not in GRASP_MODELS:
+            raise PlantError(f"grasp_model must be one of {GRASP_MODELS}, got {self.grasp_model!r}")
+        if self.object_constraint not in OBJECT_CONSTRAINTS:
+            raise PlantError(f"object_constraint must be one of {OBJECT_CONSTRAINTS}, "
+                             f"got {self.object_constraint!r}")
+        C.positive("grasp_stiffness", self.grasp_stiffness)
+        if self.grasp_rot_stiffness is not None:
+            C.positive("grasp_rot_stiffness", self.grasp_rot_stiffness)
+        if self.grasp_damping is not None:
+            C.nonnegative("grasp_damping", self.grasp_damping)
+        C.positive("object_weight", self.object_weight)
+        C.positive("object_length", self.object_length)
+        pose_to_se3(self.object_pose0, "object_pose0")
+        C.vector("q1_seed", self.q1_seed, 6)
+        C.vector("q2_seed", self.q2_seed, 6)
+        if self.substep is not None:
+            C.positive("substep", self.substep)
+        if self.baumgarte is not None:
+            C.baumgarte_gains(1.0, self.baumgarte)
+
+    @property
+    def object_mass(self):
+        return self.object_weight / GRAVITY
+
+
+def rod_inertia(mass, length, radius=ROD_RADIUS):
+    """Principal moments (x along the rod) of a solid cylinder about its centre."""
+    it = mass * (3.0 * radius ** 2 + length ** 2) / 12.0
+    return np.array([0.5 * mass * radius ** 2, it, it])
+
+
+class DualArmObject:
+    """The dual-arm scene. See the module docstring for the models and conventions."""
+
+    def __init__(self, params=None):
+        p = DualArmObjectParams() if params is None else params
+        if not isinstance(p, DualArmObjectParams):
+            raise PlantError(f"params must be DualArmObjectParams, got {type(p).__name__}")
+        self.params = p
+        self.rigid = p.grasp_model == "rigid"
+        self.free = p.object_constraint == "free"
+        g1, g2 = layout.grasp_frames(p.object_length)
+        self.grasps = (as_se3(p.grasp1, "grasp1") if p.grasp1 is not None else g1,
+                       as_se3(p.grasp2, "grasp2") if p.grasp2 is not None else g2)
+        self.arms = (Puma560(p.pedestal, p.tool1, p.base1, p.friction),
+                     Puma560(p.pedestal, p.tool2, p.base2, p.friction))
+        self.mass = p.object_mass
+        self.inertia_principal = rod_inertia(self.mass, p.object_length)
+        # initial configuration: each arm's tool at object_pose0 * grasp_i^-1
+        oMo0 = pose_to_se3(p.object_pose0, "object_pose0")
+        qs = []
+        for i, (arm, seed) in enumerate(zip(self.arms, (p.q1_seed, p.q2_seed))):
+            try:
+                qs.append(arm.ikine(oMo0 * self.grasps[i].inverse(), np.asarray(seed, dtype=float)))
+            except PlantError as e:
+                raise PlantError(f"grasp{i + 1}: arm {i + 1} cannot reach its grasp of object_pose0="
+                                 f"{list(np.round(p.object_pose0, 4))}: {e}") from None
+        # --- the combined model --------------------------------------------------------------
+        model = pin.Model()
+        model.name = "dual_puma560_rod"
+        self._j6, self._tool_fid = [], []
+        self._link_fids = []
+        for i, arm in enumerate(self.arms):
+            jids, lfids, tfid, _ = add_arm(model, arm.base, arm.pedestal, arm.tool, f"arm{i + 1}_")
+            self._j6.append(jids[-1])
+            self._tool_fid.append(tfid)
+            self._link_fids.append(lfids + [tfid])
+        if self.free:
+            jo = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
+            model.appendBodyToJoint(jo, pin.Inertia(self.mass, np.zeros(3), np.diag(self.inertia_principal)),
+                                    pin.SE3.Identity())
+            self._jo = jo
+            self._grasp_fid = [model.addFrame(pin.Frame(f"grasp{i + 1}", jo, self.grasps[i].inverse(),
+                                                        pin.FrameType.OP_FRAME)) for i in range(2)]
+        self.model = model
+        self.data = model.createData()
+        self.nq, self.nv = model.nq, model.nv
+        q = np.zeros(model.nq)
+        q[0:6], q[6:12] = qs
+        if self.free:
+            # object placed on arm 1's grasp exactly (ikine leaves < 1e-10 on arm 2)
+            oMt1 = self.arms[0].fkine_se3(qs[0])
+            q[12:19] = se3_to_pose(oMt1 * self.grasps[0])
+        self._oMo_fixed = oMo0
+        self._pose_fixed = se3_to_pose(oMo0)
+        # fixed world grasp frames of the clamped object: the tool poses at q0 (exactly consistent)
+        self._oMg_fixed = [self.arms[i].fkine_se3(qs[i]) for i in range(2)]
+        # --- stiffness, damping, sub-step ---------------------------------------------------------
+        k = float(p.grasp_stiffness)
+        self._k = k
+        self._kr = float(p.grasp_rot_stiffness) if p.grasp_rot_stiffness is not None else k * ROT_STIFFNESS_RADIUS ** 2
+        c = float(p.grasp_damping) if p.grasp_damping is not None else 0.4 * math.sqrt(k * self.mass / 2.0)
+        self._c = c
+        self._cr = c * ROT_STIFFNESS_RADIUS ** 2 if p.grasp_rot_stiffness is None else (
+            c * self._kr / k)
+        D_diag = np.concatenate([np.diag(self.arms[i].inertia(qs[i])) for i in range(2)])
+        h_max = C.friction_substep(D_diag) if p.friction else np.inf
+        if self.rigid:
+            h_default = min(C.RIGID_SUBSTEP_MAX, h_max)
+        else:
+            # the springs are integrated implicitly: they do not limit the step (see _compliant_dv);
+            # fastest_mode tells what sub-step would resolve the sensor vibration explicitly.
+            h_default = min(C.COMPLIANT_SUBSTEP_MAX, h_max)
+        self.fastest_mode = self._compliant_omega(qs)  # rad/s, of the grasp springs
+        self.substep = float(p.substep) if p.substep is not None else h_default
+        self._kp, self._kd = C.baumgarte_gains(self.substep, p.baumgarte)
+        # --- rigid constraints ------------------------------------------------------------------
+        if self.rigid:
+            self._cmodels = pin.StdVec_RigidConstraintModel()
+            for i in range(2):
+                placement1 = model.frames[self._tool_fid[i]].placement
+                if self.free:
+                    cm = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, self._j6[i], placement1,
+                                                  self._jo, self.grasps[i].inverse(), pin.ReferenceFrame.LOCAL)
+                else:
+                    cm = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, self._j6[i], placement1,
+                                                  0, self._oMg_fixed[i], pin.ReferenceFrame.LOCAL)
+                C.set_baumgarte(cm, self._kp, self._kd)
+                self._cmodels.append(cm)
+            self._cdatas = pin.StdVec_RigidConstraintData()
+            for cm in self._cmodels:
+                self._cdatas.append(cm.createData())
+            pin.initConstraintDynamics(model, self.data, self._cmodels, self._cdatas)
+            self._prox = C.prox_settings()
+        self._K12 = np.tile([k, k, k, self._kr, self._kr, self._kr], 2)
+        self._C12 = np.tile([c, c, c, self._cr, self._cr, self._cr], 2)
+        self._G = np.zeros((12, self.nv))
+        self._e = np.zeros(12)
+        self._tril = np.tril_indices(self.nv, -1)
+        self._friction = FrictionModel(2) if p.friction else None
+        self._tau_full = np.zeros(self.nv)
+        self._ft = (ForceTorqueSensor(p.sensors1), ForceTorqueSensor(p.sensors2))
+        self._enc = (Encoder(p.sensors1), Encoder(p.sensors2))
+        self._q = q
+        self._v = np.zeros(self.nv)
+        w_half = np.array([0.0, 0.0, 0.5 * p.object_weight, 0.0, 0.0, 0.0])
+        self._tau = np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w_half
+                                    for i in range(2)])
+        self._steps = 0
+        if self.rigid:
+            self._accel(self._q, self._v, self._tau)
+        else:
+            self._compliant_dv(self._q, self._v, self._tau, self.substep)
+        self._wrench_true = self._grasp_wrenches()
+        self._wrench_meas = [self._ft[i].measure(self._wrench_true[i], 0.0) for i in range(2)]
+
+    def _compliant_omega(self, qs):
+        k, kr, m, (ix, it, _) = self._k, self._kr, self.mass, self.inertia_principal
+        half = 0.5 * self.params.object_length
+        if self.free:
+            return max(math.sqrt(2 * k / m), math.sqrt((2 * k * half ** 2 + 2 * kr) / it), math.sqrt(2 * kr / ix))
+        om = 0.0
+        for arm, q in zip(self.arms, qs):
+            J = arm.jacobian(q)
+            Lam_inv = J @ np.linalg.solve(arm.inertia(q), J.T)  # inverse Cartesian mass
+            ev = np.linalg.eigvalsh(0.5 * (Lam_inv + Lam_inv.T))
+            om = max(om, math.sqrt(max(k, kr) * ev[-1]))
+        return om
+
+    # --- dynamics of one sub-step ---------------------------------------------------------------
+    def _accel(self, q, v, tau):
+        """Rigid grasp: accelerations of one sub-step (hot loop), by constraint dynamics."""
+        tau_full = self._tau_full
+        tau_full[:12] = tau - self._friction(v[:12]) if self._friction is not None else tau
+        # eq. 1 for each arm, closed through the object (Newton-Euler of the free-flyer body)
+        return pin.constraintDynamics(self.model, self.data, q, v, tau_full, self._cmodels, self._cdatas,
+                                      self._prox)
+
+    def _compliant_dv(self, q, v, tau, h):
+        """Compliant grasp: velocity increment of one linearly implicit Euler sub-step.
+
+        With e_i the spring deflection of grasp i (world: p_g - p_t, R_t log3(R_t^T R_g)) and
+        G_i = J_g,i - J_t,i (so that e_i' = G_i v), the spring wrench on tool i is
+        w_i = K e_i + C G_i v and the generalised force Q = -sum G_i^T w_i. Taking the springs and
+        dampers at the end of the sub-step, e_i(t + h) ~ e_i + h G_i v(t + h), gives
+
+            (D + h sum G^T C G + h^2 sum G^T K G) dv = h (tau - F - nle + Q - h sum G^T K G v)
+
+        which is unconditionally stable for the stiff sensor modes (they are damped numerically
+        instead of resolved; the controllers at 200 Hz cannot see them). The arms' friction and
+        the rest of the dynamics are explicit, as in semi-implicit Euler.
+        """
+        model, data = self.model, self.data
+        tau_full = self._tau_full
+        tau_full[:12] = tau - self._friction(v[:12]) if self._friction is not None else tau
+        pin.computeAllTerms(model, data, q, v)  # D (upper triangle), nle = C qd + g, joint Jacobians
+        M = data.M.copy()
+        M[self._tril] = M.T[self._tril]
+        G, e = self._G, self._e
+        for i in range(2):
+            Mt = pin.updateFramePlacement(model, data, self._tool_fid[i])
+            Jt = pin.getFrameJacobian(model, data, self._tool_fid[i], pin.LOCAL_WORLD_ALIGNED)
+            if self.free:
+                Mg = pin.updateFramePlacement(model, data, self._grasp_fid[i])
+                G[6 * i:6 * i + 6] = pin.getFrameJacobian(model, data, self._grasp_fid[i],
+                                                         pin.LOCAL_WORLD_ALIGNED) - Jt
+            else:
+                Mg = self._oMg_fixed[i]
+                G[6 * i:6 * i + 6] = -Jt
+            Rt = Mt.rotation
+            e[6 * i:6 * i + 3] = Mg.translation - Mt.translation
+            e[6 * i + 3:6 * i + 6] = Rt @ pin.log3(Rt.T @ Mg.rotation)
+        K, Cd = self._K12, self._C12
+        Gv = G @ v
+        w = K * e + Cd * Gv  # spring-damper wrenches on the tools (world, tool points): f~_i = -w_i (eq. 1)
+        self._spring = [w[:6].copy(), w[6:].copy()]
+        A = M + G.T @ ((h * Cd + (h * h) * K)[:, None] * G)
+        rhs = h * (tau_full - data.nle - G.T @ (w + h * K * Gv))
+        return np.linalg.solve(A, rhs)
+
+    def _grasp_wrenches(self):
+        """Wrench each end effector exerts on the object (world, about its tool point)."""
+        if self.rigid:
+            lam = self.data.lambda_c  # [force on arm 1 (LOCAL c1 axes), force on arm 2]
+            return [-(lam[6 * i:6 * i + 6].reshape(2, 3) @ self._cdatas[i].oMc1.rotation.T).ravel()
+                    for i in range(2)]
+        return [-self._spring[0], -self._spring[1]]
+
+    def _drift(self):
+        if self.rigid:  # violation at the start of the last sub-step, from the constraint data
+            e1 = self._cdatas[0].contact_placement_error.vector
+            e2 = self._cdatas[1].contact_placement_error.vector
+            return math.sqrt(max(float(e1 @ e1), float(e2 @ e2)))
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, self._q)
+        d = 0.0
+        for i in range(2):
+            Mt = pin.updateFramePlacement(model, data, self._tool_fid[i])
+            Mg = pin.updateFramePlacement(model, data, self._grasp_fid[i]) if self.free else self._oMg_fixed[i]
+            d = max(d, float(np.linalg.norm(pin.log6(Mt.actInv(Mg)).vector)))
+        return d
+
+    # --- public API -----------------------------------------------------------------------------
+    def outputs(self):
+        """DualOutputs at the current time. constraint_drift: max over the grasps of
+        |log6(tool^-1 grasp)| (m and rad); for `compliant`, the sensor deflection."""
+        q, v = self._q, self._v
+        if self.free:
+            pose = q[12:19].copy()
+            R = pin.Quaternion(pose[6], pose[3], pose[4], pose[5]).toRotationMatrix()
+            twist = np.concatenate([R @ v[12:15], R @ v[15:18]])
+        else:
+            pose, twist = self._pose_fixed.copy(), np.zeros(6)
+        return DualOutputs(self._enc[0].measure(q[0:6]), v[0:6].copy(), self._wrench_meas[0].copy(),
+                           self._enc[1].measure(q[6:12]), v[6:12].copy(), self._wrench_meas[1].copy(),
+                           pose, twist, self._drift())
+
+    def step(self, tau1, tau2, dt):
+        """Integrate [t, t + dt) with tau1, tau2 held; return the outputs at t + dt."""
+        tau = np.concatenate([C.check_tau("tau1", tau1), C.check_tau("tau2", tau2)])
+        dt = C.check_dt(dt)
+        n = C.n_substeps(dt, self.substep)
+        h = dt / n
+        q, v = self._q.copy(), self._v.copy()
+        model = self.model
+        for _ in range(n):
+            if self.rigid:
+                v += h * self._accel(q, v, tau)  # semi-implicit Euler: v[n+1] = v[n] + h a(q[n], v[n])
+            else:
+                v += self._compliant_dv(q, v, tau, h)  # linearly implicit in the grasp springs
+            if self.free:
+                q = pin.integrate(model, q, h * v)  # q[n+1] = q[n] (+) h v[n+1] (on SE(3) for the rod)
+            else:
+                q += h * v
+        wrenches = self._grasp_wrenches()
+        # any NaN or inf makes the sum non-finite
+        if not math.isfinite(float(q.sum() + v.sum() + wrenches[0].sum() + wrenches[1].sum())):
+            raise PlantError(f"step produced a non-finite state with tau1={tau[:6].tolist()}, "
+                             f"tau2={tau[6:].tolist()}, dt={dt}")
+        self._q, self._v, self._tau = q, v, tau
+        self._wrench_true = wrenches
+        self._wrench_meas = [self._ft[i].measure(wrenches[i], dt) for i in range(2)]
+        self._steps += 1
+        return self.outputs()
+
+    def link_poses(self):
+        """((7, 7), (7, 7)): poses in world of links 1..6 and the tool of each arm."""
+        pin.forwardKinematics(self.model, self.data, self._q)
+        out = []
+        for fids in self._link_fids:
+            out.append(np.array([se3_to_pose(pin.updateFramePlacement(self.model, self.data, f)) for f in fids]))
+        return tuple(out)
+
+    @property
+    def steps(self):
+        return self._steps
+
+    @property
+    def tau_held(self):
+        """The torques [tau1, tau2] (12) held over the last step (initially the static ones)."""
+        return self._tau.copy()
+
+    @property
+    def q(self):
+        """Full configuration [q1, q2, (object pose)] (copy)."""
+        return self._q.copy()
+
+    def get_state(self):
+        """Deep copy of all internal state."""
+        return copy.deepcopy({
+            "q": self._q, "v": self._v, "tau": self._tau, "steps": self._steps,
+            "wrench_true": self._wrench_true, "wrench_meas": self._wrench_meas,
+            "spring": None if self.rigid else self._spring,
+            "ft": [s.get_state() for s in self._ft]})
+
+    def set_state(self, state):
+        s = copy.deepcopy(state)
+        self._q, self._v, self._tau = s["q"], s["v"], s["tau"]
+        self._steps = s["steps"]
+        self._wrench_true, self._wrench_meas = s["wrench_true"], s["wrench_meas"]
+        if s["spring"] is not None:
+            self._spring = s["spring"]
+        for sensor, st in zip(self._ft, s["ft"]):
+            sensor.set_state(st)

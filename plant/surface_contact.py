@@ -1,0 +1,252 @@
+"""One PUMA 560 with a ball-tipped rod against a rigid plane (paper section V, Fig. 5, Theorem 1).
+
+Contact models
+--------------
+weld
+    The tool frame is held in all six directions: a pin.RigidConstraintModel CONTACT_6D to the
+    world, solved by pin.constraintDynamics (exact KKT solve) with Baumgarte drift correction.
+    The fully constrained case of Theorem 1.
+point
+    Bilateral along the surface normal n only, no friction tangentially and no moment. A 1-D
+    constraint on the tip: with J_n = n^T J_v (the normal row of the tool Jacobian),
+    D qdd = tau - C qd - g - F + J_n^T lambda and J_n qdd + n^T (Jdot qd)_v = a_des, where
+    a_des = -kp e - kd e_dot is the Baumgarte term on the normal gap e. Solved in closed form
+    (a scalar Schur complement) with D^-1 from pin.computeMinverse.
+compliant
+    Unilateral spring-damper along n: penetration d = n . (p_surface - p_tip);
+    normal force on the tool = max(0, k d + c d_dot) when d > 0, else 0. It never pulls, and
+    contact can break, so the ball can bounce.
+
+Integration: semi-implicit (symplectic) Euler, v <- v + h a(q, v); q <- q + h v, with sub-steps
+h <= dt. For `compliant` the default sub-step is OMEGA_H / omega, omega = sqrt(k / m_n), m_n the
+tool's effective mass along n at q0 (omega h = 0.2, well inside the stability limit 2). For the
+rigid models there is no contact stiffness: the default is RIGID_SUBSTEP_MAX (2.5 ms), also kept
+below the friction limit (see _common.friction_substep).
+
+Outputs: the wrench is the one the tool EXERTS on the surface, world axes, about the tool
+point, as acting during the last sub-step (for the rigid models, the constraint force at the
+start of that sub-step with the held tau). At rest with tau held, weld gives exactly
+J^T f = tau - g(q). Before the first step the outputs use tau = g(q0), the torque that holds the
+arm at q0 with zero contact force. The plant applies tau as given (the controller saturates).
+"""
+
+import copy
+import math
+from collections import namedtuple
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from . import _common as C
+from . import layout
+from .errors import PlantError
+from .puma560 import FrictionModel, Puma560, se3_to_pose
+from .sensors import Encoder, ForceTorqueSensor, SensorParams
+
+__all__ = ["SurfaceContactParams", "SurfaceContact", "SurfaceOutputs", "CONTACT_MODELS"]
+
+CONTACT_MODELS = ("weld", "point", "compliant")
+
+SurfaceOutputs = namedtuple("SurfaceOutputs", ["q", "qd", "wrench", "tip_position", "in_contact"])
+
+
+@dataclass(frozen=True)
+class SurfaceContactParams:
+    """Parameters of :class:`SurfaceContact` (SI units).
+
+    contact_damping default 650 N s/m: damping ratio ~0.1 with k = 1e6 N/m and the tool's
+    effective normal mass at SURFACE_Q0 (10.6 kg).
+    """
+
+    contact_model: str = "weld"
+    contact_stiffness: float = 1e6  # N/m (compliant)
+    contact_damping: float = 650.0  # N s/m (compliant)
+    q0: tuple = tuple(float(x) for x in layout.SURFACE_Q0)
+    base: pin.SE3 = field(default_factory=pin.SE3.Identity)
+    tool: pin.SE3 = field(default_factory=lambda: pin.SE3(layout.BALL_TIP_TOOL))
+    pedestal: bool = False
+    friction: bool = True
+    surface_normal: tuple = (0.0, 0.0, 1.0)
+    surface_point: tuple = None  # None: the plane passes through the tool point at q0
+    substep: float = None  # s; None: safe default (module docstring)
+    baumgarte: tuple = None  # (kp, kd) for weld/point; None: critically damped at 0.2 / h
+    sensors: SensorParams = field(default_factory=SensorParams)
+
+    def __post_init__(self):
+        if self.contact_model not in CONTACT_MODELS:
+            raise PlantError(f"contact_model must be one of {CONTACT_MODELS}, got {self.contact_model!r}")
+        C.positive("contact_stiffness", self.contact_stiffness)
+        C.nonnegative("contact_damping", self.contact_damping)
+        C.vector("q0", self.q0, 6)
+        n = C.vector("surface_normal", self.surface_normal, 3)
+        if np.linalg.norm(n) < 1e-9:
+            raise PlantError(f"surface_normal must be non-zero, got {list(self.surface_normal)}")
+        if self.surface_point is not None:
+            C.vector("surface_point", self.surface_point, 3)
+        if self.substep is not None:
+            C.positive("substep", self.substep)
+        if self.baumgarte is not None:
+            C.baumgarte_gains(1.0, self.baumgarte)
+
+
+class SurfaceContact:
+    """The single-arm scene. See the module docstring for the models and conventions."""
+
+    def __init__(self, params=None):
+        p = SurfaceContactParams() if params is None else params
+        if not isinstance(p, SurfaceContactParams):
+            raise PlantError(f"params must be SurfaceContactParams, got {type(p).__name__}")
+        self.params = p
+        self.arm = Puma560(pedestal=p.pedestal, tool=p.tool, base=p.base, friction=p.friction)
+        arm = self.arm
+        self.model, self.data = arm.model, arm.data
+        self._fid = arm.tool_frame
+        self._jid = arm.joint_ids[-1]
+        self._model_kind = p.contact_model
+        q0 = C.vector("q0", p.q0, 6)
+        if not arm.in_limits(q0):
+            raise PlantError(f"q0={np.round(q0, 4).tolist()} is outside the joint limits")
+        oMtool0 = arm.fkine_se3(q0)
+        n = np.asarray(p.surface_normal, dtype=float)
+        self.normal = n / np.linalg.norm(n)
+        self.surface_point = (oMtool0.translation.copy() if p.surface_point is None
+                              else np.asarray(p.surface_point, dtype=float))
+        D0 = arm.inertia(q0)
+        Jv0 = arm.jacobian(q0)[:3]
+        Jn0 = self.normal @ Jv0
+        self.normal_mass = 1.0 / float(Jn0 @ np.linalg.solve(D0, Jn0))  # m_n = 1/(J_n D^-1 J_n^T)
+        h_max = C.friction_substep(np.diag(D0)) if p.friction else np.inf
+        if p.contact_model == "compliant":
+            omega = np.sqrt(p.contact_stiffness / self.normal_mass)
+            h_default = min(C.OMEGA_H / omega, C.COMPLIANT_SUBSTEP_MAX, h_max)
+        else:
+            h_default = min(C.RIGID_SUBSTEP_MAX, h_max)
+        self.substep = float(p.substep) if p.substep is not None else h_default
+        self._kp, self._kd = C.baumgarte_gains(self.substep, p.baumgarte)
+        self._plane_offset = float(self.normal @ self.surface_point)
+        self._zero6 = np.zeros(6)
+        self._k = float(p.contact_stiffness)
+        self._c = float(p.contact_damping)
+        if p.contact_model == "weld":
+            placement1 = self.model.frames[self._fid].placement  # tool point on joint 6
+            cm = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, self.model, self._jid, placement1,
+                                          0, oMtool0, pin.ReferenceFrame.LOCAL)
+            C.set_baumgarte(cm, self._kp, self._kd)
+            self._cmodels = pin.StdVec_RigidConstraintModel()
+            self._cmodels.append(cm)
+            self._cdatas = pin.StdVec_RigidConstraintData()
+            self._cdatas.append(cm.createData())
+            pin.initConstraintDynamics(self.model, self.data, self._cmodels, self._cdatas)
+            self._prox = C.prox_settings()
+        self._friction = FrictionModel(1) if p.friction else None
+        self._ft = ForceTorqueSensor(p.sensors)
+        self._enc = Encoder(p.sensors)
+        self._q = q0.copy()
+        self._v = np.zeros(6)
+        self._tau = arm.gravity(q0)  # initial held torque: static at q0, zero contact force
+        self._steps = 0
+        self._accel(self._q, self._v, self._tau)
+        self._wrench_true, self._in_contact = self._contact_wrench()
+        self._wrench_meas = self._ft.measure(self._wrench_true, 0.0)
+
+    # --- dynamics of one sub-step -----------------------------------------------------------
+    def _accel(self, q, v, tau):
+        """qdd of one sub-step; keeps what :meth:`_contact_wrench` needs (hot loop)."""
+        model, data = self.model, self.data
+        tau_eff = tau - self._friction(v) if self._friction is not None else tau
+        kind = self._model_kind
+        if kind == "weld":
+            # eq. 1 with the weld: D qdd + C qd + g + F = tau + J^T lambda, J qdd + Jdot qd = Baumgarte
+            return pin.constraintDynamics(model, data, q, v, tau_eff, self._cmodels, self._cdatas, self._prox)
+        J = pin.computeFrameJacobian(model, data, q, self._fid, pin.LOCAL_WORLD_ALIGNED)
+        n = self.normal
+        Jn = n @ J[:3]
+        gap = float(n @ data.oMf[self._fid].translation) - self._plane_offset  # > 0: tip above
+        gap_dot = float(Jn @ v)
+        if kind == "compliant":
+            d, d_dot = -gap, -gap_dot  # penetration and its rate
+            fn = self._k * d + self._c * d_dot if d > 0 else 0.0
+            fn = max(fn, 0.0)  # unilateral: never pulls
+            self._fn, self._touch = fn, d > 0
+            return pin.aba(model, data, q, v, tau_eff + Jn * fn)  # eq. 1, f~ = -fn n
+        # point: 1-D bilateral constraint along n, closed-form KKT
+        a_free = pin.aba(model, data, q, v, tau_eff).copy()
+        Minv = pin.computeMinverse(model, data, q)
+        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        pin.forwardKinematics(model, data, q, v, self._zero6)
+        acc0 = pin.getFrameClassicalAcceleration(model, data, self._fid, pin.LOCAL_WORLD_ALIGNED).linear
+        a_des = -self._kp * gap - self._kd * gap_dot  # Baumgarte on the normal gap
+        MJ = Minv @ Jn
+        lam = (a_des - float(n @ acc0) - float(Jn @ a_free)) / float(Jn @ MJ)  # normal force on robot
+        self._fn, self._touch = lam, True
+        return a_free + MJ * lam
+
+    def _contact_wrench(self):
+        """(wrench exerted on the surface, world axes, about the tool point; in_contact) of the
+        last :meth:`_accel` call."""
+        if self._model_kind == "weld":
+            lam = self.data.lambda_c  # spatial force ON the robot, LOCAL (tool) axes
+            R = self._cdatas[0].oMc1.rotation  # f~ of eq. 1 = -lambda, rotated to world axes
+            return np.concatenate([R @ -lam[:3], R @ -lam[3:]]), True
+        return np.concatenate([-self._fn * self.normal, np.zeros(3)]), bool(self._touch)
+
+    # --- public API -------------------------------------------------------------------------
+    def outputs(self):
+        """SurfaceOutputs at the current time."""
+        pin.forwardKinematics(self.model, self.data, self._q)
+        tip = pin.updateFramePlacement(self.model, self.data, self._fid).translation.copy()
+        return SurfaceOutputs(self._enc.measure(self._q), self._v.copy(), self._wrench_meas.copy(), tip,
+                              bool(self._in_contact))
+
+    def step(self, tau, dt):
+        """Integrate [t, t + dt) with tau held; return the outputs at t + dt."""
+        tau = C.check_tau("tau", tau)
+        dt = C.check_dt(dt)
+        n = C.n_substeps(dt, self.substep)
+        h = dt / n
+        q, v = self._q.copy(), self._v.copy()
+        for _ in range(n):
+            v += h * self._accel(q, v, tau)  # semi-implicit Euler: v[n+1] = v[n] + h a(q[n], v[n])
+            q += h * v  # q[n+1] = q[n] + h v[n+1]
+        wrench, contact = self._contact_wrench()
+        if not math.isfinite(float(q.sum() + v.sum() + wrench.sum())):  # any NaN/inf shows in the sum
+            raise PlantError(f"step produced a non-finite state with tau={tau.tolist()}, dt={dt}: "
+                             f"q={q.tolist()}, qd={v.tolist()}")
+        self._q, self._v, self._tau = q, v, tau
+        self._wrench_true, self._in_contact = wrench, contact
+        self._wrench_meas = self._ft.measure(wrench, dt)
+        self._steps += 1
+        return self.outputs()
+
+    def link_poses(self):
+        """(7, 7) poses in world of links 1..6 and the tool."""
+        return self.arm.link_poses(self._q)
+
+    @property
+    def tau_held(self):
+        """The torque held over the last step (initially g(q0))."""
+        return self._tau.copy()
+
+    @property
+    def steps(self):
+        return self._steps
+
+    def get_state(self):
+        """Deep copy of all internal state."""
+        return copy.deepcopy({
+            "q": self._q, "v": self._v, "tau": self._tau, "steps": self._steps,
+            "wrench_true": self._wrench_true, "wrench_meas": self._wrench_meas,
+            "in_contact": self._in_contact, "ft": self._ft.get_state()})
+
+    def set_state(self, state):
+        s = copy.deepcopy(state)
+        self._q, self._v, self._tau = s["q"], s["v"], s["tau"]
+        self._steps = s["steps"]
+        self._wrench_true, self._wrench_meas = s["wrench_true"], s["wrench_meas"]
+        self._in_contact = s["in_contact"]
+        self._ft.set_state(s["ft"])
+
+    def tip_pose(self):
+        """7-vector pose of the tool point in world."""
+        return se3_to_pose(self.arm.fkine_se3(self._q))

@@ -1,0 +1,169 @@
+"""The co-simulation master (cosim/master.py) with the built FMUs."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+# the in-process reference path; imported before any FMU is loaded so that sys.modules
+# holds the project's own controllers/, plant/, fmus/ (not an FMU's bundled copies)
+_spec = importlib.util.spec_from_file_location("bench_cosim", ROOT / "benchmarks" / "bench_cosim.py")
+bench = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(bench)
+
+from cosim.errors import FMUError  # noqa: E402
+from cosim.master import Master, run  # noqa: E402
+from cosim.scenario import Scenario  # noqa: E402
+
+SCEN = ROOT / "scenarios"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fmus_built():
+    """Build the FMUs once per session (build_all is idempotent: a no-op when up to date)."""
+    import build_fmus
+    build_fmus.build_all(log=lambda *a: None)
+
+
+def single(**values):
+    return Scenario.load(SCEN / "single_arm_step.toml").with_values(values)
+
+
+def test_reproduces_in_process_closed_loop_single():
+    sc = single(stop_time=0.3)
+    r = run(sc)
+    ref = bench.run_inprocess(sc)
+    assert r.ok, r.message
+    np.testing.assert_array_equal(r.time, ref["time"])
+    np.testing.assert_allclose(r["arm1.tau"], ref["tau1"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["plant.wrench"], ref["wrench1"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["plant.q"], ref["q1"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["arm1.internal_wrench"], ref["internal_wrench1"], rtol=0, atol=1e-12)
+
+
+def test_reproduces_in_process_closed_loop_dual():
+    sc = Scenario.load(SCEN / "dual_arm_step.toml").with_values({"stop_time": 0.2})
+    r = run(sc, signals=["arm1.H_hat"])
+    ref = bench.run_inprocess(sc)
+    assert r.ok, r.message
+    for name, key in (("arm1.tau", "tau1"), ("arm2.tau", "tau2"), ("plant.wrench1", "wrench1"),
+                      ("plant.wrench2", "wrench2"), ("plant.q2", "q2"),
+                      ("arm1.xi_measured", "xi_measured1"), ("arm1.H_hat", "H_hat1")):
+        np.testing.assert_allclose(r[name], ref[key], rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_force_step_follows_eq_28_one_sample_late():
+    """Weld contact, kappa form: f_k+1 = (1 - 1/kappa) f_k + (1/kappa) f_d (eq. 28)."""
+    kappa = 2.0
+    r = run(single(stop_time=0.25, **{"arm1.kappa": kappa}), signals=["arm1.xi"])
+    fz = r["plant.wrench"][:, 2]
+    k = 20                                      # the event at t = 0.1 s acts at k = 20
+    assert r.time[k] == pytest.approx(0.1)
+    assert r["arm1.xi"][k - 1, 2] == 0.0 and r["arm1.xi"][k, 2] == -20.0
+    assert abs(fz[k]) < 1e-2                    # the plant still holds tau_k-1
+    f = fz[k]
+    for j in range(k + 1, k + 10):
+        f = (1 - 1 / kappa) * f + (1 / kappa) * (-20.0)     # eq. 28
+        assert fz[j] == pytest.approx(f, abs=1e-5)
+
+
+def _settles(r, fd=-20.0, tol=0.5):
+    return r.ok and abs(r["plant.wrench"][-1, 2] - fd) < tol
+
+
+def _diverges(r):
+    # torque saturation bounds the unstable loop (a limit cycle of about 400 N); the
+    # scenario's stop condition (|f| > 300 N) calls it diverged
+    return r.status == "diverged" and "plant.wrench" in r.message
+
+
+@pytest.mark.parametrize("algorithm,kappa,stable", [
+    ("feedthrough", 0.45, False), ("feedthrough", 0.55, True),
+    ("jacobi", 0.9, False), ("jacobi", 1.1, True)])
+def test_jacobi_moves_the_rigid_bound_from_half_to_one(algorithm, kappa, stable):
+    """Rigid limit (weld): kappa* = 0.5 with feedthrough ordering, 1.0 with Jacobi (one extra
+    sample: z (z - 1) + 1/kappa = 0), as controllers.stability.kappa_bound predicts."""
+    from controllers.stability import kappa_bound
+    e = 1 if algorithm == "jacobi" else 0
+    assert (kappa > kappa_bound(e)) == stable
+    r = run(single(stop_time=1.0, algorithm=algorithm, **{"arm1.kappa": kappa}))
+    assert (_settles(r) if stable else _diverges(r)), (r.status, r.message, r["plant.wrench"][-1])
+
+
+@pytest.mark.parametrize("kappa,stable", [(0.9, False), (1.1, True)])
+def test_comms_delay_on_sensor_path_is_one_extra_sample(kappa, stable):
+    sc = Scenario.load(SCEN / "single_arm_step_delay.toml").with_values(
+        {"arm1.kappa": kappa, "stop_time": 1.0})
+    r = run(sc, signals=["link.y", "link.u"])
+    assert (_settles(r) if stable else _diverges(r)), (r.status, r.message)
+    # the link delays by exactly one sample; at t_0 it holds y(t_0) (pre-filled)
+    np.testing.assert_array_equal(r["link.y"][1:, :12], r["link.u"][:-1, :12])
+    np.testing.assert_array_equal(r["link.y"][0, :12], r["link.u"][0, :12])
+
+
+def test_comms_delay_zero_is_feedthrough():
+    sc = Scenario.load(SCEN / "single_arm_step_delay.toml").with_values(
+        {"link.delay_samples": 0, "stop_time": 0.2})
+    r, r0 = run(sc), run(single(stop_time=0.2))
+    np.testing.assert_allclose(r["plant.wrench"], r0["plant.wrench"], rtol=0, atol=1e-12)
+
+
+def test_time_grid_from_step_count():
+    sc = single(stop_time=0.6)
+    r = run(sc)
+    assert len(r.time) == 121
+    np.testing.assert_array_equal(r.time, np.arange(121) * 0.005)
+
+
+def test_diverged_status_names_time_and_signal():
+    r = run(single(stop_time=1.0, **{"arm1.kappa": 0.3}))
+    assert r.status == "diverged"
+    assert "plant.wrench[1:3]" in r.message and "t = " in r.message
+    assert r.t_end == pytest.approx(r.time[-1]) and r.t_end < 1.0
+    assert np.linalg.norm(r["plant.wrench"][-1, :3]) > 300.0
+
+
+def test_fmu_error_mid_run_fails_with_instance_name_and_frees_all():
+    sc = single(stop_time=0.3)
+    raw_events = [{"t": 0.05, "set": {"arm1.kappa": -1.0}, "message": "bad kappa"}]
+    sc = Scenario(dict(sc.raw, events=raw_events), sc.path, sc.text)
+    m = Master(sc)
+    r = m.run(None)
+    assert r.status == "failed"
+    assert "arm1" in r.message and "kappa" in r.message, r.message
+    assert r.t_end == pytest.approx(0.045)
+    # every FMU was terminated and freed: the same master runs again
+    r2 = run(single(stop_time=0.05))
+    assert r2.ok
+
+
+def test_bad_parameter_fails_at_initialisation(tmp_path):
+    sc = single(**{"plant.contact_stiffness": -1.0})
+    out = tmp_path / "x.mcap"
+    with pytest.raises(FMUError) as ei:
+        run(sc, out=out)
+    assert ei.value.instance == "plant"
+    assert not out.exists()
+
+
+def test_interrupted_run_reports_status():
+    def stop(k, t):
+        if k == 10:
+            raise KeyboardInterrupt
+    r = run(single(stop_time=0.3), callback=stop)
+    assert r.status == "interrupted"
+    assert len(r.time) == 11
+
+
+def test_dual_motion_tracks_and_jacobi_runs():
+    sc = Scenario.load(SCEN / "dual_arm_motion.toml").with_values({"stop_time": 0.3})
+    r = run(sc)
+    assert r.ok, r.message
+    assert np.abs(r["arm1.position_error"]).max() < 1e-3
+    rj = run(sc.with_values({"algorithm": "jacobi"}))
+    assert rj.ok, rj.message
