@@ -177,16 +177,25 @@ def main(argv=None):
     master = Master(sc)
     master.run(None)                           # warm-up: extraction, imports
     run_inprocess(sc)
-    rows = {"fmu_mcap_loop": [], "fmu_mcap_total": [], "fmu_nolog_loop": [], "inproc": []}
+    rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_nolog_loop", "inproc",
+                            "cpu_fmu_mcap", "cpu_fmu_nolog", "cpu_inproc")}
+    cpu = time.process_time
     for _ in range(max(args.repeat, 5)):
-        # both paths side by side in each round
+        # both paths side by side in each round; wall time and this process's CPU time
+        # (the CPU time is what one core gives when the machine is shared)
+        c0 = cpu()
         r = master.run(args.out)
+        rows["cpu_fmu_mcap"].append(cpu() - c0)
         assert r.ok, r.message
         rows["fmu_mcap_loop"].append(r.loop_time)
         rows["fmu_mcap_total"].append(r.wall_time)
+        c0 = cpu()
         r = master.run(None)
+        rows["cpu_fmu_nolog"].append(cpu() - c0)
         rows["fmu_nolog_loop"].append(r.loop_time)
+        c0 = cpu()
         dt, _ = _timed(lambda: run_inprocess(sc))
+        rows["cpu_inproc"].append(cpu() - c0)
         rows["inproc"].append(dt)
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = sc.n_steps + 1
@@ -202,6 +211,9 @@ def main(argv=None):
     print(f"  MCAP cost per step: {(med['fmu_mcap_loop'] - med['fmu_nolog_loop']) / n * 1e6:.0f} us; "
           f"FMI cost per step: {(med['fmu_nolog_loop'] - med['inproc']) / n * 1e6:.0f} us; "
           f"models per step: {med['inproc'] / n * 1e6:.0f} us")
+    print(f"  CPU time (whole runs): FMUs + MCAP {med['cpu_fmu_mcap']:.3f} s -> "
+          f"{sim / med['cpu_fmu_mcap']:.2f}x real time; FMUs {med['cpu_fmu_nolog']:.3f} s; "
+          f"in-process {med['cpu_inproc']:.3f} s; ratio {med['cpu_fmu_nolog'] / med['cpu_inproc']:.3f}")
     if args.profile:
         import cProfile
         import pstats

@@ -49,8 +49,10 @@ FMU use: ``evaluate`` may be called any number of times per sample (lazy outputs
 sample is advanced by ``commit`` (doStep). ``ee_pose(q)`` gives share_ee_pose without an
 evaluation; ``set_params`` changes the tunable parameters (TUNABLE) between samples.
 
-Cost: about 25-45 us per sample single-arm and 35-60 us dual-arm on the development machine
-(pinocchio kinematics ~2.5 us, one LAPACK LU ~1 us; the rest is numpy call overhead).
+Cost per sample (step = evaluate + commit) on the development machine, where a numpy 6x6
+solve takes 4.2 us: single arm ~39 us holding, ~55 us during a motion; dual arm ~57 us
+holding, ~82 us during a motion. Pinocchio kinematics ~2.5 us and one LAPACK LU ~1 us; the
+rest is Python/numpy call overhead (the internal-force algebra runs on Python floats).
 """
 
 import copy

@@ -13,7 +13,8 @@ One macro step at communication point t_k = t0 + k h (from the step count, never
    from them and from the feedthrough outputs read at t_k-1, then the feedthrough outputs
    are read with the new inputs (used at t_k+1).  Each connection is one step old, and a
    sampled controller's tau_k-1 (what it committed) reaches the plant at t_k: one extra
-   sample in every loop, as the theory assumes for Jacobi masters;
+   sample in every loop, as the theory assumes for Jacobi masters (t_0 itself is
+   propagated in feedthrough order, so that the first one-step-old values are consistent);
 3. the point is logged and checked against the stop conditions;
 4. fmi2DoStep(t_k, h) on every FMU.
 
@@ -30,7 +31,9 @@ import ctypes
 import math
 import platform
 import shutil
+import signal
 import sys
+import threading
 import time as _time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -53,6 +56,7 @@ _SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetB
 # -- FMU files are extracted once per process ---------------------------------------------
 _EXTRACTED = {}
 _LOADED = []          # FMU2Slave objects whose libraries stay loaded (see _Slave.close)
+_CALLBACKS = []       # fmi2CallbackFunctions kept alive (see _make_callbacks)
 
 
 def _unzip(path):
@@ -284,8 +288,12 @@ class Master:
         sc = self.scenario
         self.slot = {}
         order = []
+        # batch order of the feedthrough schedule, so that every batch is a contiguous
+        # slice of V (its ctypes buffer is then V's own memory: no copy)
         for gets, sets in self.layers:
-            order += gets + sets
+            for items in (gets, sets):
+                for iname, t, ns in self._grouped(items):
+                    order += [(iname, n) for n in ns]
         for iname, ref in extra:
             model = sc.instances[iname].model
             for n in model.expand(ref):
@@ -322,24 +330,36 @@ class Master:
         self.vector_groups = {g for g in self.groups
                               if g.partition(".")[2] in sc.instances[g.partition(".")[0]].model.vectors}
 
-    def _batch(self, slave, names, kind, V):
-        """A prebuilt get/set batch: ctypes vr/value arrays plus the numpy slot indices."""
-        by_type = defaultdict(list)
-        for n in names:
-            by_type[slave.model.vars[n].type].append(n)
-        ops = []
-        for t, ns in by_type.items():
-            ct = _CTYPE[t]
-            vrs = (ctypes.c_uint * len(ns))(*[slave.model.vars[n].vr for n in ns])
-            buf = (ct * len(ns))()
+    def _grouped(self, items):
+        """[(instance, name), ...] -> [(instance, type, [names])], one per FMU and FMI type."""
+        groups = {}
+        for iname, n in items:
+            t = self.scenario.instances[iname].model.vars[n].type
+            groups.setdefault((iname, t), []).append(n)
+        return [(i, t, ns) for (i, t), ns in groups.items()]
+
+    def _batch(self, slave, names, t, kind, V):
+        """A prebuilt get/set batch of one FMI type: ctypes vr and value arrays.
+
+        A Real batch whose slots are contiguous in V uses V's own memory as its value
+        array (direct: fmi2GetReal writes into V, fmi2SetReal reads from it); otherwise a
+        separate buffer is copied to / from the slots idx.
+        """
+        vrs = (ctypes.c_uint * len(names))(*[slave.model.vars[n].vr for n in names])
+        idx = np.array([self.slot[slave.name, n] for n in names], dtype=np.intp)
+        a = int(idx[0])
+        direct = t == "Real" and np.array_equal(idx, np.arange(a, a + len(idx)))
+        if direct:
+            buf = (ctypes.c_double * len(names)).from_buffer(V, a * 8)
+            view = V[a:a + len(names)]
+        else:
+            buf = (_CTYPE[t] * len(names))()
             view = np.frombuffer(buf, dtype=np.float64 if t == "Real" else np.int32)
-            idx = np.array([self.slot[slave.name, n] for n in ns], dtype=np.intp)
-            fname = _GET[t] if kind == "get" else _SET[t]
-            ops.append((slave, slave.fn[fname], fname, vrs, len(ns), buf, view, idx))
-        return ops
+        fname = _GET[t] if kind == "get" else _SET[t]
+        return (slave, slave.fn[fname], fname, vrs, len(names), buf, view, idx, direct)
 
     def _compile(self, slaves, V, algorithm=None):
-        """The per-step list of operations: ('get'|'set', batch) in schedule order."""
+        """The per-step list of operations: ('get'|'set', batch, source slots) in order."""
         sc = self.scenario
         algorithm = algorithm or sc.algorithm
         src_of = {(di, dv): self.slot[si, sv] for si, sv, di, dv in sc.connections}
@@ -354,19 +374,11 @@ class Master:
             sets = [s for lay in layers for s in lay[1]]
             layers = [(gets0, sets), (later, [])]
         for gets, sets in layers:
-            by_inst = defaultdict(list)
-            for iname, n in gets:
-                by_inst[iname].append(n)
-            for iname, ns in by_inst.items():
-                for op in self._batch(slaves[iname], ns, "get", V):
-                    steps.append(("get", op, None))
-            by_inst = defaultdict(list)
-            for iname, n in sets:
-                by_inst[iname].append(n)
-            for iname, ns in by_inst.items():
-                for op in self._batch(slaves[iname], ns, "set", V):
-                    src = np.array([src_of[iname, n] for n in ns], dtype=np.intp)
-                    steps.append(("set", op, src))
+            for iname, t, ns in self._grouped(gets):
+                steps.append(("get", self._batch(slaves[iname], ns, t, "get", V), None))
+            for iname, t, ns in self._grouped(sets):
+                src = np.array([src_of[iname, n] for n in ns], dtype=np.intp)
+                steps.append(("set", self._batch(slaves[iname], ns, t, "set", V), src))
         return steps
 
     def run(self, out=None, *, progress=None, theory=None, log=True, callback=None):
@@ -406,6 +418,10 @@ def _make_callbacks(logs):
         addLoggerProxy(ctypes.byref(cb))
     except Exception:  # noqa: BLE001 - without the proxy the raw format string is kept
         pass
+    # kept for the life of the process: an FMU may still call its logger after
+    # fmi2FreeInstance (a pythonfmu instance can outlive it), and a freed ctypes callback
+    # would be a jump into freed memory
+    _CALLBACKS.append((cb, logger))
     return cb, logger
 
 
@@ -439,25 +455,20 @@ def _exit_init(master, slaves, V):
     for si, sv, di, dv in master.scenario.connections:
         if (si, sv) in first:
             src_slot[di, dv] = master.slot[si, sv]
-    by_inst = defaultdict(list)
-    for iname, n in sorted(first):
-        by_inst[iname].append(n)
-    ops = [("get", op, None) for iname, ns in by_inst.items()
-           for op in master._batch(slaves[iname], ns, "get", V)]
-    by_inst = defaultdict(list)
-    for (iname, n) in sorted(src_slot):
-        by_inst[iname].append(n)
-    for iname, ns in by_inst.items():
-        for op in master._batch(slaves[iname], ns, "set", V):
-            ops.append(("set", op, np.array([src_slot[iname, n] for n in ns], dtype=np.intp)))
-    for kind, (slave, fn, fname, vrs, nv, buf, view, idx), src in ops:
+    ops = [("get", master._batch(slaves[iname], ns, t, "get", V), None)
+           for iname, t, ns in master._grouped(sorted(first))]
+    for iname, t, ns in master._grouped(sorted(src_slot)):
+        ops.append(("set", master._batch(slaves[iname], ns, t, "set", V),
+                    np.array([src_slot[iname, n] for n in ns], dtype=np.intp)))
+    for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops:
         if kind == "set":
-            V[idx] = V[src]
-            view[:] = V[idx]
+            view[:] = V[src]
+            if not direct:
+                V[idx] = view
         st = fn(slave.c, vrs, nv, buf)
         if st > 1:
             slave.check(fname + " (initialization mode)", st)
-        if kind == "get":
+        if kind == "get" and not direct:
             V[idx] = view
     for s in slaves.values():
         s.call("fmi2ExitInitializationMode")
@@ -608,17 +619,38 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
         stops.append((s, idx))
     do_steps = [(s, s.fn["fmi2DoStep"], s.c) for s in slaves.values()]
     # flatten the schedule into closures-free tuples for speed
-    gets_sets = []
-    for kind, (slave, fn, fname, vrs, nv, buf, view, idx), src in steps:
-        gets_sets.append((kind == "get", slave, fn, fname, slave.c, vrs, nv, buf, view, idx, src))
+    def flat(ops):
+        # mode 0: direct (V's memory), 1: Real via a buffer, 2: Integer / Boolean
+        return [(kind == "get", 0 if direct else 1 if view.dtype == np.float64 else 2, slave,
+                 fn, fname, slave.c, vrs, nv, buf, view, idx, src)
+                for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops]
+    gets_sets = flat(steps)
+    # Jacobi: t_0 is propagated in feedthrough order, so that the values a connection
+    # carries at t_1 (one step old) are consistent ones, not the outputs' start values
+    first = flat(master._compile(slaves, V, "feedthrough")) if sc.algorithm == "jacobi" \
+        else gets_sets
     isfinite = np.isfinite
+    take = np.take
     c_double = ctypes.c_double
     hh = c_double(h)
+    # Ctrl-C sets a flag checked once per step, so that KeyboardInterrupt is never raised
+    # inside an FMU's Python code (pythonfmu would turn it into fmi2Fatal); a second
+    # Ctrl-C interrupts at once.
+    stop_flag = []
+    old_handler = None
+    if threading.current_thread() is threading.main_thread():
+        def on_sigint(signum, frame):
+            if stop_flag:
+                raise KeyboardInterrupt
+            stop_flag.append(True)
+        old_handler = signal.signal(signal.SIGINT, on_sigint)
     loop0 = _time.perf_counter()
     k = 0
     logged = -1
     try:
         for k in range(N + 1):
+            if stop_flag:
+                raise KeyboardInterrupt
             t = t0 + k * h                       # time from the step count, never t += h
             t_ns = int(round(t * 1e9))
             for ev in events.get(k, ()):
@@ -626,15 +658,20 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
                 events_done.append({"t": t, "message": ev.message})
                 if logger is not None:
                     logger.event(t_ns, ev.message)
-            for is_get, slave, fn, fname, c, vrs, nv, buf, view, idx, src in gets_sets:
+            for is_get, mode, slave, fn, fname, c, vrs, nv, buf, view, idx, src in (
+                    gets_sets if k else first):
                 if is_get:
                     st = fn(c, vrs, nv, buf)
                     if st > 1:
                         slave.check(fname, st)
-                    V[idx] = view
+                    if mode:
+                        V[idx] = view
                 else:
-                    V[idx] = V[src]
-                    view[:] = V[idx]
+                    if mode == 0:
+                        take(V, src, out=view)   # straight into the FMU's value array
+                    else:
+                        view[:] = V[src]
+                        V[idx] = view
                     st = fn(c, vrs, nv, buf)
                     if st > 1:
                         slave.check(fname, st)
@@ -642,7 +679,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
             logged = k
             finite = bool(isfinite(V).all())
             if logger is not None:
-                logger.step(t_ns, V.tolist(), finite)
+                logger.step(t_ns, V, finite)
             if callback is not None:
                 callback(k, t)
             if not finite:
@@ -677,6 +714,9 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
         t = t0 + k * h
         return ("interrupted", logged, _time.perf_counter() - loop0,
                 f"interrupted by the user at t = {t:.6g} s")
+    finally:
+        if old_handler is not None:
+            signal.signal(signal.SIGINT, old_handler)
     return ("completed", N, _time.perf_counter() - loop0, f"completed at t = {t0 + N * h:.6g} s")
 
 

@@ -5,8 +5,9 @@ it read or set at a communication point, and the logger writes one message per t
 step with log time = simulation time (ns).  Topic names and fields are a contract
 (DESIGN.md "Logs"): fields may be added, never renamed.
 
-Messages are formatted from prebuilt %-templates (faster than json.dumps): data topics use
-'%.17g' (round-trips every float64 exactly), /tf uses '%.9g' (1e-9 relative, visual only).
+Messages are built from prebuilt bytes %-templates (faster than json.dumps): the numbers
+of one step are formatted once, exactly (round trip of every float64: orjson when it is
+installed, else '%.17g'), then spliced into each topic's template.
 """
 
 from __future__ import annotations
@@ -18,7 +19,15 @@ import time as _time
 from dataclasses import dataclass
 from operator import itemgetter
 
+import numpy as np
 from mcap.writer import CompressionType, Writer
+
+try:  # optional accelerator: 10x faster float formatting than '%.17g'
+    import orjson as _orjson
+    _ORJSON_NUMPY = _orjson.OPT_SERIALIZE_NUMPY
+except ImportError:  # pragma: no cover - the template path below is exact as well
+    _orjson = None
+    _ORJSON_NUMPY = 0
 
 __all__ = ["TOPIC_NAMES", "Topic", "layout", "McapLogger", "topic_known"]
 
@@ -198,7 +207,7 @@ LOG_SCHEMA = {
         "message": {"type": "string"}, "name": {"type": "string"},
         "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}}
 
-_NONFINITE = re.compile(r"(?<![\w.])-?(nan|inf)(?![\w.])")
+_NONFINITE = re.compile(r"-?(nan|inf)")
 
 
 def required_signals(scenario):
@@ -223,8 +232,12 @@ def required_signals(scenario):
 class McapLogger:
     """Writes one run to one MCAP file; always leaves a finished file (call finish())."""
 
-    def __init__(self, path, scenario, slots, compression=CompressionType.ZSTD):
-        """slots: dict 'instance.variable' -> list of indices into the master's V."""
+    def __init__(self, path, scenario, slots, compression=CompressionType.LZ4):
+        """slots: dict 'instance.variable' -> list of indices into the master's V.
+
+        LZ4 chunks by default: about 20 us a step cheaper than zstd for 1.7x the size
+        (dual_arm_motion: 1.7 MB against 1.0 MB); Foxglove and the mcap reader read both.
+        """
         self.path = str(path)
         self.scenario = scenario
         self._stream = open(self.path, "wb")
@@ -233,6 +246,17 @@ class McapLogger:
         self.n_messages = 0
         self._finished = False
         topics, tf = layout(scenario)
+        # Every slot a topic uses is formatted once per step into a JSON number token; each
+        # message is then a bytes %-template filled with tokens (see step()).
+        used = []
+        pos = {}
+
+        def tok(slot):
+            if slot not in pos:
+                pos[slot] = len(used)
+                used.append(slot)
+            return pos[slot]
+
         self._plans = []
         for t in topics:
             sid = self.writer.register_schema(t.schema_name, "jsonschema",
@@ -240,37 +264,42 @@ class McapLogger:
             cid = self.writer.register_channel(t.name, "json", sid)
             parts, idx, derived = [], [], []
             for f in t.fields:
-                s = slots[f.signal]
+                s_ = slots[f.signal]
                 if f.part:
-                    s = s[f.part[0]:f.part[1]]
+                    s_ = s_[f.part[0]:f.part[1]]
                 if f.kind == "vec":
-                    parts.append(f'"{f.name}":[' + ",".join(["%.17g"] * len(s)) + "]")
-                    idx += s
+                    parts.append(f'"{f.name}":[' + ",".join(["%s"] * len(s_)) + "]")
+                    idx += [tok(j) for j in s_]
                 elif f.kind == "num":
-                    parts.append(f'"{f.name}":%.17g')
-                    idx += s[:1]
+                    parts.append(f'"{f.name}":%s')
+                    idx.append(tok(s_[0]))
                 elif f.kind == "bool":
                     parts.append(f'"{f.name}":%s')
-                    derived.append(("bool", len(idx), s[0]))
-                    idx += s[:1]
+                    derived.append(("bool", len(idx), s_[0]))
+                    idx.append(tok(s_[0]))
                 elif f.kind == "norm":
-                    parts.append(f'"{f.name}":%.17g')
-                    derived.append(("norm", len(idx), tuple(s)))
-                    idx += s[:1]
-            self._plans.append((cid, "{" + ",".join(parts) + "}", _getter(idx), derived))
+                    parts.append(f'"{f.name}":%s')
+                    derived.append(("norm", len(idx), tuple(s_)))
+                    idx.append(tok(s_[0]))
+            fmt = ("{" + ",".join(parts) + "}").encode()
+            self._plans.append((cid, fmt, _getter(idx), derived))
         self._tf = None
         if tf:
             sid = self.writer.register_schema("foxglove.FrameTransforms", "jsonschema",
                                               json.dumps(FRAME_TRANSFORMS_SCHEMA).encode())
             cid = self.writer.register_channel("/tf", "json", sid)
-            one = ('{"timestamp":%(ts)s,"parent_frame_id":"world","child_frame_id":"FRAME",'
-                   '"translation":{"x":%%.9g,"y":%%.9g,"z":%%.9g},'
-                   '"rotation":{"x":%%.9g,"y":%%.9g,"z":%%.9g,"w":%%.9g}}')
+            one = ('{"timestamp":%s,"parent_frame_id":"world","child_frame_id":"FRAME",'
+                   '"translation":{"x":%s,"y":%s,"z":%s},'
+                   '"rotation":{"x":%s,"y":%s,"z":%s,"w":%s}}')
             items, idx = [], []
             for frame, sig, off in tf:
                 items.append(one.replace("FRAME", frame))
-                idx += slots[sig][off:off + 7]
-            self._tf = (cid, '{"transforms":[' + ",".join(items) + "]}", _getter(idx))
+                idx += [-1] + [tok(j) for j in slots[sig][off:off + 7]]   # -1: the timestamp
+            n_tf = len(tf)
+            fmt = ('{"transforms":[' + ",".join(items) + "]}").encode()
+            self._tf = (cid, fmt, idx, n_tf)
+        self._used = np.array(used, dtype=np.intp)
+        self._fallback_fmt = ",".join(["%.17g"] * len(used))
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
                                           json.dumps(LOG_SCHEMA).encode())
         self._events = self.writer.register_channel("/events", "json", sid)
@@ -285,27 +314,36 @@ class McapLogger:
         now = _time.time_ns()
         self.writer.add_attachment(now, 0, name, media_type, data)
 
-    def step(self, t_ns, values, finite=True):
-        """One message per topic for the communication point at t_ns (values = V.tolist())."""
+    def step(self, t_ns, V, finite=True):
+        """One message per topic for the communication point at t_ns (V: the master's values).
+
+        The used slots are formatted in one pass: with orjson (if installed: shortest
+        round-trip repr, NaN -> null, about 40 ns a number), else '%.17g' (exact round trip,
+        about 400 ns a number; non-finite -> null).  Then each message is a bytes template.
+        """
         add = self.writer.add_message
+        vals = V[self._used]
+        if _orjson is not None:
+            tokens = _orjson.dumps(vals, option=_ORJSON_NUMPY)[1:-1].split(b",")
+        else:
+            tokens = (self._fallback_fmt % tuple(vals.tolist())).encode().split(b",")
+            if not finite:
+                tokens = [b"null" if _NONFINITE.fullmatch(x.decode()) else x for x in tokens]
         for cid, fmt, get, derived in self._plans:
-            vals = list(get(values))
-            for kind, pos, s in derived:
-                if kind == "bool":
-                    vals[pos] = "true" if values[s] else "false"
-                else:
-                    vals[pos] = math.sqrt(sum(values[j] * values[j] for j in s))
-            txt = fmt % tuple(vals)
-            if not finite:
-                txt = _NONFINITE.sub("null", txt)
-            add(cid, t_ns, txt.encode(), t_ns)
+            args = get(tokens)
+            if derived:
+                args = list(args)
+                for kind, p, s_ in derived:
+                    if kind == "bool":
+                        args[p] = b"true" if V[s_] else b"false"
+                    else:
+                        x = math.sqrt(sum(V[j] * V[j] for j in s_))
+                        args[p] = (b"%.17g" % x) if math.isfinite(x) else b"null"
+            add(cid, t_ns, fmt % tuple(args), t_ns)
         if self._tf is not None:
-            cid, fmt, get = self._tf
-            ts = '{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000)
-            txt = (fmt % {"ts": ts}) % get(values)
-            if not finite:
-                txt = _NONFINITE.sub("null", txt)
-            add(cid, t_ns, txt.encode(), t_ns)
+            cid, fmt, idx, n_tf = self._tf
+            ts = b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000)
+            add(cid, t_ns, fmt % tuple([ts if i < 0 else tokens[i] for i in idx]), t_ns)
         self.n_messages += len(self._plans) + (self._tf is not None)
 
     def event(self, t_ns, message, level="info", name="cosim"):

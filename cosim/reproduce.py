@@ -55,9 +55,36 @@ PAPER = {
 #: configuration (along the paper's (18, 0.6) it has none: an eigenvalue of the loop gain has a
 #: negative real part, stability.gain_bound returns inf).
 ALT_RAY_T2 = (18.0, 2.0)
+#: A longer probe horizon for the (18, 0.6) dual ray, whose unstable mode the step hardly excites.
+LONG_HORIZON = 6.0
 
 #: Stiffnesses of the compliant-contact / compliant-grasp sweep (N/m).
 STIFFNESSES = (1e5, 1e6, 1e7, 1e8, 1e9)
+#: Damping laws of the sweeps: the single-arm scenario's fixed contact damping, a constant
+#: damping ratio ZETA on the tool's effective normal mass, the dual plant's default grasp damping.
+SERIES_DEFAULT_C = "c = scenario default"
+ZETA = 0.5
+SERIES_GRASP = "grasp damping: plant default (damping ratio 0.2)"
+#: After a compliant bisection, probe these multiples of the bound: stability need not be
+#: monotone in kappa with a stiff, lightly damped unilateral contact.
+VERIFY = (0.6, 0.8, 1.25, 2.0)
+
+
+def normal_mass(scenario_path) -> float:
+    """Effective mass of the tool along the surface normal at q0, 1 / (n^T J_v D^-1 J_v^T n) (kg):
+    only used to turn a damping ratio into the contact damping c = 2 zeta sqrt(k m_n)."""
+    from plant.puma560 import Puma560, pose_to_se3
+
+    from .scenario import Scenario
+    sc = Scenario.load(scenario_path)
+    v = lambda ref: np.asarray(sc.value(ref), dtype=float)  # noqa: E731
+    robot = Puma560(pedestal=bool(sc.value("plant.pedestal")), tool=pose_to_se3(v("plant.tool")),
+                    base=pose_to_se3(v("plant.base")))
+    q0 = v("plant.q0")
+    Jv = robot.jacobian(q0)[:3]
+    n = v("plant.surface_normal")
+    n = n / np.linalg.norm(n)
+    return float(1.0 / (n @ Jv @ np.linalg.solve(robot.inertia(q0), Jv.T) @ n))
 
 
 # --------------------------------------------------------------------------- the experiments
@@ -101,6 +128,10 @@ class BoundCase:
     label: str
     paper: str | None  # key of PAPER
     expand: int = 0
+    series: str = ""  # compliant sweeps: which damping law
+    damping: float | None = None  # N s/m, when the series sets it
+    verify: tuple = ()  # factors f: probe f * bound after the bisection (is it stable above?)
+    long_check: tuple | None = None  # (factor, horizon): one long run above the bound
 
 
 def _toml(v) -> str:
@@ -184,32 +215,45 @@ def bound_cases(horizon: float = 2.0, rtol: float = 0.005, stiffnesses=STIFFNESS
                   BoundSpec(dual, ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"), 0.5, 2.0,
                             ray=r2 + r2, overrides={**clamped, **dia2}, horizon=horizon, rtol=rtol),
                   "Theorem 2, M_i = diag(m1 I3, m2 I3) along (18, 0.6), rigid grasp, clamped rod",
-                  "T2_diagonal", expand=3),
+                  "T2_diagonal", expand=3, long_check=(1.25, LONG_HORIZON)),
         BoundCase("T2_diagonal_alt", 2, "diagonal", "rigid", None,
                   BoundSpec(dual, ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"), 0.5, 3.0,
                             ray=ALT_RAY_T2 + ALT_RAY_T2, overrides={**clamped, **dia2}, horizon=horizon, rtol=rtol),
                   f"Theorem 2, M_i = diag(m1 I3, m2 I3) along ({ALT_RAY_T2[0]:g}, {ALT_RAY_T2[1]:g}), "
                   "rigid grasp, clamped rod (a ray with a finite bound at this configuration)", None),
+        BoundCase("T2_kappa_free", 2, "kappa", "rigid", None,
+                  BoundSpec(dual, ("arm1.kappa", "arm2.kappa"), 0.2, 1.2,
+                            overrides={"plant.grasp_model": "rigid", "plant.object_constraint": "free", **kap2},
+                            horizon=horizon, rtol=rtol),
+                  "Theorem 2 set-up with the rod held, not clamped (free object, rigid grasp: the experiment's "
+                  "set-up; Theorem 2 does not cover it)", None, expand=2),
         BoundCase("T1_kappa_delay", 1, "kappa", "rigid", None,
                   BoundSpec(str(SCENARIOS / "single_arm_step_delay.toml"), ("arm1.kappa",), 0.5, 2.0,
                             overrides={**weld, **kap1}, horizon=horizon, rtol=rtol),
                   "Theorem 1 with one extra sample of delay (CommsDelay on the sensor path), weld", None),
     ]
     if compliant:
+        m_n = normal_mass(single)
+        comp = {"plant.contact_model": "compliant", **kap1}
         for k in stiffnesses:
-            out.append(BoundCase(
-                f"T1_kappa_k{k:.0e}", 1, "kappa", "compliant", k,
-                BoundSpec(single, ("arm1.kappa",), 0.4, 1.6,
-                          overrides={"plant.contact_model": "compliant", "plant.contact_stiffness": k, **kap1},
-                          horizon=horizon, rtol=4 * rtol),
-                f"Theorem 1 set-up, compliant surface k = {k:.0e} N/m", "T1_kappa", expand=3))
+            for series, c in ((SERIES_DEFAULT_C, None), (f"zeta = {ZETA:g}", 2 * ZETA * math.sqrt(k * m_n))):
+                ov = {**comp, "plant.contact_stiffness": k}
+                if c is not None:
+                    ov["plant.contact_damping"] = float(f"{c:.4g}")
+                tag = "c650" if c is None else f"z{ZETA:g}"
+                out.append(BoundCase(
+                    f"T1_kappa_k{k:.0e}_{tag}", 1, "kappa", "compliant", k,
+                    BoundSpec(single, ("arm1.kappa",), 0.4, 1.6, overrides=ov, horizon=horizon, rtol=4 * rtol),
+                    f"Theorem 1 set-up, compliant surface k = {k:.0e} N/m, {series}", "T1_kappa", expand=3,
+                    series=series, damping=ov.get("plant.contact_damping"), verify=VERIFY))
             out.append(BoundCase(
                 f"T2_kappa_k{k:.0e}", 2, "kappa", "compliant", k,
                 BoundSpec(dual, ("arm1.kappa", "arm2.kappa"), 0.4, 1.6,
                           overrides={"plant.grasp_model": "compliant", "plant.grasp_stiffness": k,
                                      "plant.object_constraint": "clamped", **kap2},
                           horizon=horizon, rtol=4 * rtol),
-                f"Theorem 2 set-up, compliant grasp k = {k:.0e} N/m, clamped rod", "T2_kappa", expand=3))
+                f"Theorem 2 set-up, compliant grasp k = {k:.0e} N/m, clamped rod", "T2_kappa", expand=3,
+                series=SERIES_GRASP, verify=VERIFY))
     return out
 
 
@@ -237,14 +281,19 @@ def _compliant_prediction(spec: BoundSpec, k: float) -> dict:
     q0 = v("plant.q0")
     J, D = robot.jacobian(q0), robot.inertia(q0)
     c = float(sc.value("plant.contact_damping"))
+    L = st.cartesian_inertia(J, v("arm1.D_bar"))
+    M2 = 2.0 * L  # kappa = 2
+    b_r, k_r = float(sc.value("arm1.b_ratio")), float(sc.value("arm1.k_ratio"))
+    free = st.spectral_radius(st.contact_loop_matrix(J, D, v("arm1.D_bar"), M2, b_r * M2, k_r * M2, 0.0, 0.0,
+                                                     sc.step_size))
     try:
         kb = st.compliant_kappa_bound(J, D, v("arm1.D_bar"), k, c, sc.step_size,
                                       b_ratio=float(sc.value("arm1.b_ratio")),
                                       k_ratio=float(sc.value("arm1.k_ratio")),
                                       normal=tuple(v("plant.surface_normal")))
     except Exception as e:  # noqa: BLE001 - a prediction that cannot be made is reported as such
-        return {"kappa_bound": None, "damping": c, "note": f"{type(e).__name__}: {e}"}
-    return {"kappa_bound": kb if math.isfinite(kb) else None, "damping": c,
+        return {"kappa_bound": None, "damping": c, "note": f"{type(e).__name__}: {e}", "free_radius": free}
+    return {"kappa_bound": kb if math.isfinite(kb) else None, "damping": c, "free_radius": free,
             "note": "" if math.isfinite(kb) else "no kappa stabilises the linearised loop"}
 
 
@@ -261,6 +310,19 @@ def _signals(res, dual: bool) -> dict:
         desired = g["arm1.wrench"] - g["arm1.force_error"]  # f_d = f - df (eq. 24)
     return {"t": res.time, "wrench": wrench, "desired": desired, "pe": g["arm1.position_error"],
             "oe": g["arm1.orientation_error"]}
+
+
+def _step_direction(sc):
+    """Unit vector of the set-point change of arm 1's xi at the step event."""
+    before = np.asarray(sc.value("arm1.xi"), dtype=float)
+    after = before.copy()
+    for ev in sc.events:
+        if abs(ev.t - step_time(sc)) < 1e-12:
+            for inst, name, val in ev.sets:
+                if inst == "arm1" and name.startswith("xi["):
+                    after[int(name[3:-1]) - 1] = val
+    d = after - before
+    return d / np.linalg.norm(d)
 
 
 def _quat_angle(qa, qb):
@@ -295,8 +357,9 @@ def run_case(case: Case, outdir: str) -> dict:
     rec["png"] = png.name
     if case.kind == "step":
         ts = step_time(sc)
-        dfd = s["desired"][-1] - s["desired"][0]
-        direction = dfd / np.linalg.norm(dfd)
+        pre = s["t"] < ts - 1e-9
+        rec["pre_step_peak_force"] = float(np.linalg.norm(s["wrench"][pre, :3], axis=1).max()) if pre.any() else None
+        direction = _step_direction(sc)
         y = s["wrench"] @ direction  # the response along the commanded step
         rec["step"] = step_metrics(s["t"], y, ts).as_dict() if res.ok else None
         v = assess_stability(s["t"], force_error(res), ts, "completed" if res.ok else res.status,
@@ -333,12 +396,24 @@ def run_bound(case: BoundCase, outdir: str) -> dict:
     rec = {"key": case.key, "theorem": case.theorem, "form": case.form, "contact": case.contact,
            "stiffness": case.stiffness, "label": case.label, "paper": case.paper,
            "scenario": Path(case.spec.scenario).name, "command": case.spec.command(),
-           "ray": list(case.spec.ray) if case.spec.ray else None, "params": list(case.spec.params)}
+           "ray": list(case.spec.ray) if case.spec.ray else None, "params": list(case.spec.params),
+           "horizon": case.spec.horizon, "rtol": case.spec.rtol}
     t0 = time.perf_counter()
+    rec["series"], rec["damping"] = case.series, case.damping
     try:
         res = find_bound(case.spec, mcap_dir=out / "mcap" / case.key, expand=case.expand)
         rec["simulated"] = res.as_dict()
         rec["simulated"]["bound_values"] = case.spec.values(res.bound)
+        if case.verify:
+            from .bound import load_base, probe_run
+            base = load_base(case.spec)
+            rec["verify"] = []
+            for f in case.verify:
+                s = f * (res.hi if f >= 1 else res.lo)
+                v, r = probe_run(base, case.spec, s, out=out / "mcap" / case.key / f"verify_x{f:g}_s{s:.6g}.mcap")
+                rec["verify"].append({"factor": f, "value": s, "stable": v.stable, "reason": v.reason})
+        if case.long_check:
+            rec["long_check"] = _long_check(case, res.hi, out)
     except BoundError as e:
         rec["simulated"] = {"bound": None, "error": str(e)}
     rec["wall_time"] = time.perf_counter() - t0
@@ -348,10 +423,32 @@ def run_bound(case: BoundCase, outdir: str) -> dict:
             ov.update(case.spec.values(1.0))  # the ray direction: theory's diagonal_bound scale
         th = _theory(case.spec.scenario, ov)
         rec["theory"] = {"bound": th["kappa_bound"] if case.form == "kappa" else th["diagonal_bound"]["scale"],
-                         "extra_delay": th["extra_delay"]}
-    elif case.theorem == 1:
+                         "extra_delay": th["extra_delay"],
+                         "eigenvalues_at_ray": th.get("A11_eigenvalues") or th.get("Phi_eigenvalues")}
+    elif case.theorem == 1 and case.form == "kappa":
         rec["theory"] = {"predicted": _compliant_prediction(case.spec, case.stiffness)}
     return jsonable(rec)
+
+
+def _long_check(case: BoundCase, s_hi: float, out: Path) -> dict:
+    """One run at factor * (stable end of the bracket) over a long horizon: does the force error
+    that had decayed at the bisection's horizon stay small afterwards?"""
+    from .bound import load_base, probe_run
+    factor, horizon = case.long_check
+    spec = replace(case.spec, horizon=horizon)
+    s = factor * s_hi
+    v, res = probe_run(load_base(spec), spec, s, out=out / "mcap" / case.key / f"long_x{factor:g}_s{s:.6g}.mcap")
+    e = np.linalg.norm(force_error(res)[:, :3], axis=1)
+    ts = step_time(res.scenario)
+    t_b = ts + case.spec.horizon
+    at = res.time <= t_b + 1e-9
+    late = res.time > t_b + 1e-9
+    rec = {"factor": factor, "value": s, "horizon": horizon, "status": res.status, "verdict": v.as_dict(),
+           "t_bisection_end": t_b,
+           "error_at_bisection_end": float(e[at][-1]) if at.any() else None,
+           "late_peak": float(e[late].max()) if late.any() else None,
+           "t_late_peak": float(res.time[late][np.argmax(e[late])]) if late.any() else None}
+    return rec
 
 
 def _job(args):
@@ -457,53 +554,77 @@ def _collect(kind, rec, results, progress):
         progress(kind, rec)
 
 
+def _sweeps(bounds) -> dict:
+    """Compliant kappa sweeps: {(theorem, series): [records sorted by stiffness]}."""
+    out = {}
+    for b in bounds:
+        if b.get("contact") == "compliant" and b.get("form") == "kappa":
+            out.setdefault((b["theorem"], b.get("series", "")), []).append(b)
+    return {k: sorted(v, key=lambda b: b["stiffness"]) for k, v in sorted(out.items())}
+
+
+def _sweep_crossing(sweep, target):
+    ks = [b["stiffness"] for b in sweep]
+    bs = [(b.get("simulated") or {}).get("bound") for b in sweep]
+    return _crossing(ks, bs, target)
+
+
 def _followup_cases(results) -> list[BoundCase]:
     """Diagonal-M bisections at the stiffness that reproduces the paper's experimental kappa
-    bound: does compliance alone also move the diagonal bound to the experiment's?"""
+    bound: does the same compliance also move the diagonal bound to the experiment's?"""
     extra = []
-    rigid = {b["key"]: b for b in results["bounds"] if b.get("contact") == "rigid"}
-    for th, scen, paper_k, paper_d, params, ray, ov in (
-            (1, "single_arm_step.toml", "T1_kappa", "T1_diagonal", ("arm1.m_trans", "arm1.m_rot"),
-             PAPER["T1_diagonal"]["theory"], {"arm1.impedance_form": "diagonal", "plant.contact_model": "compliant"}),
-            (2, "dual_arm_step.toml", "T2_kappa", "T2_diagonal",
-             ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"),
-             PAPER["T2_diagonal"]["theory"] * 2,
-             {"arm1.impedance_form": "diagonal", "arm2.impedance_form": "diagonal",
-              "plant.grasp_model": "compliant", "plant.object_constraint": "clamped"})):
-        sweep = sorted((b for b in results["bounds"] if b.get("contact") == "compliant"
-                        and b.get("theorem") == th and b.get("form") == "kappa"), key=lambda b: b["stiffness"])
-        ks = [b["stiffness"] for b in sweep]
-        bs = [(b.get("simulated") or {}).get("bound") for b in sweep]
-        k_star = _crossing(ks, bs, PAPER[paper_k]["experiment"])
-        if k_star is None or paper_d not in rigid:
+    m_n = None
+    for (th, series), sweep in _sweeps(results["bounds"]).items():
+        k_star = _sweep_crossing(sweep, PAPER[f"T{th}_kappa"]["experiment"])
+        if k_star is None:
             continue
-        key = "plant.contact_stiffness" if th == 1 else "plant.grasp_stiffness"
-        ref = rigid[paper_d]["spec"] if "spec" in rigid[paper_d] else None  # noqa: F841
+        k_star = float(f"{k_star:.3g}")
+        ray = PAPER[f"T{th}_diagonal"]["theory"]
+        if th == 1:
+            ov = {"arm1.impedance_form": "diagonal", "plant.contact_model": "compliant",
+                  "plant.contact_stiffness": k_star}
+            c = None
+            if series.startswith("zeta"):
+                m_n = m_n or normal_mass(SCENARIOS / "single_arm_step.toml")
+                c = float(f"{2 * ZETA * math.sqrt(k_star * m_n):.4g}")
+                ov["plant.contact_damping"] = c
+            spec = BoundSpec(str(SCENARIOS / "single_arm_step.toml"), ("arm1.m_trans", "arm1.m_rot"), 0.3, 2.0,
+                             ray=ray, overrides=ov, rtol=0.02)
+        else:
+            c = None
+            ov = {"arm1.impedance_form": "diagonal", "arm2.impedance_form": "diagonal",
+                  "plant.grasp_model": "compliant", "plant.object_constraint": "clamped",
+                  "plant.grasp_stiffness": k_star}
+            spec = BoundSpec(str(SCENARIOS / "dual_arm_step.toml"),
+                             ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"), 0.3, 2.0,
+                             ray=ray + ray, overrides=ov, rtol=0.02)
+        tag = "".join(ch for ch in series.split(":")[0] if ch.isalnum())
         extra.append(BoundCase(
-            f"T{th}_diagonal_kstar", th, "diagonal", "compliant", float(f"{k_star:.3g}"),
-            BoundSpec(str(SCENARIOS / scen), params, 0.3, 2.0, ray=tuple(ray),
-                      overrides={**ov, key: float(f"{k_star:.3g}")}, rtol=0.02),
-            f"Theorem {th} set-up, diagonal M, compliant at the k that gives the paper's kappa bound",
-            paper_d, expand=3))
+            f"T{th}_diagonal_kstar_{tag}", th, "diagonal", "compliant_followup", k_star, spec,
+            f"Theorem {th} set-up, diagonal M, compliant at k* = {k_star:.3g} N/m ({series})",
+            f"T{th}_diagonal", expand=3, series=series, damping=c, verify=VERIFY))
     return extra
 
 
 def _bound_figures(results, out: Path):
     from .figures import plot_bound_vs_stiffness
     for th, name in ((1, "single arm, compliant surface"), (2, "dual arm, compliant grasp (clamped rod)")):
-        sweep = sorted((b for b in results["bounds"] if b.get("contact") == "compliant"
-                        and b.get("theorem") == th and b.get("form") == "kappa"), key=lambda b: b["stiffness"])
-        if not sweep:
+        series = []
+        for (t, label), sweep in _sweeps(results["bounds"]).items():
+            if t != th:
+                continue
+            ks = [b["stiffness"] for b in sweep]
+            series.append({"stiffness": ks, "bound": [(b.get("simulated") or {}).get("bound") for b in sweep],
+                           "label": f"simulated, {label}", "style": "o-"})
+            if th == 1:
+                series.append({"stiffness": ks,
+                               "bound": [b["theory"]["predicted"]["kappa_bound"] for b in sweep],
+                               "label": f"linearised prediction, {label}", "style": "s--"})
+        if not series:
             continue
-        ks = [b["stiffness"] for b in sweep]
-        series = [{"stiffness": ks, "bound": [(b.get("simulated") or {}).get("bound") for b in sweep],
-                   "label": "simulated (bisection on the FMUs)", "style": "o-"}]
-        if th == 1:
-            series.append({"stiffness": ks, "bound": [b["theory"]["predicted"]["kappa_bound"] for b in sweep],
-                           "label": "predicted (linearised contact loop, stability.py)", "style": "s--"})
         rigid = next((b for b in results["bounds"] if b["key"] == f"T{th}_kappa"), None)
         hl = []
-        if rigid is not None:
+        if rigid is not None and (rigid.get("theory") or {}).get("bound") is not None:
             hl.append((rigid["theory"]["bound"], "rigid theory (stability.py)", ":"))
         hl.append((PAPER[f"T{th}_kappa"]["experiment"], "paper experiment (quoted)", "-."))
         png = out / f"bound_vs_stiffness_T{th}.png"
@@ -630,57 +751,75 @@ def _bounds_section(results, w):
     w("")
 
 
+def _verify_cell(b) -> str:
+    ver = b.get("verify") or []
+    if not ver:
+        return "n/a"
+    return " / ".join(f"{fmt(v['factor'], 3)}x: {'stable' if v['stable'] else 'unstable'}" for v in ver)
+
+
 def _compliant_section(results, w):
-    comp = [b for b in results["bounds"] if b.get("contact") == "compliant" and b["form"] == "kappa"]
-    if not comp:
+    sweeps = _sweeps(results["bounds"])
+    if not sweeps:
         return
     w("## Bound against contact / grasp stiffness (compliant models)\n")
     w("Single arm: `scenarios/single_arm_step.toml` with `plant.contact_model = \"compliant\"` (unilateral "
-      "spring-damper surface, the scenario's contact damping). Dual arm: `scenarios/dual_arm_step.toml` with "
-      "`plant.grasp_model = \"compliant\"`, clamped rod. The linearised prediction is "
+      "spring-damper surface; two damping laws: the scenario's fixed contact damping, and a constant damping ratio on "
+      "the tool's effective normal mass). Dual arm: `scenarios/dual_arm_step.toml` with `plant.grasp_model = "
+      "\"compliant\"` (the plant's default grasp damping), clamped rod. The linearised prediction is "
       "`stability.compliant_kappa_bound` (exact sampled linearisation of the single-arm contact loop with the "
-      "time-delay estimator); n/a = no kappa stabilises the linearised loop, or no bound found in the bracket.\n")
-    w("| stiffness (N/m) | damping (N s/m) | single arm: simulated kappa* | single arm: linearised prediction "
-      "| dual arm: simulated kappa* |")
-    w("|---|---|---|---|---|")
-    ks = sorted({b["stiffness"] for b in comp})
-    by = {(b["theorem"], b["stiffness"]): b for b in comp}
-    for k in ks:
-        s1, s2 = by.get((1, k)), by.get((2, k))
-        sim1 = fmt((s1.get("simulated") or {}).get("bound")) if s1 else "n/a"
-        pred = s1["theory"]["predicted"] if s1 else {}
-        sim2 = fmt((s2.get("simulated") or {}).get("bound")) if s2 else "n/a"
-        w(f"| {fmt(k, 3)} | {fmt(pred.get('damping'))} | {sim1} | {fmt(pred.get('kappa_bound'))} | {sim2} |")
-    w("\nRerun one row:\n")
-    for b in comp:
-        note = (b.get("simulated") or {}).get("error")
-        w(f"- {b['label']}: `{b['command']}`" + (f" (bisection: {note})" if note else ""))
+      "time-delay estimator, joint friction left out); n/a = no kappa stabilises the linearised loop. A simulated "
+      "n/a means no bound in the (widened) bracket. *Above the bound*: the verdicts at multiples of the bound's "
+      "stable end, since stability need not be monotone in kappa with a stiff unilateral contact. A run whose force "
+      "exceeds the scenario's divergence stop (5000 N) counts as unstable.\n")
+    for (th, series), sweep in sweeps.items():
+        who = "single arm" if th == 1 else "dual arm"
+        w(f"**{who}, {series}**\n")
+        if th == 1:
+            w("| stiffness (N/m) | damping c (N s/m) | simulated kappa* | above the bound | linearised prediction | runs |")
+            w("|---|---|---|---|---|---|")
+        else:
+            w("| stiffness (N/m) | simulated kappa* | above the bound | runs |")
+            w("|---|---|---|---|")
+        for b in sweep:
+            sim = b.get("simulated") or {}
+            if th == 1:
+                pred = b["theory"]["predicted"]
+                w(f"| {fmt(b['stiffness'], 3)} | {fmt(pred.get('damping'))} | {fmt(sim.get('bound'))} "
+                  f"| {_verify_cell(b)} | {fmt(pred.get('kappa_bound'))} | {sim.get('n_runs', 0)} |")
+            else:
+                w(f"| {fmt(b['stiffness'], 3)} | {fmt(sim.get('bound'))} | {_verify_cell(b)} | {sim.get('n_runs', 0)} |")
+        w("")
+    w("Rerun one row:\n")
+    for sweep in sweeps.values():
+        for b in sweep:
+            note = (b.get("simulated") or {}).get("error")
+            w(f"- {b['label']}: `{b['command']}`" + (f" (bisection: {note})" if note else ""))
     for key, fig in sorted((results.get("bound_figures") or {}).items()):
         w(f"\n![bound vs stiffness {key}]({fig})")
     w("")
-    w("### Which stiffness reproduces the paper's experimental bounds, and does compliance alone explain the gap?\n")
-    for th in (1, 2):
-        sweep = sorted((b for b in comp if b["theorem"] == th), key=lambda b: b["stiffness"])
-        ks_ = [b["stiffness"] for b in sweep]
-        bs = [(b.get("simulated") or {}).get("bound") for b in sweep]
+    w("### Which (k, c) reproduce the paper's experimental bounds, and does compliance alone explain the gap?\n")
+    for (th, series), sweep in sweeps.items():
         target = PAPER[f"T{th}_kappa"]["experiment"]
-        k_star = _crossing(ks_, bs, target)
+        k_star = _sweep_crossing(sweep, target)
         who = "single arm" if th == 1 else "dual arm"
+        ks_ = [b["stiffness"] for b in sweep]
         if k_star is None:
-            w(f"- {who}: the simulated kappa* does not cross the paper's experimental {fmt(target, 3)} "
+            w(f"- {who}, {series}: the simulated kappa* does not cross the paper's experimental {fmt(target, 3)} "
               f"(quoted) between {fmt(ks_[0], 3)} and {fmt(ks_[-1], 3)} N/m.")
             continue
-        damp = sweep[0]["theory"]["predicted"]["damping"] if th == 1 else None
-        w(f"- {who}: kappa* = {fmt(target, 3)} (paper experiment, quoted) is crossed at k = {fmt(k_star, 3)} N/m "
-          f"(log-linear interpolation of the simulated sweep)"
-          + (f", with the scenario's contact damping c = {fmt(damp)} N s/m." if damp is not None else "."))
-        fol = next((b for b in results["bounds"] if b["key"] == f"T{th}_diagonal_kstar"), None)
+        w(f"- {who}, {series}: kappa* = {fmt(target, 3)} (paper experiment, quoted) is first crossed at k = "
+          f"{fmt(k_star, 3)} N/m (log-linear interpolation between the sweep's stiffnesses).")
+        fol = next((b for b in results["bounds"] if b.get("contact") == "compliant_followup"
+                    and b["theorem"] == th and b.get("series") == series), None)
         if fol is not None:
             sim = fol.get("simulated") or {}
             p = PAPER[f"T{th}_diagonal"]
-            w(f"  At that stiffness the diagonal-M bound along ({fmt(p['theory'][0], 3)}, {fmt(p['theory'][1], 3)}) is "
-              f"s* = {fmt(sim.get('bound'))}: {_pair(sim.get('bound'), fol.get('ray'))}, against the experiment's "
-              f"{_quoted(p['experiment'])} (quoted). Rerun: `{fol['command']}`.")
+            damp = f", c = {fmt(fol['damping'])} N s/m" if fol.get("damping") else ""
+            w(f"  At k = {fmt(fol['stiffness'], 3)} N/m{damp} the diagonal-M bound along ({fmt(p['theory'][0], 3)}, "
+              f"{fmt(p['theory'][1], 3)}) is s* = {fmt(sim.get('bound'))}: {_pair(sim.get('bound'), fol.get('ray'))} "
+              f"(above the bound: {_verify_cell(fol)}), against the experiment's {_quoted(p['experiment'])} and the "
+              f"theory's {_quoted(p['theory'])} (both quoted). Rerun: `{fol['command']}`.")
     w("")
 
 
@@ -751,33 +890,113 @@ def _figures_section(results, w):
             w(f"### {r['key']}: FAILED\n\n{r['error']}\n")
 
 
+def _eig_text(eigs):
+    out = []
+    for re_, im in eigs or ():
+        out.append(fmt(re_, 4) if abs(im) < 1e-12 else f"{fmt(re_, 4)}{'+' if im >= 0 else '-'}{fmt(abs(im), 3)}j")
+    return ", ".join(out)
+
+
 def _deviations_section(results, w):
-    w("## Deviations from the paper\n")
-    rig = {b["key"]: b for b in results["bounds"] if b.get("contact") == "rigid"}
-    for key in ("T1_kappa", "T1_diagonal", "T2_kappa", "T2_diagonal"):
-        b = rig.get(key)
+    w("## Deviations from the paper, and what the runs show\n")
+    bounds = {b["key"]: b for b in results["bounds"]}
+    for key in ("T1_kappa", "T1_diagonal", "T2_kappa"):
+        b = bounds.get(key)
         if b is None:
             continue
         c = bound_row(b)
         p = PAPER[key]
         w(f"- {b['label']}: the simulated rigid bound ({c['simulated']}) is the rigid theory's ({c['theory']}, "
-          f"{c['rel']} % apart), not the paper's experiment ({_quoted(p['experiment'])}, quoted): the simulation "
-          "has the rigid weld / rigid grasp the theorem assumes, the experiment a real, compliant surface or rod and "
-          "arms with flexible joints and noncollocated sensors, which the rigid-body PUMA model leaves out.")
+          f"{c['rel']} % apart), not the paper's experiment ({_quoted(p['experiment'])}, quoted): the simulation has "
+          "the rigid weld / rigid grasp the theorem assumes; the experiment had a real surface or rod and arms with "
+          "flexible joints and noncollocated sensors, which the rigid-body PUMA model leaves out.")
+    d = bounds.get("T2_diagonal")
+    if d is not None:
+        th = d.get("theory") or {}
+        s2 = (d.get("simulated") or {}).get("bound")
+        lc = d.get("long_check") or {}
+        w(f"- Theorem 2 along the paper's ray (18, 0.6) (quoted): at this project's dual-arm configuration "
+          f"(plant/layout.py) the theory has **no** stabilising scale: the eigenvalues of A11 (eq. 37) at the ray are "
+          f"{_eig_text(th.get('eigenvalues_at_ray'))}; one loop-gain eigenvalue has a negative real part, so its "
+          "eigenvalue of A11 stays above 1 for every scale (stability.gain_bound returns inf). The paper's (18, 0.6) "
+          "belongs to its own arm placement, which the paper does not give. The bisection still finds a boundary, "
+          f"s = {fmt(s2)} with its {fmt(d.get('horizon'))} s horizon, because the unstable mode (object z) is hardly "
+          "excited by the x step and grows from round-off, the slower the larger s."
+          + (f" A {fmt(lc.get('horizon'))} s run at s = {fmt(lc.get('value'))} ({fmt(lc.get('factor'))} x the stable "
+             f"end) shows it: the force error is {fmt(lc.get('error_at_bisection_end'), 3)} N at "
+             f"t = {fmt(lc.get('t_bisection_end'), 3)} s and then grows to {fmt(lc.get('late_peak'), 3)} N at "
+             f"t = {fmt(lc.get('t_late_peak'), 3)} s." if lc else "")
+          + " So the simulated 'bound' on this ray is an artefact of the finite horizon and the theory's 'no bound' "
+          "stands; along (18, 2), where the theory has a finite bound, simulation and theory agree within "
+          f"{bound_row(bounds['T2_diagonal_alt'])['rel'] if 'T2_diagonal_alt' in bounds else 'n/a'} %.")
+    f = bounds.get("T2_kappa_free")
+    if f is not None:
+        w(f"- With the rod held instead of clamped (the experiment's set-up), the simulated kappa bound is "
+          f"{bound_row(f)['simulated']} against {bound_row(bounds['T2_kappa'])['simulated'] if 'T2_kappa' in bounds else 'n/a'} "
+          "clamped: Theorem 2 is stated for the constrained system only.")
     steps = {r["key"]: r for r in results["runs"] if r.get("kind") == "step"}
     f7 = steps.get("fig07")
     if f7 is not None:
         st = (f7.get("stability") or {}).get("stable")
-        w(f"- Fig. 7 (kappa = 0.9, single arm): stable in the experiment although its bound was about 0.8 (quoted). "
-          f"With the rigid weld the theory's bound is {fmt((rig.get('T1_kappa') or {}).get('theory', {}).get('bound'))}, "
-          f"so 0.9 is well inside the stable range; the simulated run is {'stable' if st else 'not stable'} by the "
-          "criterion. The experiment's near-limit-cycle behaviour is therefore not expected with a weld; it needs the "
-          "compliant surface (table above).")
+        w(f"- Fig. 7 (kappa = 0.9, single arm) was stable in the experiment although the experimental bound was "
+          f"about 0.8 (quoted). With the rigid weld the theory's bound is "
+          f"{fmt((bounds.get('T1_kappa') or {}).get('theory', {}).get('bound'))}, so 0.9 is inside the stable range "
+          f"(eigenvalue 1 - 1/0.9 of eq. 28); the simulated run is {'stable' if st else 'not stable'} and decays by "
+          f"{fmt((f7.get('step') or {}).get('decay_ratio'), 3)} per sample. A near-limit-cycle at 0.9 needs the "
+          "compliant surface (below).")
     f13 = steps.get("fig13")
     if f13 is not None:
         st = (f13.get("stability") or {}).get("stable")
-        w(f"- Fig. 13 (kappa = 0.9, dual arm): the paper reports the boundary at about 0.9 (quoted); with the rigid "
-          f"clamped model the simulated run is {'stable' if st else 'not stable'}.")
+        w(f"- Fig. 13 (kappa = 0.9, dual arm): the experiment put the boundary at about 0.9 (quoted); the rigid "
+          f"clamped model is {'stable' if st else 'not stable'} there.")
+    peaks = [(r["key"], r.get("pre_step_peak_force")) for r in steps.values() if r.get("pre_step_peak_force")]
+    if peaks:
+        k, v = max(peaks, key=lambda x: x[1])
+        w(f"- Start-up transient: before the step, with zero force commanded, the runs show a force transient at the "
+          f"first samples (up to {fmt(v, 3)} N in {k}; {fmt(dict(peaks).get('fig07'), 3)} N in fig07). It comes from "
+          "the controller's first samples (the time-delay estimate has no history yet) and the plant starting at "
+          "tau = g(q0); it has died out before the step at t = 0.1 s in the rigid runs, but on a compliant surface it can "
+          "make the tip bounce before the step.")
+    comp1 = [b for b in results["bounds"] if b.get("contact") == "compliant" and b["theorem"] == 1
+             and (b.get("theory") or {}).get("predicted")]
+    if comp1:
+        fr = comp1[0]["theory"]["predicted"].get("free_radius")
+        n_na = sum(1 for b in comp1 if b["theory"]["predicted"].get("kappa_bound") is None)
+        w(f"- Linearised contact prediction: {n_na} of {len(comp1)} rows are n/a. The linearised loop of "
+          f"stability.contact_loop_model has spectral radius {fmt(fr, 4)} at kappa = 2 even with no contact at all "
+          "(a mode of the time-delay estimator with its finite-difference acceleration in the free directions); it "
+          "leaves joint friction out, while the simulated plant has viscous and Coulomb friction, under which the "
+          "same free directions settle. So the prediction cannot be compared with the simulation on this plant; "
+          "the simulated column stands alone.")
+    sweeps = _sweeps(results["bounds"])
+    for (th, series), sweep in sweeps.items():
+        bs = [(b.get("simulated") or {}).get("bound") for b in sweep]
+        found = [x for x in bs if x is not None]
+        if not found:
+            continue
+        rigid = (bounds.get(f"T{th}_kappa") or {}).get("theory", {}).get("bound")
+        nonmono = [b["key"] for b in sweep if any(v["factor"] < 1 and v["stable"] for v in b.get("verify") or [])]
+        w(f"- Compliance ({'single arm' if th == 1 else 'dual arm'}, {series}): the simulated kappa bound ranges over "
+          f"[{fmt(min(found), 3)}, {fmt(max(found), 3)}] for k = {fmt(sweep[0]['stiffness'], 3)} .. "
+          f"{fmt(sweep[-1]['stiffness'], 3)} N/m, against {fmt(rigid, 3)} for the rigid model, and is not monotone in k."
+          + (f" Below the bound, stable values also exist ({', '.join(nonmono)}): with a stiff unilateral contact "
+             "the stable set in kappa is not an interval." if nonmono else ""))
+        fol = next((b for b in results["bounds"] if b.get("contact") == "compliant_followup"
+                    and b["theorem"] == th and b.get("series") == series), None)
+        if fol is not None and (fol.get("simulated") or {}).get("bound") is not None:
+            sd = fol["simulated"]["bound"]
+            p = PAPER[f"T{th}_diagonal"]
+            s_exp = p["experiment"][0] / p["theory"][0]
+            rd = (bounds.get(f"T{th}_diagonal") or {}).get("theory", {}).get("bound")
+            same = (sd < 1.0) == (s_exp < 1.0)
+            w(f"  At the stiffness that gives the experimental kappa bound, the diagonal bound is s* = {fmt(sd, 3)} "
+              f"along the ray ({_pair(sd, p['theory'])}); the experiment's {_quoted(p['experiment'])} is s = "
+              f"{fmt(s_exp, 3)} (quoted numbers) and the rigid theory's s = {fmt(rd, 3) if rd is not None else 'inf'}. "
+              + ("The diagonal bound moves the same way as in the experiment" if same else
+                 "The diagonal bound moves the opposite way to the experiment")
+              + (f" but to {fmt(sd / s_exp, 3)} times the experiment's scale" if same else "")
+              + ": compliance alone " + ("can" if same and abs(sd / s_exp - 1) < 0.25 else "does not")
+              + " reproduce both experimental bounds with one (k, c).")
     mot = [r for r in results["runs"] if r.get("kind") == "motion" and r.get("tracking")]
     bad = [r for r in mot if not all(r["tracking"]["meets_claims"].values())]
     if mot:
@@ -786,11 +1005,17 @@ def _deviations_section(results, w):
               f"{r['key']} ({', '.join(k for k, v in r['tracking']['meets_claims'].items() if not v)})" for r in bad)
              + "."))
     w("- The internal-force band for xi = 0 is given relative to 20 N (the paper's other set-point), since +-20 % "
-      "of zero is empty; the paper does not say what its band refers to in the xi = 0 runs.")
+      "of zero is empty; the paper does not say what its band refers to in the xi = 0 runs. The band is measured from "
+      "the motion start (t = 0.1 s): with xi = 20 N the set-point is applied from t = 0.")
+    w("- Bisection probes are plain reruns from t = 0 (the master has no FMU state save/restore); the bound is the "
+      "midpoint of the final bracket, whose width is the rtol of each row's command.")
     failed = [r for r in results["runs"] + results["bounds"] if r.get("error")]
     for r in failed:
         w(f"- **{r['key']}** could not be produced: {r['error']}")
     w("")
+
+
+DEFAULT_HORIZON_TEXT = 2.0
 
 
 # --------------------------------------------------------------------------- command line

@@ -42,8 +42,10 @@ def _path_delay(sc, inst, var, seen=()):
 def loop_delays(sc):
     """Extra samples of delay in each arm's force loop and on its peer path.
 
-    Returns {arm: {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e}} where e = e_s + e_t
-    (+1 for jacobi) is the e of z^e (z - 1) + g = 0 for the arm's own force loop.
+    Returns {arm: {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e}}: e_s on the path
+    plant -> arm (q, wrench), e_t on arm.tau -> plant, e_p on the peer data; e = e_s + e_t
+    (+1 with algorithm = "jacobi", which makes every connection one step old) is the e of
+    z^e (z - 1) + g = 0 for the arm's own force loop.
     """
     jac = 1 if sc.algorithm == "jacobi" else 0
     plant = _plant(sc)
@@ -51,17 +53,27 @@ def loop_delays(sc):
     for arm in _arms(sc):
         e_s = max(_path_delay(sc, arm, "wrench[1]"), _path_delay(sc, arm, "q[1]"))
         e_t = 0
-        for (di, dv), src in sc.sources.items():
-            if src.startswith(f"{arm}.tau"):
-                e_t = max(e_t, 0)
         if plant:
+            # the plant input fed (through any CommsDelay) by this arm's tau[1]
             for (di, dv), src in sc.sources.items():
-                if di == plant and dv.startswith("tau"):
+                if di == plant and dv.startswith("tau") and _feeds_from(sc, di, dv, arm):
                     e_t = max(e_t, _path_delay(sc, di, dv))
-        e_p = _path_delay(sc, arm, "peer_wrench[1]")
-        out[arm] = {"sensor": e_s, "torque": e_t, "peer": e_p + (jac if e_p or _has_peer(sc, arm) else 0),
-                    "loop": e_s + e_t + jac}
+        peer = _has_peer(sc, arm)
+        e_p = _path_delay(sc, arm, "peer_wrench[1]") + (jac if peer else 0)
+        out[arm] = {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e_s + e_t + jac}
     return out
+
+
+def _feeds_from(sc, inst, var, arm, depth=0):
+    """True if input inst.var is fed by an output of `arm` (directly or through delays)."""
+    src = sc.sources.get((inst, var))
+    if src is None or depth > 8:
+        return False
+    si, _, sv = src.partition(".")
+    if si == arm:
+        return True
+    return any(_feeds_from(sc, si, u, arm, depth + 1)
+               for u in sc.instances[si].model.feedthrough.get(sv, []))
 
 
 def _has_peer(sc, arm):

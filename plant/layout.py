@@ -4,17 +4,36 @@ World frame = base frame of arm 1 (the paper's "right PUMA"), no pedestal: z = 0
 
 Dual arm (Fig. 6, eqs. 41, 42): a 0.38 m rod, object frame at its centre with x along the rod,
 bolted at its two ends to the force sensors: each flange's z axis (the approach axis) lies
-along the rod, pointing from the arm into the rod. GRASP_TOOL puts the grasp point 0.10 m
-out along the flange z (sensor plus adapter). Arm 2 faces arm 1: its base is turned by pi about
-z and placed at BASE2 = (1.45, 0.30, 0). This was chosen by a scan over base positions
-(x 1.3..1.7, y 0..0.3) and grasp tilts, checking ikine over the straight-line/slerp path from
-(41) to (42): both arms stay in the "elbow up, forearm forward" branch (upper arm near
-vertical, forearm near horizontal) with
+along the rod, pointing from the arm into the rod; tool x along the object's -z. GRASP_TOOL
+puts the grasp point (the sensor face, the tool point of J and of the wrench) 0.05 m out along
+the flange z. Arm 2 faces arm 1 (base turned by pi about z) at BASE2 = (1.28, 0.50, 0). Both
+arms are in the "elbow up, forearm forward" branch over the whole straight-line/slerp path
+(41) -> (42) (36 samples):
 
-    arm 1: min singular value of J 0.144, max condition number 12.1, >= 25.8 deg from any limit
-    arm 2: min singular value of J 0.139, max condition number 12.7, >= 14.0 deg from any limit
+    arm 1: min singular value of J 0.134, max condition number 12.9, >= 26.1 deg from any limit
+    arm 2: min singular value of J 0.197, max condition number 9.2,  >= 13.3 deg from any limit
 
-(the other elbow branch runs joint 5 to within 2 deg of its 100 deg limit).
+Why this layout (Theorem 2, diagonal M = s diag(m1 I3, m2 I3), both arms alike): the loop gain
+I6 - A11 of eq. 37 is the mean of the two arms' gains moved to the object frame,
+G = 1/2 sum_i J_oi^T L_i M^-1 J_oi^-T with L_i = J_i^-T D_bar J_i^-1. Its (fz, fz) entry, the
+internal shear of the rod (vertical forces of opposite sign at the two ends, with the bending
+moments that keep the object-frame moment zero), is exactly
+
+    G_zz = 1/2 sum_i L_i,zz (1/m1 - b l_i / m2),   b = |p_i| = 0.19 m,
+
+l_i = -(u_i x e_z) . L_i[m, fz] / L_i,zz (u_i = p_i / b): the lever, along the rod behind the
+tool point, of the coupling between arm i's vertical inertia and its pitch inertia. With the
+paper's D_bar the wrist joints are light (0.18-0.2) against the elbow (1.16) and shoulder (6.79),
+so the pitch axis of the Cartesian inertia sits well behind the wrist, towards the elbow. When
+the mean l exceeds (m2/m1)/b = (0.6/18)/0.19 = 0.175 m, G_zz < 0 and G has a real negative
+eigenvalue: no scale s is stable (diagonal_bound = inf). The previous layout (tool 0.10 m,
+BASE2 (1.45, 0.30)) had l = 0.221 and 0.285 m (eigenvalue -0.26 along (18, 0.6)). Rolling the
+grasp about the rod only moves joint 6 (the tool point lies on its axis): L_i is unchanged.
+Arm 1's geometry is fixed by the world frame and eq. 41 (l_1 = 0.199 m at 0.05 m); a short
+tool and arm 2 reaching the rod end obliquely (its elbow 0.29 m off the rod axis) bring
+l_2 to 0.120 m. Then along (18, 0.6) the dual bound is s = 1.35 at (41), i.e. (24.3, 0.81),
+and <= 1.35 along the path; along (36, 1.3) s = 0.67 (24.2, 0.87). The bound is finite for
+m2/m1 above 0.0311 along the whole path (ray (18, 0.6): 0.0333; the old layout needed 0.0533).
 
 Single arm (Fig. 5): a ball-tipped rod 0.20 m long along the flange z. SURFACE_Q0 =
 (0, 40, -190, 0, -30, 0) deg points the rod straight down (tip at (0.529, -0.150, -0.307) m);
@@ -48,9 +67,9 @@ _R42 = np.array([[0.958, 0.0, 0.287], [0.0, 1.0, 0.0], [-0.287, 0.0, 0.958]])
 OBJECT_POSE_42 = np.concatenate([[0.800, 0.150, 0.250], Rotation.from_matrix(_R42).as_quat()])
 
 BASE1 = pin.SE3.Identity()
-BASE2 = pin.SE3(pin.utils.rotate("z", math.pi), np.array([1.45, 0.30, 0.0]))
+BASE2 = pin.SE3(pin.utils.rotate("z", math.pi), np.array([1.28, 0.50, 0.0]))  # facing arm 1
 
-GRASP_TOOL_LENGTH = 0.10  # m, flange -> grasp point (sensor face) along flange z
+GRASP_TOOL_LENGTH = 0.05  # m, flange -> grasp point (sensor face) along flange z
 GRASP_TOOL = pin.SE3(np.eye(3), np.array([0.0, 0.0, GRASP_TOOL_LENGTH]))
 
 
@@ -69,5 +88,5 @@ def grasp_frames(length=OBJECT_LENGTH):
 GRASP1, GRASP2 = grasp_frames(OBJECT_LENGTH)
 
 # Seeds that pick the "elbow up, forearm forward" branch at pose (41) (rad).
-Q1_SEED = np.deg2rad(np.array([45.0, 100.0, -184.0, -84.0, -46.0, 82.0]))
-Q2_SEED = np.deg2rad(np.array([33.0, 80.0, -164.0, 99.0, 33.0, -101.0]))
+Q1_SEED = np.deg2rad(np.array([40.0, 93.0, -178.0, -84.0, -40.0, 82.0]))
+Q2_SEED = np.deg2rad(np.array([58.0, 81.0, -165.0, 94.0, 59.0, -97.0]))

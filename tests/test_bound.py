@@ -136,3 +136,58 @@ def test_bisection_expands_bracket():
     assert abs(res.bound - 0.1) < 0.002 and res.runs[2].value == pytest.approx(0.15)
     res = bisect(lambda v: v > 3.0, 0.3, 1.0, rtol=0.01, expand=3)
     assert abs(res.bound - 3.0) < 0.03
+
+
+# --------------------------------------------------------------------------- on the built FMUs
+
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+FMUS = ROOT / "fmus" / "dist"
+needs_fmus = pytest.mark.skipif(
+    not all((FMUS / f"{m}.fmu").is_file() for m in ("ArmController", "SurfaceContactPlant", "DualArmObjectPlant")),
+    reason="built FMUs missing: run `rifi build` (make test builds them)")
+
+
+def _rigid_spec(theorem):
+    from cosim.bound import BoundSpec
+    if theorem == 1:
+        return BoundSpec(str(ROOT / "scenarios" / "single_arm_step.toml"), ("arm1.kappa",), 0.3, 1.2,
+                         overrides={"plant.contact_model": "weld", "arm1.impedance_form": "kappa"},
+                         horizon=1.0, rtol=0.01)
+    return BoundSpec(str(ROOT / "scenarios" / "dual_arm_step.toml"), ("arm1.kappa", "arm2.kappa"), 0.3, 1.2,
+                     overrides={"plant.grasp_model": "rigid", "plant.object_constraint": "clamped",
+                                "arm1.impedance_form": "kappa", "arm2.impedance_form": "kappa"},
+                     horizon=1.0, rtol=0.01)
+
+
+@needs_fmus
+@pytest.mark.parametrize("theorem", [1, 2])
+def test_rigid_kappa_bound_matches_theorem(theorem):
+    """Bisection on the FMUs (weld / rigid grasp of a clamped rod) finds kappa* of Theorems 1
+    and 2 (stability.kappa_bound = 0.5, eqs. 28 and 37) within 2 %."""
+    from controllers.stability import kappa_bound
+    from cosim.bound import find_bound
+    res = find_bound(_rigid_spec(theorem))
+    assert res.converged and res.stable_side == "above"
+    assert abs(res.bound - kappa_bound(0)) / kappa_bound(0) < 0.02, res.as_dict()
+    assert not res.runs[0].stable and res.runs[1].stable  # 0.3 unstable, 1.2 stable
+
+
+@needs_fmus
+def test_bound_cli_json_and_exit_codes(capsys):
+    from cosim.cli import main
+    args = ["bound", str(ROOT / "scenarios" / "single_arm_step.toml"), "--param", "arm1.kappa",
+            "--lo", "0.3", "--hi", "1.2", "--rtol", "0.05", "--horizon", "0.6", "--json", "--quiet"]
+    assert main(args) == 0
+    import json
+    d = json.loads(capsys.readouterr().out)
+    assert d["bracket"][0] <= d["bound"] <= d["bracket"][1]
+    assert d["n_runs"] == len(d["runs"]) and abs(d["bound"] - 0.5) < 0.05
+    assert d["command"].startswith("rifi bound")
+    # bad input: unknown variable -> 2; lo >= hi -> 2; a bracket that does not bracket -> 1
+    assert main(args[:3] + ["arm1.nosuch"] + args[4:]) == 2
+    assert "arm1.nosuch" in capsys.readouterr().err
+    assert main(args[:5] + ["1.5"] + args[6:]) == 2
+    assert main(args[:5] + ["0.8"] + args[6:]) == 1
+    assert "does not bracket" in capsys.readouterr().err

@@ -267,6 +267,44 @@ def test_dual_trajectory_through_the_grasp(dual_setup):
             np.testing.assert_allclose(R, oMee.rotation, atol=1e-9)
 
 
+def test_dual_free_object_internal_force_and_motion():
+    """Both controllers on the free rigid rod (8 N, friction on, the paper's D_bar and kappa 2):
+    a 20 N internal force step, then the motion from eq. 41 to eq. 42 in 2 s (section V-C).
+    xi is held to a few percent during the motion (the paper: +-20 %) and the object follows
+    the trajectory to about a millimetre; both settle to zero error."""
+    plant = DualArmObject(DualArmObjectParams(object_constraint="free"))
+    out = plant.outputs()
+    arms = [Puma560(base=BASE1, tool=GRASP_TOOL), Puma560(base=BASE2, tool=GRASP_TOOL)]
+    qs, ws = (out.q1, out.q2), (out.wrench1, out.wrench2)
+    ctrls = [ArmController(ControllerParams(
+        mode="dual", arm_index=i + 1, base=(BASE1, BASE2)[i], tool=GRASP_TOOL, grasp=(GRASP1, GRASP2)[i],
+        tau_initial=arms[i].gravity(qs[i]) + arms[i].jacobian(qs[i]).T @ ws[i])) for i in range(2)]
+    xi = np.array([20.0, 0, 0, 0, 0, 0])
+    rows = []
+    for k in range(int(round(2.9 / H))):
+        t = k * H
+        sp = OBJECT_POSE_42 if t >= 0.3 else np.zeros(7)
+        e1, e2 = ctrls[0].ee_pose(out.q1), ctrls[1].ee_pose(out.q2)
+        tau1, d1 = ctrls[0].step(out.q1, out.wrench1, PeerData(out.wrench2, e2), sp, xi)
+        tau2, d2 = ctrls[1].step(out.q2, out.wrench2, PeerData(out.wrench1, e1), sp, xi)
+        assert not (d1["saturated"].any() or d2["saturated"].any())
+        # the same xi and object trajectory in both (up to the grasp constraint's drift)
+        np.testing.assert_allclose(d1["xi_measured"], d2["xi_measured"], atol=1e-3 * 20.0)
+        np.testing.assert_allclose(d1["desired_pose"], d2["desired_pose"], atol=1e-9)
+        out = plant.step(tau1, tau2, H)
+        R_d = quat_to_matrix(d1["desired_pose"][3:])
+        R = quat_to_matrix(out.object_pose[3:])
+        rows.append((t, np.abs(d1["xi_measured"] - xi).max(),
+                     np.linalg.norm(d1["desired_pose"][:3] - out.object_pose[:3]),
+                     np.linalg.norm(rotvec(R_d @ R.T))))
+    t, xi_err, pos_err, ori_err = np.array(rows).T
+    assert xi_err[(t > 0.2) & (t < 0.3)].max() < 0.2          # settled before the motion
+    assert xi_err[t >= 0.3].max() < 0.1 * 20.0                 # within 10 % during the motion
+    assert pos_err.max() < 3e-3 and ori_err.max() < np.radians(0.5)
+    assert pos_err[-1] < 1e-4 and xi_err[-1] < 0.1             # settled at the goal
+    np.testing.assert_allclose(out.object_pose[:3], OBJECT_POSE_42[:3], atol=2e-4)
+
+
 # --------------------------------------------------------------------- free-space tracking
 
 def free_space_run(D_bar, h, T=1.0, t_end=1.3):

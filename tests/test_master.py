@@ -161,9 +161,40 @@ def test_interrupted_run_reports_status():
 
 
 def test_dual_motion_tracks_and_jacobi_runs():
-    sc = Scenario.load(SCEN / "dual_arm_motion.toml").with_values({"stop_time": 0.3})
+    """Section V-C: the rod moves, the internal force stays near xi = 0, errors < 1 mm.
+
+    Also guards the scenario's geometry: controllers and plant must agree on bases,
+    tools and grasps, or the arms squeeze the rod (hundreds of N) as soon as it moves."""
+    sc = Scenario.load(SCEN / "dual_arm_motion.toml").with_values({"stop_time": 1.0})
     r = run(sc)
     assert r.ok, r.message
     assert np.abs(r["arm1.position_error"]).max() < 1e-3
-    rj = run(sc.with_values({"algorithm": "jacobi"}))
+    assert np.abs(r["arm1.xi_measured"][20:, :3]).max() < 10.0   # from the motion start, t = 0.1 s
+    rj = run(sc.with_values({"algorithm": "jacobi", "stop_time": 0.3}))
     assert rj.ok, rj.message
+
+
+def test_event_sets_a_tunable_parameter():
+    """kappa 2 -> 4 at t = 0.05 s, then the 20 N step: eq. 28 with the new kappa."""
+    sc = single(stop_time=0.25)
+    raw = dict(sc.raw)
+    raw["events"] = [{"t": 0.05, "set": {"arm1.kappa": 4.0}}] + list(raw["events"])
+    r = run(Scenario(raw, sc.path, sc.text))
+    assert r.ok and [e["t"] for e in r.events] == pytest.approx([0.05, 0.1])
+    fz = r["plant.wrench"][:, 2]
+    f = fz[20]
+    for j in range(21, 30):
+        f = (1 - 1 / 4.0) * f + (1 / 4.0) * (-20.0)      # eq. 28, kappa = 4
+        assert fz[j] == pytest.approx(f, abs=1e-5)
+
+
+@pytest.mark.parametrize("kappa,stable", [(0.45, False), (0.55, True)])
+def test_dual_clamped_rod_bound_is_half(kappa, stable):
+    """Theorem 2, kappa form, rigid grasps, clamped rod: kappa* = 0.5 (eq. 37)."""
+    sc = Scenario.load(SCEN / "dual_arm_step.toml").with_values(
+        {"arm1.kappa": kappa, "arm2.kappa": kappa, "stop_time": 0.6})
+    r = run(sc)
+    if stable:
+        assert r.ok and np.abs(r["arm1.xi_measured"][-1] - [20, 0, 0, 0, 0, 0]).max() < 0.5
+    else:
+        assert r.status == "diverged", r.message

@@ -87,7 +87,7 @@ def test_values_equal_run_result_single(single_run):
     sc_ = msgs["/surface/contact"]
     np.testing.assert_array_equal(np.array([m["tip_position"] for _, m in sc_]), r["plant.tip_position"])
     assert [m["in_contact"] for _, m in sc_] == [bool(x) for x in r["plant.in_contact"]]
-    # /tf: every arm link and the tool, from the plant's link_poses (9 significant digits)
+    # /tf: every arm link and the tool, from the plant's link_poses
     tf = msgs["/tf"]
     frames = [f["child_frame_id"] for f in tf[0][1]["transforms"]]
     assert frames == [f"arm1/{n}" for n in ("link1", "link2", "link3", "link4", "link5", "link6", "tool")]
@@ -96,7 +96,7 @@ def test_values_equal_run_result_single(single_run):
         f["translation"]["x"], f["translation"]["y"], f["translation"]["z"],
         f["rotation"]["x"], f["rotation"]["y"], f["rotation"]["z"], f["rotation"]["w"])]
         for _, m in tf])
-    np.testing.assert_allclose(got, lp, rtol=1e-8, atol=1e-12)
+    np.testing.assert_array_equal(got, lp)
     assert tf[5][1]["transforms"][0]["timestamp"] == {"sec": 0, "nsec": 25_000_000}
 
 
@@ -168,7 +168,7 @@ def test_non_finite_values_are_written_as_null(tmp_path):
     sc = Scenario.load(SCEN / "single_arm_step.toml").with_values({"stop_time": 0.05})
     m = Master(sc)
     lg = McapLogger(tmp_path / "nan.mcap", sc, m.groups)
-    V = [float("nan")] * m.n_slots
+    V = np.full(m.n_slots, np.nan)
     lg.step(0, V, finite=False)
     lg.finish()
     msgs, *_ = read(tmp_path / "nan.mcap")

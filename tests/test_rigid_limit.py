@@ -138,8 +138,8 @@ def run_dual(imp, n=N):
     return np.array(f), np.array(fI1), th, fI1d, ps
 
 
-@pytest.mark.parametrize("imp", [impedance(0.9), impedance(1.0), impedance(2.0), impedance(m=(37.0, 3.0))],
-                         ids=["kappa0.9", "kappa1.0", "kappa2.0", "diag37,3"])
+@pytest.mark.parametrize("imp", [impedance(0.9), impedance(1.0), impedance(2.0), impedance(m=(37.0, 1.3))],
+                         ids=["kappa0.9", "kappa1.0", "kappa2.0", "diag37,1.3"])
 def test_dual_arm_reproduces_eq34(imp):
     f, fI1, th, fI1d, ps = run_dual(imp)
     one_step = f[:-1] @ th.A.T + th.B @ fI1d                  # eq. 35
@@ -164,15 +164,13 @@ def test_dual_arm_reproduces_eq34(imp):
 
 
 @pytest.mark.parametrize("imp, n", [(impedance(0.45), N), (impedance(m=(11.0, 0.4)), 20),
-                                    (impedance(m=(37.0, 1.3)), 80)],
-                         ids=["kappa0.45", "diag11,0.4", "diag37,1.3"])
+                                    (impedance(m=(18.0, 0.6)), 20)],
+                         ids=["kappa0.45", "diag11,0.4", "diag18,0.6"])
 def test_dual_arm_below_bound_diverges_as_predicted(imp, n):
     """Below the bound the reachable part grows at the predicted rate.
 
-    Note diag(37, 1.3), stable in the paper's experiment (Fig. 18): with this layout's grasps
-    the loop gain I - A11 of eq. 37 has a small negative eigenvalue for every scale of the
-    ray (m1, m2) = (37, 1.3), so Theorem 2 predicts instability, and the plant agrees. A
-    larger rotational inertia (37, 3) is stable (the test above).
+    diag(18, 0.6) is the paper's theoretical bound; at this layout Theorem 2 puts the bound
+    along that ray at 1.35 (18, 0.6) (plant/layout.py), so (18, 0.6) itself must diverge.
     """
     f, fI1, th, fI1d, ps = run_dual(imp, n)
     radius = spectral_radius(th.A11)
