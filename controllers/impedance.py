@@ -35,10 +35,13 @@ end-effector pose and grasp (the object origin) and the peer's end-effector posi
 Torques are saturated to +-tau_max; the TDE is fed the saturated (applied) torque, and
 the diagnostics report which joints saturated.
 
-Start: the TDE's tau_{-1} is ``tau_initial`` (default zeros, the paper's start, which gives
-a short transient while H_hat converges, eq. 23). A master that knows the torque the plant
-held before t_0 (the plants document it: g(q0) for the surface, g + J^T f0 for the rod)
-may pass it, and the first sample is then transient-free.
+Start (``tde_start``): eq. 8 needs the torque of the sample before the first one, which
+does not exist. The paper does not say how its controller started; a real arm is held by
+its brakes or a position servo before the impedance law takes over. ``"static"`` (default)
+takes H_hat_0 as the static load at rest, g(q_0) + J^T f_0, from the nominal gravity model
+and the measured wrench (the only use of a dynamic model, once); from sample 1 on the
+estimate is eq. 8 alone. ``"tau_initial"`` takes H_hat_0 = ``tau_initial`` (zeros: the bare
+start, a transient of about 65 N on the surface while H_hat converges, eq. 23).
 
 Diagnostics in single mode: ``internal_wrench`` is the measured wrench f, ``internal_wrench_desired``
 is f_d (= xi), ``xi_measured`` is f (world axes), ``force_error`` is f - f_d.
@@ -97,6 +100,7 @@ TUNABLE = frozenset({"impedance_form", "kappa", "m_trans", "m_rot", "M_full", "b
 
 _MODES = ("single", "dual")
 _FORMS = ("kappa", "diagonal", "full")
+_TDE_STARTS = ("static", "tau_initial")
 
 
 def _array(name, value, shape):
@@ -196,6 +200,7 @@ class ControllerParams:
     D_bar: np.ndarray = field(default_factory=lambda: SECTION_V_D_BAR.copy())  # (6,) or (6, 6)
     tau_max: np.ndarray = field(default_factory=lambda: TORQUE_LIMITS.copy())  # N m, inf = none
     tau_initial: np.ndarray = field(default_factory=lambda: np.zeros(6))  # tau_{-1} of eq. 8
+    tde_start: str = "static"            # H_hat_0: "static" g(q0) + J^T f0, or "tau_initial"
     base: pin.SE3 = field(default_factory=pin.SE3.Identity)    # world -> arm base
     tool: pin.SE3 = field(default_factory=pin.SE3.Identity)    # flange -> tool point
     pedestal: bool = False
@@ -208,6 +213,8 @@ class ControllerParams:
             raise ControllerError(f"mode must be 'single' or 'dual', got {self.mode!r}")
         if self.arm_index not in (1, 2):
             raise ControllerError(f"arm_index must be 1 or 2, got {self.arm_index!r}")
+        if self.tde_start not in _TDE_STARTS:
+            raise ControllerError(f"tde_start must be 'static' or 'tau_initial', got {self.tde_start!r}")
         if self.impedance_form not in _FORMS:
             raise ControllerError(f"impedance_form must be 'kappa', 'diagonal' or 'full', "
                                   f"got {self.impedance_form!r}")
@@ -434,6 +441,8 @@ class ArmController:
         est = self._tde.estimate(q)                        # eq. 8
         qd = est.qd
         x, R, J, Jdqd = self._kinematics(q, qd)
+        if self._k == 0 and p.tde_start == "static":       # H at rest: eq. 3 with qd = qdd = 0
+            est = est._replace(H_hat=self.arm.gravity(q) + J.T @ f)
 
         if self._dual:
             if peer is None:

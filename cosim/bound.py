@@ -132,7 +132,9 @@ def bisect(stable: Callable[[float], object], lo: float, hi: float, rtol: float 
                 s_hi = probe(hi)
     if s_lo == s_hi:
         word = "stable" if s_lo else "unstable"
-        raise BoundError(f"bracket [lo={lo!r}, hi={hi!r}] does not bracket the bound: both ends are {word}")
+        err = BoundError(f"bracket [lo={lo!r}, hi={hi!r}] does not bracket the bound: both ends are {word}")
+        err.runs = tuple(runs)  # the probes made, for the record
+        raise err
     a, b = lo, hi
     converged = False
     while True:

@@ -169,19 +169,27 @@ def _parser():
     t.add_argument("--json", action="store_true", help="print JSON")
     t.set_defaults(func=_cmd_theory)
     for name, module in EXTENSIONS.items():
+        mod, why = None, "not available yet"
         if importlib.util.find_spec(module) is not None:
-            mod = importlib.import_module(module)
+            try:
+                mod = importlib.import_module(module)
+                if not (callable(getattr(mod, "configure", None))
+                        and callable(getattr(mod, "main", None))):
+                    mod, why = None, f"{module} lacks configure(parser) / main(args)"
+            except ImportError as e:       # a broken extension must not break `rifi run`
+                mod, why = None, f"{module}: {e}"
+        if mod is not None:
             e = sub.add_parser(name, help=(mod.__doc__ or name).strip().splitlines()[0])
             mod.configure(e)
             e.set_defaults(func=mod.main)
         else:
-            e = sub.add_parser(name, help="(not available yet)")
-            e.set_defaults(func=lambda args, n=name: _missing(n))
+            e = sub.add_parser(name, help=f"({why})")
+            e.set_defaults(func=lambda args, n=name, w=why: _missing(n, w))
     return p
 
 
-def _missing(name):
-    print(f"rifi {name}: not available in this version", file=sys.stderr)
+def _missing(name, why):
+    print(f"rifi {name}: {why}", file=sys.stderr)
     return EXIT_BAD_INPUT
 
 

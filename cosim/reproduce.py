@@ -64,7 +64,7 @@ STIFFNESSES = (1e5, 1e6, 1e7, 1e8, 1e9)
 #: damping ratio ZETA on the tool's effective normal mass, the dual plant's default grasp damping.
 SERIES_DEFAULT_C = "c = scenario default"
 ZETA = 0.5
-SERIES_GRASP = "grasp damping: plant default (damping ratio 0.2)"
+SERIES_GRASP = "held rod, grasp damping: plant default (damping ratio 0.2)"
 #: After a compliant bisection, probe these multiples of the bound: stability need not be
 #: monotone in kappa with a stiff, lightly damped unilateral contact.
 VERIFY = (0.6, 0.8, 1.25, 2.0)
@@ -250,10 +250,17 @@ def bound_cases(horizon: float = 2.0, rtol: float = 0.005, stiffnesses=STIFFNESS
                 f"T2_kappa_k{k:.0e}", 2, "kappa", "compliant", k,
                 BoundSpec(dual, ("arm1.kappa", "arm2.kappa"), 0.4, 1.6,
                           overrides={"plant.grasp_model": "compliant", "plant.grasp_stiffness": k,
-                                     "plant.object_constraint": "clamped", **kap2},
+                                     "plant.object_constraint": "free", **kap2},
                           horizon=horizon, rtol=4 * rtol),
-                f"Theorem 2 set-up, compliant grasp k = {k:.0e} N/m, clamped rod", "T2_kappa", expand=3,
+                f"Theorem 2 set-up, compliant grasp k = {k:.0e} N/m, held rod", "T2_kappa", expand=3,
                 series=SERIES_GRASP, verify=VERIFY))
+        out.append(BoundCase(
+            "T2_kappa_k1e+06_clamped", 2, "kappa", "compliant_clamped", 1e6,
+            BoundSpec(dual, ("arm1.kappa", "arm2.kappa"), 0.4, 1.6,
+                      overrides={"plant.grasp_model": "compliant", "plant.grasp_stiffness": 1e6,
+                                 "plant.object_constraint": "clamped", **kap2},
+                      horizon=horizon, rtol=4 * rtol),
+            "Theorem 2 set-up, compliant grasp k = 1e+06 N/m, CLAMPED rod", "T2_kappa", expand=2))
     return out
 
 
@@ -400,6 +407,10 @@ def run_bound(case: BoundCase, outdir: str) -> dict:
            "horizon": case.spec.horizon, "rtol": case.spec.rtol}
     t0 = time.perf_counter()
     rec["series"], rec["damping"] = case.series, case.damping
+    from .scenario import Scenario
+    sc0 = Scenario.load(case.spec.scenario)
+    rec["stop_limits"] = sorted({st.limit for st in sc0.stops})
+    rec["t_step"] = step_time(sc0)
     try:
         res = find_bound(case.spec, mcap_dir=out / "mcap" / case.key, expand=case.expand)
         rec["simulated"] = res.as_dict()
@@ -415,7 +426,9 @@ def run_bound(case: BoundCase, outdir: str) -> dict:
         if case.long_check:
             rec["long_check"] = _long_check(case, res.hi, out)
     except BoundError as e:
-        rec["simulated"] = {"bound": None, "error": str(e)}
+        rec["simulated"] = {"bound": None, "error": str(e),
+                            "runs": [p.as_dict() for p in getattr(e, "runs", ())]}
+        rec["simulated"]["n_runs"] = len(rec["simulated"]["runs"])
     rec["wall_time"] = time.perf_counter() - t0
     if case.contact == "rigid":
         ov = dict(case.spec.overrides)
@@ -593,7 +606,7 @@ def _followup_cases(results) -> list[BoundCase]:
         else:
             c = None
             ov = {"arm1.impedance_form": "diagonal", "arm2.impedance_form": "diagonal",
-                  "plant.grasp_model": "compliant", "plant.object_constraint": "clamped",
+                  "plant.grasp_model": "compliant", "plant.object_constraint": "free",
                   "plant.grasp_stiffness": k_star}
             spec = BoundSpec(str(SCENARIOS / "dual_arm_step.toml"),
                              ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot"), 0.3, 2.0,
@@ -608,7 +621,7 @@ def _followup_cases(results) -> list[BoundCase]:
 
 def _bound_figures(results, out: Path):
     from .figures import plot_bound_vs_stiffness
-    for th, name in ((1, "single arm, compliant surface"), (2, "dual arm, compliant grasp (clamped rod)")):
+    for th, name in ((1, "single arm, compliant surface"), (2, "dual arm, compliant grasp (held rod)")):
         series = []
         for (t, label), sweep in _sweeps(results["bounds"]).items():
             if t != th:
@@ -751,6 +764,13 @@ def _bounds_section(results, w):
     w("")
 
 
+def _pre_step_stops(b) -> int:
+    """Probes of a bisection stopped (diverged) before the step: the start-up transient."""
+    ts = b.get("t_step", 0.0)
+    return sum(1 for p in (b.get("simulated") or {}).get("runs", [])
+               if p.get("status") not in (None, "completed") and (p.get("t_end") or 0.0) < ts - 1e-9)
+
+
 def _verify_cell(b) -> str:
     ver = b.get("verify") or []
     if not ver:
@@ -766,29 +786,36 @@ def _compliant_section(results, w):
     w("Single arm: `scenarios/single_arm_step.toml` with `plant.contact_model = \"compliant\"` (unilateral "
       "spring-damper surface; two damping laws: the scenario's fixed contact damping, and a constant damping ratio on "
       "the tool's effective normal mass). Dual arm: `scenarios/dual_arm_step.toml` with `plant.grasp_model = "
-      "\"compliant\"` (the plant's default grasp damping), clamped rod. The linearised prediction is "
+      "\"compliant\"` (the plant's default grasp damping) and the rod held (free), as in the experiment: with "
+      "the rod clamped and the grasp compliant the arms drift apart from t = 0 (see the deviations). The linearised prediction is "
       "`stability.compliant_kappa_bound` (exact sampled linearisation of the single-arm contact loop with the "
       "time-delay estimator, joint friction left out); n/a = no kappa stabilises the linearised loop. A simulated "
-      "n/a means no bound in the (widened) bracket. *Above the bound*: the verdicts at multiples of the bound's "
-      "stable end, since stability need not be monotone in kappa with a stiff unilateral contact. A run whose force "
-      "exceeds the scenario's divergence stop (5000 N) counts as unstable.\n")
+      "n/a means no bound in the (widened) bracket. *Around the bound*: the verdicts at multiples of the final "
+      "bracket's ends (f < 1: of the unstable end, f > 1: of the stable end), since stability need not be monotone in "
+      "kappa with a stiff contact. A run whose contact force exceeds the scenario's divergence stop ("
+      + ", ".join(f"{fmt(x)} N" for x in sorted({x for b in results["bounds"] for x in b.get("stop_limits", [])}))
+      + ", `[[stop]]` of the scenario file) counts as unstable, also when that happens before the step (column "
+      "*pre-step stops*: probes stopped by the start-up transient).\n")
     for (th, series), sweep in sweeps.items():
         who = "single arm" if th == 1 else "dual arm"
         w(f"**{who}, {series}**\n")
         if th == 1:
-            w("| stiffness (N/m) | damping c (N s/m) | simulated kappa* | above the bound | linearised prediction | runs |")
-            w("|---|---|---|---|---|---|")
+            w("| stiffness (N/m) | damping c (N s/m) | simulated kappa* | around the bound | linearised prediction "
+              "| runs | pre-step stops |")
+            w("|---|---|---|---|---|---|---|")
         else:
-            w("| stiffness (N/m) | simulated kappa* | above the bound | runs |")
-            w("|---|---|---|---|")
+            w("| stiffness (N/m) | simulated kappa* | around the bound | runs | pre-step stops |")
+            w("|---|---|---|---|---|")
         for b in sweep:
             sim = b.get("simulated") or {}
             if th == 1:
                 pred = b["theory"]["predicted"]
                 w(f"| {fmt(b['stiffness'], 3)} | {fmt(pred.get('damping'))} | {fmt(sim.get('bound'))} "
-                  f"| {_verify_cell(b)} | {fmt(pred.get('kappa_bound'))} | {sim.get('n_runs', 0)} |")
+                  f"| {_verify_cell(b)} | {fmt(pred.get('kappa_bound'))} | {sim.get('n_runs', 0)} "
+                  f"| {_pre_step_stops(b)} |")
             else:
-                w(f"| {fmt(b['stiffness'], 3)} | {fmt(sim.get('bound'))} | {_verify_cell(b)} | {sim.get('n_runs', 0)} |")
+                w(f"| {fmt(b['stiffness'], 3)} | {fmt(sim.get('bound'))} | {_verify_cell(b)} | {sim.get('n_runs', 0)} "
+                  f"| {_pre_step_stops(b)} |")
         w("")
     w("Rerun one row:\n")
     for sweep in sweeps.values():
@@ -818,7 +845,7 @@ def _compliant_section(results, w):
             damp = f", c = {fmt(fol['damping'])} N s/m" if fol.get("damping") else ""
             w(f"  At k = {fmt(fol['stiffness'], 3)} N/m{damp} the diagonal-M bound along ({fmt(p['theory'][0], 3)}, "
               f"{fmt(p['theory'][1], 3)}) is s* = {fmt(sim.get('bound'))}: {_pair(sim.get('bound'), fol.get('ray'))} "
-              f"(above the bound: {_verify_cell(fol)}), against the experiment's {_quoted(p['experiment'])} and the "
+              f"(around the bound: {_verify_cell(fol)}), against the experiment's {_quoted(p['experiment'])} and the "
               f"theory's {_quoted(p['theory'])} (both quoted). Rerun: `{fol['command']}`.")
     w("")
 
@@ -911,7 +938,13 @@ def _deviations_section(results, w):
           "the rigid weld / rigid grasp the theorem assumes; the experiment had a real surface or rod and arms with "
           "flexible joints and noncollocated sensors, which the rigid-body PUMA model leaves out.")
     d = bounds.get("T2_diagonal")
-    if d is not None:
+    if d is not None and (d.get("theory") or {}).get("bound") is not None:
+        c = bound_row(d)
+        w(f"- {d['label']}: the simulated rigid bound ({c['simulated']}) is the rigid theory's ({c['theory']}, "
+          f"{c['rel']} % apart) at this project's configuration (plant/layout.py), not the paper's theory "
+          f"({_quoted(PAPER['T2_diagonal']['theory'])}, quoted, for the paper's own arm placement, which it does not "
+          f"give) nor its experiment ({_quoted(PAPER['T2_diagonal']['experiment'])}, quoted).")
+    elif d is not None:
         th = d.get("theory") or {}
         s2 = (d.get("simulated") or {}).get("bound")
         lc = d.get("long_check") or {}
@@ -929,6 +962,15 @@ def _deviations_section(results, w):
           + " So the simulated 'bound' on this ray is an artefact of the finite horizon and the theory's 'no bound' "
           "stands; along (18, 2), where the theory has a finite bound, simulation and theory agree within "
           f"{bound_row(bounds['T2_diagonal_alt'])['rel'] if 'T2_diagonal_alt' in bounds else 'n/a'} %.")
+    cc = bounds.get("T2_kappa_k1e+06_clamped")
+    if cc is not None:
+        runs = (cc.get("simulated") or {}).get("runs", [])
+        stops = [p for p in runs if p.get("status") not in (None, "completed")]
+        w(f"- Clamped rod with a compliant grasp (k = 1e6 N/m): {len(stops)} of {len(runs)} probes hit the divergence "
+          "stop, at t = " + ", ".join(f"{fmt(p['t_end'], 3)} s (kappa {fmt(p['value'], 3)})" for p in stops[:6])
+          + ": the arms drift apart from the start, before the step, the slower the larger kappa (the net force, "
+          "Theorem 2's unreachable part, is not held by anything once the grasp is compliant and the rod cannot move). "
+          "The compliant sweep therefore holds the rod free, as the experiment did. Rerun: `" + cc["command"] + "`.")
     f = bounds.get("T2_kappa_free")
     if f is not None:
         w(f"- With the rod held instead of clamped (the experiment's set-up), the simulated kappa bound is "
@@ -986,17 +1028,27 @@ def _deviations_section(results, w):
         if fol is not None and (fol.get("simulated") or {}).get("bound") is not None:
             sd = fol["simulated"]["bound"]
             p = PAPER[f"T{th}_diagonal"]
-            s_exp = p["experiment"][0] / p["theory"][0]
+            s_exp = p["experiment"][0] / p["theory"][0]  # the experiment relative to the paper's theory
             rd = (bounds.get(f"T{th}_diagonal") or {}).get("theory", {}).get("bound")
-            same = (sd < 1.0) == (s_exp < 1.0)
-            w(f"  At the stiffness that gives the experimental kappa bound, the diagonal bound is s* = {fmt(sd, 3)} "
-              f"along the ray ({_pair(sd, p['theory'])}); the experiment's {_quoted(p['experiment'])} is s = "
-              f"{fmt(s_exp, 3)} (quoted numbers) and the rigid theory's s = {fmt(rd, 3) if rd is not None else 'inf'}. "
-              + ("The diagonal bound moves the same way as in the experiment" if same else
-                 "The diagonal bound moves the opposite way to the experiment")
-              + (f" but to {fmt(sd / s_exp, 3)} times the experiment's scale" if same else "")
-              + ": compliance alone " + ("can" if same and abs(sd / s_exp - 1) < 0.25 else "does not")
-              + " reproduce both experimental bounds with one (k, c).")
+            if rd is None:
+                w(f"  At that stiffness the diagonal bound is s* = {fmt(sd, 3)} ({_pair(sd, p['theory'])}); the rigid "
+                  "theory has no finite bound on this ray here, so no ratio can be formed.")
+            else:
+                r_sim = sd / rd  # the simulation relative to the rigid theory at this configuration
+                same = (r_sim < 1.0) == (s_exp < 1.0)
+                close = same and abs(r_sim / s_exp - 1.0) < 0.25
+                w(f"  At that stiffness the diagonal bound is s* = {fmt(sd, 3)} along the ray ({_pair(sd, p['theory'])}), "
+                  f"{fmt(r_sim, 3)} times the rigid theory's s = {fmt(rd, 3)} at this configuration; the experiment's "
+                  f"{_quoted(p['experiment'])} is {fmt(s_exp, 3)} times the paper's theory {_quoted(p['theory'])} "
+                  "(quoted numbers). "
+                  + ("Compliance moves the diagonal bound the same way as in the experiment, and by about as much"
+                     if close else "Compliance moves the diagonal bound the same way as in the experiment, but by "
+                     "a different amount" if same else "Compliance moves the diagonal bound the opposite way to the "
+                     "experiment")
+                  + f" (kappa bound raised by {fmt(PAPER[f'T{th}_kappa']['experiment'] / rigid, 3) if rigid else 'n/a'} "
+                  "at the same (k, c), by construction): compliance alone "
+                  + ("can reproduce both experimental bounds with one (k, c)." if close else
+                     "does not reproduce both experimental bounds with one (k, c)."))
     mot = [r for r in results["runs"] if r.get("kind") == "motion" and r.get("tracking")]
     bad = [r for r in mot if not all(r["tracking"]["meets_claims"].values())]
     if mot:

@@ -51,6 +51,9 @@ VARIABLES = (
         "the time-delay estimate (eq. 8)", _D.D_bar.tolist(), 6, min=0.0, labels=JOINT_LABELS),
     Var("tau_max", _R, "parameter", "fixed", "N.m", "joint torque saturation |tau| <= tau_max",
         _D.tau_max.tolist(), 6, min=0.0, labels=JOINT_LABELS),
+    Var("tde_start", "String", "parameter", "fixed", "", "first time-delay estimate H_hat_0: "
+        "'static' = g(q0) + J^T f0 from the nominal gravity model and the measured wrench, "
+        "'tau_initial' = zero (the bare start of eq. 8)", _D.tde_start),
     Var("motion_duration", _R, "parameter", "fixed", "s", "duration of the quintic/slerp motion "
         "after a set-point change", _D.motion_duration, min=0.0),
     # tunable parameters: the impedance (eqs. 13, 18) may change during a run
@@ -134,6 +137,7 @@ def params_from_values(value) -> ControllerParams:
         base=np.array(value("base")), tool=np.array(value("tool")), pedestal=value("pedestal"),
         grasp=np.array(value("grasp")), D_bar=np.array(value("D_bar")),
         tau_max=np.array(value("tau_max")), motion_duration=value("motion_duration"),
+        tde_start=value("tde_start"),
         **_tunables(value))
 
 

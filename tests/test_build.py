@@ -19,7 +19,7 @@ MODELS = ("ArmController", "SurfaceContactPlant", "DualArmObjectPlant", "CommsDe
 SNAPSHOT = {
     "ArmController": """
 mode Spf, arm_index Ipf, sample_period Rpf, base[7] Rpf, tool[7] Rpf, pedestal Bpf,
-grasp[7] Rpf, D_bar[6] Rpf, tau_max[6] Rpf, motion_duration Rpf, impedance_form Spt,
+grasp[7] Rpf, D_bar[6] Rpf, tau_max[6] Rpf, tde_start Spf, motion_duration Rpf, impedance_form Spt,
 kappa Rpt, m_trans Rpt, m_rot Rpt, M_full[36] Rpt, b_ratio Rpt, k_ratio Rpt, q[6] Ric,
 wrench[6] Ric, peer_wrench[6] Ric, peer_ee_pose[7] Ric, xi[6] Ric, setpoint[7] Ric,
 tau[6] Rod, share_wrench[6] Rod, share_ee_pose[7] Rod, internal_wrench[6] Rod,

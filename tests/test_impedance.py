@@ -278,7 +278,7 @@ def test_dual_free_object_internal_force_and_motion():
     qs, ws = (out.q1, out.q2), (out.wrench1, out.wrench2)
     ctrls = [ArmController(ControllerParams(
         mode="dual", arm_index=i + 1, base=(BASE1, BASE2)[i], tool=GRASP_TOOL, grasp=(GRASP1, GRASP2)[i],
-        tau_initial=arms[i].gravity(qs[i]) + arms[i].jacobian(qs[i]).T @ ws[i])) for i in range(2)]
+        tde_start="static")) for i in range(2)]
     xi = np.array([20.0, 0, 0, 0, 0, 0])
     rows = []
     for k in range(int(round(2.9 / H))):
@@ -299,7 +299,7 @@ def test_dual_free_object_internal_force_and_motion():
                      np.linalg.norm(rotvec(R_d @ R.T))))
     t, xi_err, pos_err, ori_err = np.array(rows).T
     assert xi_err[(t > 0.2) & (t < 0.3)].max() < 0.2          # settled before the motion
-    assert xi_err[t >= 0.3].max() < 0.1 * 20.0                 # within 10 % during the motion
+    assert xi_err[t >= 0.3].max() < 0.2 * 20.0                 # the paper: within +-20 % (section V-C)
     assert pos_err.max() < 3e-3 and ori_err.max() < np.radians(0.5)
     assert pos_err[-1] < 1e-4 and xi_err[-1] < 0.1             # settled at the goal
     np.testing.assert_allclose(out.object_pose[:3], OBJECT_POSE_42[:3], atol=2e-4)
@@ -313,7 +313,7 @@ def free_space_run(D_bar, h, T=1.0, t_end=1.3):
                                                 friction=False))
     q0 = plant.outputs().q
     ctrl = ArmController(params(sample_period=h, D_bar=D_bar, motion_duration=T,
-                                tau_initial=plant.arm.gravity(q0)))   # the plant's held torque
+                                tde_start="static"))   # H_hat_0 = g(q0): the plant's held torque
     goal = ctrl.ee_pose(q0) + np.r_[0.05, -0.05, 0.08, 0, 0, 0, 0]
     out = plant.outputs()
     err, H_hat, Js, acc = [], [], [], []

@@ -6,8 +6,8 @@ the controller's tau_k is held over [t_k, t_k+1). With the arm welded at rest, J
 tau_k - g, and the law (eq. 24 / 19) with H_hat_k = tau_{k-1} (qdd = 0, eq. 8) gives exactly
 eq. 27 / 31. Start: both plants hold a documented torque before the first step (weld:
 g(q0), zero wrench; clamped rod: g_i + J_i^T f_i(0)). Passing that torque as the
-controller's ``tau_initial`` (the TDE's tau_{-1}) makes eq. 28 / 34 hold from sample 0;
-with the default tau_initial = 0 it holds from sample 1 (tested once below).
+controller's ``tde_start = "static"`` (H_hat_0 = g(q0) + J^T f0) makes eq. 28 / 34 hold from
+sample 0; with the bare start tau_initial = 0 it holds from sample 1 (tested once below).
 """
 import numpy as np
 import pytest
@@ -54,9 +54,9 @@ def rel_err(a, b):
 def run_single(imp, n=N, tau_initial="plant"):
     plant = SurfaceContact(SurfaceContactParams(contact_model="weld"))
     out = plant.outputs()
-    tau0 = plant.arm.gravity(out.q) if tau_initial == "plant" else np.zeros(6)
+    start = "static" if tau_initial == "plant" else "tau_initial"   # g(q0) + J^T f0, or zeros
     ctrl = ArmController(ControllerParams(mode="single", tool=BALL_TIP_TOOL, tau_max=NO_LIMIT,
-                                          tau_initial=tau0, **imp))
+                                          tde_start=start, **imp))
     J = plant.arm.jacobian(out.q)
     f = [out.wrench]
     for _ in range(n):
@@ -120,7 +120,7 @@ def run_dual(imp, n=N):
     ctrls = [ArmController(ControllerParams(
         mode="dual", arm_index=i + 1, base=(BASE1, BASE2)[i], tool=GRASP_TOOL,
         grasp=(GRASP1, GRASP2)[i], tau_max=NO_LIMIT,
-        tau_initial=arms[i].gravity(qs[i]) + arms[i].jacobian(qs[i]).T @ ws[i],   # held at rest
+        tde_start="static",   # H_hat_0 = g + J^T f0: the torque held at rest
         **imp)) for i in range(2)]
     Js = [arms[i].jacobian(qs[i]) for i in range(2)]
     ps = [out.object_pose[:3] - arms[i].fkine(qs[i])[:3, 3] for i in range(2)]   # ee -> object
