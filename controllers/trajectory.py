@@ -69,7 +69,13 @@ def pose_to_rt(pose):
 
 def rt_to_pose(p, R):
     """(p, R) -> 7-vector pose [p, quat (w >= 0)]."""
-    return np.concatenate((p, matrix_to_quat(R)))
+    try:
+        pose = pin.SE3ToXYZQUAT(pin.SE3(R, p))   # quaternion as pin.Quaternion(R), one C++ call
+    except TypeError:   # not arrays (lists, ...)
+        pose = pin.SE3ToXYZQUAT(pin.SE3(np.asarray(R, dtype=float), np.asarray(p, dtype=float)))
+    if pose[6] < 0.0:
+        pose[3:] = -pose[3:]
+    return pose
 
 
 def orientation_error(R_d, R):

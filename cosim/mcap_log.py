@@ -7,7 +7,9 @@ step with log time = simulation time (ns).  Topic names and fields are a contrac
 
 Messages are built from prebuilt bytes %-templates (faster than json.dumps): the numbers
 of one step are formatted once, exactly (round trip of every float64: orjson when it is
-installed, else '%.17g'), then spliced into each topic's template.
+installed, else '%.17g'), then spliced into each topic's template.  The messages of one
+step go into the writer's open chunk in one pass (:class:`_StepAppender`): mcap 1.6.0's
+``Writer.add_message`` costs ~11 us a message in Python record plumbing, the pass ~1 us.
 """
 
 from __future__ import annotations
@@ -15,11 +17,15 @@ from __future__ import annotations
 import json
 import math
 import re
+import struct
 import time as _time
+from itertools import chain
 from dataclasses import dataclass
 from operator import itemgetter
 
 import numpy as np
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 try:  # optional accelerator: 10x faster float formatting than '%.17g'
@@ -279,7 +285,7 @@ class McapLogger:
                     idx.append(tok(s_[0]))
                 elif f.kind == "norm":
                     parts.append(f'"{f.name}":%s')
-                    derived.append(("norm", len(idx), tuple(s_)))
+                    derived.append(("norm", len(idx), np.array(s_, dtype=np.intp)))
                     idx.append(tok(s_[0]))
             fmt = ("{" + ",".join(parts) + "}").encode()
             self._plans.append((cid, fmt, _getter(idx), derived))
@@ -295,10 +301,11 @@ class McapLogger:
             for frame, sig, off in tf:
                 items.append(one.replace("FRAME", frame))
                 idx += [-1] + [tok(j) for j in slots[sig][off:off + 7]]   # -1: the timestamp
-            n_tf = len(tf)
             fmt = ('{"transforms":[' + ",".join(items) + "]}").encode()
-            self._tf = (cid, fmt, idx, n_tf)
+            # the timestamp token goes after the number tokens (index len(used), final here)
+            self._tf = (cid, fmt, _getter([len(used) if i < 0 else i for i in idx]))
         self._used = np.array(used, dtype=np.intp)
+        self._append = _StepAppender.of(self.writer)
         self._fallback_fmt = ",".join(["%.17g"] * len(used))
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
                                           json.dumps(LOG_SCHEMA).encode())
@@ -321,7 +328,6 @@ class McapLogger:
         round-trip repr, NaN -> null, about 40 ns a number), else '%.17g' (exact round trip,
         about 400 ns a number; non-finite -> null).  Then each message is a bytes template.
         """
-        add = self.writer.add_message
         vals = V[self._used]
         if _orjson is not None:
             tokens = _orjson.dumps(vals, option=_ORJSON_NUMPY)[1:-1].split(b",")
@@ -329,6 +335,7 @@ class McapLogger:
             tokens = (self._fallback_fmt % tuple(vals.tolist())).encode().split(b",")
             if not finite:
                 tokens = [b"null" if _NONFINITE.fullmatch(x.decode()) else x for x in tokens]
+        msgs = []
         for cid, fmt, get, derived in self._plans:
             args = get(tokens)
             if derived:
@@ -337,14 +344,21 @@ class McapLogger:
                     if kind == "bool":
                         args[p] = b"true" if V[s_] else b"false"
                     else:
-                        x = math.sqrt(sum(V[j] * V[j] for j in s_))
+                        x = math.sqrt(sum([v * v for v in V.take(s_).tolist()]))
                         args[p] = (b"%.17g" % x) if math.isfinite(x) else b"null"
-            add(cid, t_ns, fmt % tuple(args), t_ns)
+                args = tuple(args)
+            msgs.append((cid, fmt % args))
         if self._tf is not None:
-            cid, fmt, idx, n_tf = self._tf
-            ts = b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000)
-            add(cid, t_ns, fmt % tuple([ts if i < 0 else tokens[i] for i in idx]), t_ns)
-        self.n_messages += len(self._plans) + (self._tf is not None)
+            cid, fmt, get = self._tf
+            tokens.append(b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000))
+            msgs.append((cid, fmt % get(tokens)))
+        if self._append is not None:
+            self._append(t_ns, msgs)
+        else:
+            add = self.writer.add_message
+            for cid, data in msgs:
+                add(cid, t_ns, data, t_ns)
+        self.n_messages += len(msgs)
 
     def event(self, t_ns, message, level="info", name="cosim"):
         """A foxglove.Log message on /events."""
@@ -363,6 +377,81 @@ class McapLogger:
             self.writer.finish()
         finally:
             self._stream.close()
+
+
+class _MessageIndex(MessageIndex):
+    """MessageIndex whose records are written with one struct.pack (same bytes)."""
+
+    def write(self, stream):
+        n = len(self.records)
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(n * 16)
+        stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
+class _StepAppender:
+    """Appends the messages of one step (one log time) to mcap 1.6.0's open chunk in one pass.
+
+    Writes exactly the records ``Writer.add_message`` writes (MESSAGE opcode, length,
+    channel id, sequence 0, log and publish time, data), the same message index entries
+    and statistics, then lets the writer close the chunk when it is full (checked once a
+    step instead of once a message).  :meth:`of` returns None when the writer's internals
+    are not the ones this was written against: the caller then uses ``add_message``.
+    """
+
+    _HEADER = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log, publish
+    _OPCODE_MESSAGE = 0x05
+
+    def __init__(self, writer):
+        self._chunk = writer._Writer__chunk_builder
+        self._stats = writer._Writer__statistics
+        self._maybe_finalize = writer._Writer__maybe_finalize_chunk
+        self._chunk.record_writer._buffer.tell()   # the attributes used below exist
+        self._chunk.message_indices.get
+        self._stats.channel_message_counts.__getitem__
+
+    @classmethod
+    def of(cls, writer):
+        try:
+            return cls(writer)
+        except AttributeError:
+            return None
+
+    def __call__(self, t, msgs):
+        chunk, stats = self._chunk, self._stats
+        buf = chunk.record_writer._buffer   # replaced by a new BytesIO when a chunk closes
+        offset = buf.tell()
+        parts = []
+        pack = self._HEADER.pack
+        op = self._OPCODE_MESSAGE
+        indices = chunk.message_indices
+        counts = stats.channel_message_counts
+        for cid, data in msgs:
+            index = indices.get(cid)
+            if index is None:
+                index = indices[cid] = _MessageIndex(channel_id=cid, records=[])
+            index.records.append((t, offset))
+            n = len(data)
+            parts.append(pack(op, n + 22, cid, 0, t, t))
+            parts.append(data)
+            offset += n + 31
+            counts[cid] += 1
+        buf.write(b"".join(parts))
+        if chunk.num_messages == 0:
+            chunk.message_start_time = t
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, t)
+        chunk.message_end_time = max(chunk.message_end_time, t)
+        chunk.num_messages += len(msgs)
+        if stats.message_count == 0:
+            stats.message_start_time = t
+        else:
+            stats.message_start_time = min(stats.message_start_time, t)
+        stats.message_end_time = max(stats.message_end_time, t)
+        stats.message_count += len(msgs)
+        self._maybe_finalize()
 
 
 def _getter(idx):

@@ -26,15 +26,14 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from .bound import (BoundError, BoundSpec, contact_flag, find_bound, force_error, is_dual, jsonable,
-                    step_time)
-from .metrics import (PAPER_TRACKING_CLAIMS, StabilityCriterion, assess_stability, step_metrics,
-                      tracking_metrics)
+from .bound import (DEFAULT_HORIZON, BoundError, BoundSpec, contact_flag, find_bound, force_error, is_dual,
+                    jsonable, step_time)
+from .metrics import StabilityCriterion, assess_stability, step_metrics, tracking_metrics
 
 __all__ = ["PAPER", "Case", "BoundCase", "figure_cases", "bound_cases", "run_case", "run_bound",
            "reproduce", "render_report", "configure", "main"]
@@ -186,7 +185,7 @@ def figure_cases(stop_time: float | None = None, motion_stop_time: float | None 
     return cases
 
 
-def bound_cases(horizon: float = 2.0, rtol: float = 0.005, stiffnesses=STIFFNESSES,
+def bound_cases(horizon: float = DEFAULT_HORIZON, rtol: float = 0.005, stiffnesses=STIFFNESSES,
                 compliant: bool = True) -> list[BoundCase]:
     """The rows of the bounds tables (rigid) and of the stiffness sweep (compliant)."""
     single = str(SCENARIOS / "single_arm_step.toml")
@@ -725,12 +724,17 @@ def render_report(results: dict) -> str:
     w("## Stability criterion (\"the force error decays\")\n")
     w("Defined in `cosim/metrics.py`. e_k is the force error (single arm: f - f_d, end point, world axes; "
       "dual arm: the internal wrench in object axes minus xi), moments divided by a lever of "
-      f"{fmt(crit.get('moment_length'))} m. e_inf is its mean over the last {fmt(crit.get('window'))} s. "
-      f"A_first = max ||e_k - e_inf|| over the first {fmt(crit.get('window'))} s after the step, A_last the same "
-      f"over the last {fmt(crit.get('window'))} s. A run is stable iff it completed (no divergence stop, no NaN, "
-      f"no FMU error) and A_last <= {fmt(crit.get('ratio'))} A_first + {fmt(crit.get('floor'))} N. Bound probes "
-      "simulate a fixed horizon after the step (column *horizon*); the bisection stops when the bracket is narrower "
-      "than rtol times its midpoint, and the bound is the midpoint.\n")
+      f"{fmt(crit.get('moment_length'))} m; e_inf is its mean over the last {fmt(crit.get('window'))} s. "
+      f"A_first, A_prev and A_last are the largest ||e_k - e_inf|| over the first {fmt(crit.get('window'))} s "
+      "after the step, the window before the last and the last window. A run is **stable** iff it completed (no "
+      "divergence stop of the scenario, no NaN, no FMU error) and (a) it decayed: "
+      f"A_last <= {fmt(crit.get('ratio'))} A_first + {fmt(crit.get('floor'))} N; (b) it is not growing at the end: "
+      f"A_last <= {fmt(crit.get('growth'))} A_prev, or A_last <= {fmt(crit.get('settled'))} A_first (settled); "
+      "(c) single arm: the tip is in contact with the surface throughout the last window. A steady offset of the "
+      "error (K dx with compliance) is allowed. Bound probes simulate "
+      f"{fmt(DEFAULT_HORIZON)} s after the step unless a row's command says `--horizon`; the bisection stops "
+      "when the bracket is narrower than rtol (0.005 for the rigid rows, 0.02 for the compliant ones) times its "
+      "midpoint, and the bound is the midpoint.\n")
     _bounds_section(results, w)
     _compliant_section(results, w)
     _oscillation_section(results, w)
@@ -870,6 +874,16 @@ def _oscillation_section(results, w):
         w(f"| {r['figure']} | {r['group']} | {r['label']} | {fmt(100 * m['overshoot'], 3) if m.get('overshoot') is not None else 'n/a'} "
           f"| {fmt(m.get('settling_time'), 3)} | {fmt(m.get('decay_ratio'), 3)} | {fmt(th.get('spectral_radius'), 3)} "
           f"| {fmt(stab)} | {r.get('status', r.get('error', '?'))} |")
+    groups = {}
+    for r in steps:
+        groups.setdefault(r["group"], []).append(r)
+    w("")
+    for g, rs in groups.items():
+        w(f"- {g}: overshoot " + ", ".join(
+            f"{r['label']}: {fmt(100 * r['step']['overshoot'], 3) + ' %' if (r.get('step') or {}).get('overshoot') is not None else r.get('status', '?')}"
+            for r in rs) + ".")
+    w("\n*stable (criterion)* is judged over the figure run's own length after the step (shorter than a bound probe's "
+      "horizon): a spectral radius close to 1 decays too slowly to pass within it.")
     w("\nRerun one row: e.g. " + ", ".join(f"`{r['command']}`" for r in steps[:1]) + "; every row's command is in "
       "`results.json` (`runs[].command`) and under its figure below.\n")
 
@@ -1066,8 +1080,6 @@ def _deviations_section(results, w):
         w(f"- **{r['key']}** could not be produced: {r['error']}")
     w("")
 
-
-DEFAULT_HORIZON_TEXT = 2.0
 
 
 # --------------------------------------------------------------------------- command line

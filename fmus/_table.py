@@ -6,16 +6,19 @@ a frozen parameter dataclass built from the variables' values, and a call into
 
 * registration from the table; a vector ``name`` of size n becomes the scalars
   ``name[1]`` .. ``name[n]``; value references follow table order (snapshot in tests);
-* one flat value list ``self._rv`` indexed by value reference.  ``get_real`` is one list
-  comprehension over it, ``set_real`` one loop: pythonfmu calls them on every
-  fmi2GetReal / fmi2SetReal, so they are kept minimal;
+* one flat value list ``self._rv`` indexed by value reference.  pythonfmu calls
+  ``get_real`` / ``set_real`` on every fmi2GetReal / fmi2SetReal: they look the value
+  references up in a cache of plans (checks done, lazy groups known, one slice when the
+  references are contiguous), so a call is one slice of the list in the usual case;
 * lazy outputs: an output belongs to a *group*; setting an input that the group depends
   on marks the group stale, and the adapter's ``_refresh(group)`` recomputes it the first
   time one of its outputs is read (ArmController: tau is evaluated lazily, committed in
   do_step);
 * the error funnel :meth:`TableSlave._fail`: every exception leaving an FMI call is logged
   (status error, message naming the variable and the value, prefixed by the instance name)
-  and re-raised.  pythonfmu 0.7.0 turns a Python exception into fmi2Fatal (see _KEEPALIVE);
+  and re-raised.  Every FMI entry point catches BaseException: pythonfmu 0.7.0 turns a
+  Python exception into fmi2Fatal and releases three references one time too many, which
+  _escape() compensates (see _KEEPALIVE);
 * FMU state = the value list plus the library object's ``get_state()`` plus the adapter's
   own state (delay buffers): nothing is left out, nothing is serialised to JSON;
 * :func:`complete_model_description`: units, min/max, initial, ModelStructure with real
@@ -91,9 +94,13 @@ _VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunab
 #: Objects that pythonfmu 0.7.0's C wrapper releases one time too many.  On a Python
 #: exception its handle_py_exception() calls cleanPyObject(): Py_XDECREF of the slave
 #: class, the instance and the log queue, without clearing the pointers; fmi2FreeInstance
-#: later calls cleanPyObject() again.  Every exception therefore steals one reference of
-#: each; _fail() hands one over here first, so a bad parameter never ends in a
-#: use-after-free (the failed instance is kept alive: a small, bounded leak per failure).
+#: later calls cleanPyObject() again.  Every exception that leaves an FMI entry point
+#: therefore steals one reference of each.  Each entry point catches BaseException (not
+#: only Exception: a KeyboardInterrupt raised inside the model's code by Ctrl-C took the
+#: same path uncompensated, and the heap was corrupted when the interpreter freed the class
+#: at exit: "corrupted double-linked list" / SIGSEGV) and hands one reference of each over
+#: here, exactly once per exception (:meth:`TableSlave._escape`).  The failed instance is
+#: kept alive: a small, bounded leak per failure.
 _KEEPALIVE: list = []
 
 
@@ -225,16 +232,15 @@ class TableSlave(Fmi2Slave):
         self._initialized = False   # True after exit_initialization_mode
         self._stale = set(lay.group_vrs)   # lazy output groups to recompute before they are read
         self._retune_pending = False   # tunable parameters set, not yet given to the library
+        self._plans: dict = {}      # (kind, len, first vr, last vr) -> [(vrs, plan), ...]
+        # pythonfmu only needs the declarations: get_real / set_real ... below read and write
+        # the flat list directly (no per-variable getter or setter closures)
         for vr, (name, row) in enumerate(zip(lay.names, lay.rows)):
-            cls = _TYPES[row.type]
             kw = dict(causality=_CAUSALITY[row.causality], variability=_VARIABILITY[row.variability],
-                      description=self._describe(vr),
-                      getter=lambda vr=vr, rv=rv: rv[vr])
+                      description=self._describe(vr))
             if row.causality == "output":
                 kw["initial"] = Fmi2Initial.calculated
-            else:
-                kw["setter"] = lambda v, vr=vr, t=row.type: self._set(t, [vr], [v])
-            self.register_variable(cls(name, **kw), nested=False)
+            self.register_variable(_TYPES[row.type](name, **kw), nested=False)
 
     def _describe(self, vr: int) -> str:
         row = self._lay.rows[vr]
@@ -252,15 +258,28 @@ class TableSlave(Fmi2Slave):
 
     # ---- the error funnel ----------------------------------------------------------------
     def _fail(self, where: str, exc: BaseException):
-        """Log ``exc`` (naming variable and value) as fmi2Error, then re-raise it."""
+        """Log ``exc`` (naming variable and value) as fmi2Error, then raise it as FmuError.
+
+        An exception already reported (by an inner _fail) is re-raised as it is: one log
+        line per failure.
+        """
+        if getattr(exc, "_rifi_reported", False):
+            raise exc
         msg = f"{self.instance_name}: {where}: {exc}"
         if not isinstance(exc, ValueError):
             msg = f"{self.instance_name}: {where}: {type(exc).__name__}: {exc}"
         self.log(msg, Fmi2Status.error)
+        err = exc if isinstance(exc, FmuError) else FmuError(msg)
+        err._rifi_reported = True
+        if err is exc:
+            raise err
+        raise err from exc
+
+    def _escape(self, where: str, exc: BaseException):
+        """The exception ``exc`` is about to leave an FMI entry point: compensate pythonfmu's
+        extra Py_XDECREF (see _KEEPALIVE), exactly once, then report and raise it."""
         _KEEPALIVE.append((type(self), self, self.log_queue))
-        if isinstance(exc, FmuError):
-            raise exc
-        raise FmuError(msg) from exc
+        self._fail(where, exc)
 
     def _bad_vrs(self, kind: str, vrs, allowed) -> FmuError:
         bad = [vr for vr in vrs if vr not in allowed]
@@ -268,22 +287,62 @@ class TableSlave(Fmi2Slave):
                          for vr in bad)
         return FmuError(f"value reference(s) {bad} ({what}) cannot be {kind}")
 
+    # ---- value-reference plans ---------------------------------------------------------
+    # A master calls fmi2GetReal / fmi2SetReal with the same value references at every step;
+    # pythonfmu hands them over as a fresh list each time.  The checks (type, causality),
+    # the lazy groups a read must refresh or a write must invalidate, and the fastest way
+    # to read or write the flat list (one slice when the references are contiguous) are
+    # computed once per distinct list and cached.
+    def _plan(self, kind: str, vrs):
+        n = len(vrs)
+        key = (kind, n, vrs[0], vrs[-1]) if n else (kind, 0, 0, 0)
+        for cand, plan in self._plans.get(key, ()):
+            if cand == vrs:
+                return plan
+        plan = self._make_plan(kind, list(vrs))
+        self._plans.setdefault(key, []).append((list(vrs), plan))
+        return plan
+
+    def _make_plan(self, kind: str, vrs: list):
+        lay = self._lay
+        t = kind[4:]
+        if kind.startswith("get"):
+            if not lay.readable[t].issuperset(vrs):
+                raise self._bad_vrs(f"read as {t}", vrs, lay.readable[t])
+            groups = tuple(g for g, gv in lay.group_vrs.items() if not gv.isdisjoint(vrs))
+        else:
+            if not lay.settable[t].issuperset(vrs):
+                raise self._bad_vrs(f"set as {t}", vrs, lay.settable[t])
+            groups = tuple(g for g, trig in lay.group_triggers.items() if not trig.isdisjoint(vrs))
+        a = vrs[0] if vrs else 0
+        contiguous = vrs == list(range(a, a + len(vrs)))
+        where = slice(a, a + len(vrs)) if contiguous else None
+        fixed = not lay.fixed.isdisjoint(vrs)
+        params = fixed or not lay.tunable.isdisjoint(vrs)
+        return (where, tuple(vrs), groups, fixed, params)
+
     # ---- getters (hot path: one call per fmi2GetXxx) -------------------------------------
     def get_real(self, vrs):
-        if self._stale:
-            self._refresh_for(vrs)
-        if not self._lay.readable["Real"].issuperset(vrs):
-            self._fail("fmi2GetReal", self._bad_vrs("read as Real", vrs, self._lay.readable["Real"]))
-        rv = self._rv
-        return [rv[vr] for vr in vrs]
+        try:
+            where, vrs_, groups, _f, _p = self._plan("getReal", vrs)
+            if self._stale:
+                self._refresh_groups(groups)
+            if where is not None:
+                return self._rv[where]
+            rv = self._rv
+            return [rv[vr] for vr in vrs_]
+        except BaseException as exc:
+            self._escape("fmi2GetReal", exc)
 
     def _get(self, kind: str, vrs):
-        if self._stale:
-            self._refresh_for(vrs)
-        if not self._lay.readable[kind].issuperset(vrs):
-            self._fail(f"fmi2Get{kind}", self._bad_vrs(f"read as {kind}", vrs, self._lay.readable[kind]))
-        rv = self._rv
-        return [rv[vr] for vr in vrs]
+        try:
+            where, vrs_, groups, _f, _p = self._plan("get" + kind, vrs)
+            if self._stale:
+                self._refresh_groups(groups)
+            rv = self._rv
+            return [rv[vr] for vr in vrs_]
+        except BaseException as exc:
+            self._escape(f"fmi2Get{kind}", exc)
 
     def get_integer(self, vrs):
         return self._get("Integer", vrs)
@@ -294,38 +353,53 @@ class TableSlave(Fmi2Slave):
     def get_string(self, vrs):
         return self._get("String", vrs)
 
-    def _refresh_for(self, vrs) -> None:
-        for group in tuple(self._stale):
-            if not self._lay.group_vrs[group].isdisjoint(vrs):
+    def _refresh_groups(self, groups) -> None:
+        stale = self._stale
+        for group in groups:
+            if group in stale:
                 try:
                     self._sync_tunables()
                     self._refresh(group)
                 except Exception as exc:
                     self._fail(f"computing {group} outputs", exc)
-                self._stale.discard(group)
+                stale.discard(group)
+
+    def _refresh_for(self, vrs) -> None:
+        """Recompute the stale groups that own any of ``vrs`` (used by adapters)."""
+        lay = self._lay
+        self._refresh_groups(tuple(g for g in tuple(self._stale)
+                                   if not lay.group_vrs[g].isdisjoint(vrs)))
 
     # ---- setters (hot path) --------------------------------------------------------------
     def set_real(self, vrs, values):
-        lay = self._lay
-        if not lay.settable["Real"].issuperset(vrs):
-            self._fail("fmi2SetReal", self._bad_vrs("set as Real", vrs, lay.settable["Real"]))
-        if self._initialized and not lay.fixed.isdisjoint(vrs):
-            self._fail("fmi2SetReal", self._fixed_error(vrs))
-        rv = self._rv
-        for vr, v in zip(vrs, values):
-            rv[vr] = v
-        self._invalidate(vrs)
+        try:
+            where, vrs_, groups, fixed, params = self._plan("setReal", vrs)
+            if fixed and self._initialized:
+                raise self._fixed_error(vrs_)
+            if where is not None:
+                self._rv[where] = values
+            else:
+                rv = self._rv
+                for vr, v in zip(vrs_, values):
+                    rv[vr] = v
+            if params or not self._initialized:
+                self._invalidate(vrs_)
+            elif groups:
+                self._stale.update(groups)
+        except BaseException as exc:
+            self._escape("fmi2SetReal", exc)
 
     def _set(self, kind: str, vrs, values):
-        lay = self._lay
-        if not lay.settable[kind].issuperset(vrs):
-            self._fail(f"fmi2Set{kind}", self._bad_vrs(f"set as {kind}", vrs, lay.settable[kind]))
-        if self._initialized and not lay.fixed.isdisjoint(vrs):
-            self._fail(f"fmi2Set{kind}", self._fixed_error(vrs))
-        rv = self._rv
-        for vr, v in zip(vrs, values):
-            rv[vr] = v
-        self._invalidate(vrs)
+        try:
+            where, vrs_, groups, fixed, params = self._plan("set" + kind, vrs)
+            if fixed and self._initialized:
+                raise self._fixed_error(vrs_)
+            rv = self._rv
+            for vr, v in zip(vrs_, values):
+                rv[vr] = v
+            self._invalidate(vrs_)
+        except BaseException as exc:
+            self._escape(f"fmi2Set{kind}", exc)
 
     def set_integer(self, vrs, values):
         self._set("Integer", vrs, values)
@@ -377,12 +451,25 @@ class TableSlave(Fmi2Slave):
             if row.max is not None and v > row.max:
                 raise FmuError(f"parameter {self._lay.names[vr]} = {v} is above its maximum {row.max}")
 
+    # Every FMI entry point catches BaseException and leaves through _escape (see _KEEPALIVE).
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            super().setup_experiment(start_time, stop_time, tolerance)
+        except BaseException as exc:
+            self._escape("fmi2SetupExperiment", exc)
+
+    def enter_initialization_mode(self):
+        try:
+            super().enter_initialization_mode()
+        except BaseException as exc:
+            self._escape("fmi2EnterInitializationMode", exc)
+
     def exit_initialization_mode(self):
         try:
             self._ensure_core()
             self._after_init()
-        except Exception as exc:
-            self._fail("fmi2ExitInitializationMode", exc)
+        except BaseException as exc:
+            self._escape("fmi2ExitInitializationMode", exc)
         self._initialized = True
 
     def _after_init(self) -> None:
@@ -411,24 +498,30 @@ class TableSlave(Fmi2Slave):
                 raise FmuError("fmi2DoStep called before fmi2ExitInitializationMode")
             self._sync_tunables()
             return self._step(current_time, step_size)
-        except Exception as exc:
-            self._fail(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)
+        except BaseException as exc:
+            self._escape(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)
 
     def _step(self, current_time: float, step_size: float) -> bool:
         raise NotImplementedError
 
     def terminate(self):
-        pass
+        try:
+            self._terminate()
+        except BaseException as exc:
+            self._escape("fmi2Terminate", exc)
+
+    def _terminate(self) -> None:
+        """Hook: fmi2Terminate."""
 
     # ---- FMU state: everything, as Python objects (never serialised) ----------------------
     def _get_fmu_state(self):
-        core = self._core
         try:
+            core = self._core
             saved = None if core is None or not hasattr(core, "get_state") else core.get_state()
-        except Exception as exc:
-            self._fail("fmi2GetFMUstate", exc)
-        return (list(self._rv), frozenset(self._stale), self._initialized, self._retune_pending,
-                core, saved, self._extra_state())
+            return (list(self._rv), frozenset(self._stale), self._initialized,
+                    self._retune_pending, core, saved, self._extra_state())
+        except BaseException as exc:
+            self._escape("fmi2GetFMUstate", exc)
 
     def _set_fmu_state(self, state):
         try:
@@ -441,8 +534,8 @@ class TableSlave(Fmi2Slave):
             if core_state is not None:
                 core.set_state(core_state)
             self._restore_extra(extra)
-        except Exception as exc:
-            self._fail("fmi2SetFMUstate", exc)
+        except BaseException as exc:
+            self._escape("fmi2SetFMUstate", exc)
 
     def _extra_state(self):
         return None

@@ -98,3 +98,47 @@ def check_dt(dt):
 
 def check_tau(name, tau):
     return vector(name, tau, 6)
+
+
+def _six(x):
+    t = type(x)
+    return (t is list and len(x) == 6) or (t is np.ndarray and x.shape == (6,))
+
+
+def check_tau_pair(tau1, tau2):
+    """[tau1, tau2] (12,) checked as check_tau does; one copy, no temporaries (hot path).
+
+    The fast path takes a 6-list or a (6,) array each (what the FMU and the in-process
+    master pass); anything else, or a non-finite sum, goes through check_tau, which
+    converts or raises the error naming tau1 / tau2.
+    """
+    if _six(tau1) and _six(tau2):
+        tau = np.empty(12)
+        try:
+            tau[:6] = tau1
+            tau[6:] = tau2
+        except (TypeError, ValueError):
+            pass
+        else:
+            if math.isfinite(sum(tau.tolist())):
+                return tau
+    return np.concatenate([check_tau("tau1", tau1), check_tau("tau2", tau2)])
+
+
+class SubstepDivision:
+    """(dt, n, h) of the last macro step: dt checked and divided into n sub-steps h <= h_max once."""
+
+    __slots__ = ("h_max", "_last")
+
+    def __init__(self, h_max):
+        self.h_max = h_max
+        self._last = (None, 0, 0.0)
+
+    def __call__(self, dt):
+        last = self._last
+        if type(dt) is float and dt == last[0]:
+            return last
+        dt = check_dt(dt)
+        n = n_substeps(dt, self.h_max)
+        self._last = (dt, n, dt / n)
+        return self._last

@@ -49,7 +49,7 @@ import pinocchio as pin
 from . import _common as C
 from . import layout
 from .errors import PlantError
-from .puma560 import FrictionModel, Puma560, add_arm, as_se3, pose_to_se3, se3_to_pose
+from .puma560 import FrictionModel, Puma560, add_arm, as_se3, frame_poses, pose_to_se3, se3_to_pose
 from .sensors import Encoder, ForceTorqueSensor, SensorParams
 
 __all__ = ["DualArmObjectParams", "DualArmObject", "DualOutputs", "GRASP_MODELS", "OBJECT_CONSTRAINTS",
@@ -167,6 +167,7 @@ class DualArmObject:
             self._j6.append(jids[-1])
             self._tool_fid.append(tfid)
             self._link_fids.append(lfids + [tfid])
+        self._pose_frames = self._link_fids[0] + self._link_fids[1]
         if self.free:
             jo = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
             model.appendBodyToJoint(jo, pin.Inertia(self.mass, np.zeros(3), np.diag(self.inertia_principal)),
@@ -205,6 +206,7 @@ class DualArmObject:
             h_default = min(C.COMPLIANT_SUBSTEP_MAX, h_max)
         self.fastest_mode = self._compliant_omega(qs)  # rad/s, of the grasp springs
         self.substep = float(p.substep) if p.substep is not None else h_default
+        self._division = C.SubstepDivision(self.substep)
         self._kp, self._kd = C.baumgarte_gains(self.substep, p.baumgarte)
         # --- rigid constraints ------------------------------------------------------------------
         if self.rigid:
@@ -314,8 +316,12 @@ class DualArmObject:
         """Wrench each end effector exerts on the object (world, about its tool point)."""
         if self.rigid:
             lam = self.data.lambda_c  # [force on arm 1 (LOCAL c1 axes), force on arm 2]
-            return [-(lam[6 * i:6 * i + 6].reshape(2, 3) @ self._cdatas[i].oMc1.rotation.T).ravel()
-                    for i in range(2)]
+            # rows f, m of each arm times R_i^T: both arms in one batched product
+            RT = np.array((self._cdatas[0].oMc1.rotation.T, self._cdatas[1].oMc1.rotation.T))
+            W = np.matmul(lam.reshape(2, 2, 3), RT)
+            np.negative(W, out=W)
+            W = W.reshape(2, 6)
+            return [W[0], W[1]]
         return [-self._spring[0], -self._spring[1]]
 
     def _drift(self):
@@ -339,7 +345,7 @@ class DualArmObject:
         q, v = self._q, self._v
         if self.free:
             pose = q[12:19].copy()
-            R = pin.Quaternion(pose[6], pose[3], pose[4], pose[5]).toRotationMatrix()
+            R = pin.Quaternion(q[15:19]).toRotationMatrix()   # coefficients [x, y, z, w]
             twist = np.concatenate([R @ v[12:15], R @ v[15:18]])
         else:
             pose, twist = self._pose_fixed.copy(), np.zeros(6)
@@ -349,10 +355,8 @@ class DualArmObject:
 
     def step(self, tau1, tau2, dt):
         """Integrate [t, t + dt) with tau1, tau2 held; return the outputs at t + dt."""
-        tau = np.concatenate([C.check_tau("tau1", tau1), C.check_tau("tau2", tau2)])
-        dt = C.check_dt(dt)
-        n = C.n_substeps(dt, self.substep)
-        h = dt / n
+        tau = C.check_tau_pair(tau1, tau2)
+        dt, n, h = self._division(dt)
         q, v = self._q.copy(), self._v.copy()
         model = self.model
         for _ in range(n):
@@ -366,22 +370,21 @@ class DualArmObject:
                 q += h * v
         wrenches = self._grasp_wrenches()
         # any NaN or inf makes the sum non-finite
-        if not math.isfinite(float(q.sum() + v.sum() + wrenches[0].sum() + wrenches[1].sum())):
+        if not math.isfinite(sum(q.tolist()) + sum(v.tolist()) + sum(wrenches[0].tolist())
+                             + sum(wrenches[1].tolist())):
             raise PlantError(f"step produced a non-finite state with tau1={tau[:6].tolist()}, "
                              f"tau2={tau[6:].tolist()}, dt={dt}")
         self._q, self._v, self._tau = q, v, tau
         self._wrench_true = wrenches
-        self._wrench_meas = [self._ft[i].measure(wrenches[i], dt) for i in range(2)]
+        self._wrench_meas = [self._ft[0].measure(wrenches[0], dt), self._ft[1].measure(wrenches[1], dt)]
         self._steps += 1
         return self.outputs()
 
     def link_poses(self):
         """((7, 7), (7, 7)): poses in world of links 1..6 and the tool of each arm."""
         pin.forwardKinematics(self.model, self.data, self._q)
-        out = []
-        for fids in self._link_fids:
-            out.append(np.array([se3_to_pose(pin.updateFramePlacement(self.model, self.data, f)) for f in fids]))
-        return tuple(out)
+        P = frame_poses(self.model, self.data, self._pose_frames)
+        return P[:7], P[7:]
 
     @property
     def steps(self):

@@ -28,6 +28,7 @@ __all__ = [
     "MOTOR_JM", "GEAR_RATIO", "MOTOR_B", "MOTOR_TC_POS", "MOTOR_TC_NEG", "ARMATURE",
     "VISCOUS", "TORQUE_LIMITS", "PEDESTAL_HEIGHT", "COULOMB_V0", "QZ", "QR", "QS", "QN",
     "PAPER_D_BAR", "friction_torque", "FrictionModel", "pose_to_se3", "se3_to_pose", "as_se3", "add_arm",
+    "frame_poses",
 ]
 
 # Standard DH (puma560.md, Corke & Armstrong-Helouvry 1994). Offsets are all zero.
@@ -138,11 +139,21 @@ def pose_to_se3(p7, name="pose"):
 
 def se3_to_pose(M):
     """pin.SE3 (or 4x4) -> 7-vector [x y z qx qy qz qw], with qw >= 0."""
-    M = as_se3(M)
-    quat = pin.Quaternion(M.rotation).coeffs()  # [x, y, z, w]
-    if quat[3] < 0:
-        quat = -quat
-    return np.concatenate([M.translation, quat])
+    if not isinstance(M, pin.SE3):
+        M = as_se3(M)
+    pose = pin.SE3ToXYZQUAT(M)  # [p, quaternion x y z w]: the same as pin.Quaternion(R).coeffs()
+    if pose[6] < 0:
+        pose[3:] = -pose[3:]
+    return pose
+
+
+def frame_poses(model, data, frame_ids):
+    """(n, 7) poses [p, quat (qw >= 0)] of frames whose placements data.oMf are up to date."""
+    update = pin.updateFramePlacement
+    to_pose = pin.SE3ToXYZQUAT
+    out = np.array([to_pose(update(model, data, f)) for f in frame_ids])
+    out[:, 3:] *= np.where(out[:, 6:7] < 0.0, -1.0, 1.0)  # qw >= 0 (x -1 is an exact negation)
+    return out
 
 
 def _dh(i, pedestal):
@@ -219,6 +230,7 @@ class Puma560:
         self.upper = model.upperPositionLimit.copy()
         self.torque_limits = TORQUE_LIMITS.copy()
         self._zero = np.zeros(6)
+        self._pose_frames = self.link_frames + [self.tool_frame]
 
     # --- dynamics -------------------------------------------------------------------------
     def inertia(self, q):
@@ -279,10 +291,7 @@ class Puma560:
     def link_poses(self, q):
         """(7, 7): poses [px py pz qx qy qz qw] in world of links 1..6 and the tool."""
         pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
-        out = np.empty((7, 7))
-        for k, fid in enumerate(self.link_frames + [self.tool_frame]):
-            out[k] = se3_to_pose(pin.updateFramePlacement(self.model, self.data, fid))
-        return out
+        return frame_poses(self.model, self.data, self._pose_frames)
 
     def in_limits(self, q, margin=0.0):
         q = np.asarray(q, dtype=float)
