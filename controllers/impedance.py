@@ -71,7 +71,7 @@ from scipy.linalg.lapack import dgesv   # LU solve + pivots: ~1 us, vs ~5 us for
 from controllers.errors import ControllerError, ControllerWarning
 from controllers.internal_force import dual_internal
 from controllers.tde import TimeDelayEstimator
-from controllers.trajectory import ObjectTrajectory, RigidGrasp, matrix_to_quat
+from controllers.trajectory import ObjectTrajectory, RigidGrasp, rt_to_pose
 from plant.errors import PlantError
 from plant.puma560 import PAPER_D_BAR, TORQUE_LIMITS, Puma560, as_se3
 
@@ -281,6 +281,24 @@ class ControllerState:
     pending: dict | None
 
 
+def _vec(name, v, n):
+    """v as a new (n,) float array (diagnostics never alias the caller's buffers), finite."""
+    a = np.array(v, dtype=float)
+    if a.shape != (n,):
+        raise ControllerError(f"{name} must have shape ({n},), got {np.shape(v)}")
+    if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():   # the sum: the cheap test
+        raise ControllerError(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
+def _pose(M):
+    """7-vector [p, quat (qw >= 0)] of a pin.SE3 (the quaternion of trajectory.matrix_to_quat)."""
+    pose = pin.SE3ToXYZQUAT(M)
+    if pose[6] < 0.0:
+        pose[3:] = -pose[3:]
+    return pose
+
+
 def _field_equal(a, b):
     if isinstance(a, pin.SE3):
         return a.isApprox(b, 0.0)
@@ -344,6 +362,7 @@ class ArmController:
             self._Minv = None   # kappa form: recomputed from J every sample
             self._Dik = self._Dbar_inv / p.kappa   # D_bar^-1 / kappa
         self._ratios = p.B_full is None and p.K_full is None
+        self._neg_tau_max = -p.tau_max
         self._B = p.B_full
         self._K = p.K_full
 
@@ -368,23 +387,13 @@ class ArmController:
         pin.computeJointJacobians(m, d)
         oMf = pin.updateFramePlacement(m, d, fid)
         J = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        return oMf.translation, oMf.rotation, J, Jdqd
+        return oMf, J, Jdqd
 
     def ee_pose(self, q):
         """Tool pose in world (7-vector) from q with the nominal kinematics (share_ee_pose)."""
-        q = self._vec("q", q, 6)
+        q = _vec("q", q, 6)
         pin.forwardKinematics(self._model, self._data, q)
-        oMf = pin.updateFramePlacement(self._model, self._data, self._fid)
-        return np.concatenate((oMf.translation, matrix_to_quat(oMf.rotation)))
-
-    @staticmethod
-    def _vec(name, v, n):
-        a = np.array(v, dtype=float)   # a copy: diagnostics never alias the caller's buffers
-        if a.shape != (n,):
-            raise ControllerError(f"{name} must have shape ({n},), got {np.shape(v)}")
-        if not math.isfinite(a @ a) and not np.isfinite(a).all():   # a @ a: the cheap test
-            raise ControllerError(f"{name} must be finite, got {a.tolist()}")
-        return a
+        return _pose(pin.updateFramePlacement(self._model, self._data, self._fid))
 
     @staticmethod
     def _solve(q, J, b):
@@ -432,23 +441,24 @@ class ArmController:
             ``saturated``, ``desired_ee_pose``, ``sample``, ``time``)
         """
         p = self._params
-        q = self._vec("q", q, 6)
-        f = self._vec("wrench", wrench, 6)
-        setpoint = np.zeros(7) if setpoint is None else self._vec("setpoint", setpoint, 7)
-        xi = np.zeros(6) if xi is None else self._vec("xi", xi, 6)
+        q = _vec("q", q, 6)
+        f = _vec("wrench", wrench, 6)
+        setpoint = np.zeros(7) if setpoint is None else _vec("setpoint", setpoint, 7)
+        xi = np.zeros(6) if xi is None else _vec("xi", xi, 6)
         t = self._k * p.sample_period                      # time from the sample count
 
         est = self._tde.estimate(q)                        # eq. 8
         qd = est.qd
-        x, R, J, Jdqd = self._kinematics(q, qd)
+        oMf, J, Jdqd = self._kinematics(q, qd)
+        x, R = oMf.translation, oMf.rotation
         if self._k == 0 and p.tde_start == "static":       # H at rest: eq. 3 with qd = qdd = 0
             est = est._replace(H_hat=self.arm.gravity(q) + J.T @ f)
 
         if self._dual:
             if peer is None:
                 raise ControllerError("peer (PeerData) is required in mode='dual', got None")
-            f_peer = self._vec("peer.wrench", peer.wrench, 6)
-            x_peer = self._vec("peer.ee_pose", peer.ee_pose, 7)[:3]
+            f_peer = _vec("peer.wrench", peer.wrench, 6)
+            x_peer = _vec("peer.ee_pose", peer.ee_pose, 7)[:3]
             x_obj, R_obj = self._grasp.object_pose(x, R)   # object frame through the grasp
             p_own = x_obj - x                              # eq. 16: p from the ee to the object
             p_peer = x_obj - x_peer
@@ -459,8 +469,7 @@ class ArmController:
             # eqs. 14/33 (f_I), 17 (f_Id from xi rotated to world), xi measured in object axes
             fI1, fI2, fI1d, fI2d, xi_meas = dual_internal(f1, f2, p1, p2, xi, R_obj)
             f_I, f_Id = (fI1, fI1d) if p.arm_index == 1 else (fI2, fI2d)
-            measured = (None if self._traj is not None
-                        else np.concatenate((x_obj, matrix_to_quat(R_obj))))
+            measured = None if self._traj is not None else rt_to_pose(x_obj, R_obj)
             traj = self._trajectory(t, measured, setpoint)
             obj_d = traj.evaluate(t)
             des = self._grasp.ee_point(obj_d)                         # section V-C
@@ -468,42 +477,51 @@ class ArmController:
         else:
             f_I, f_Id = f, xi                                         # eq. 24: total wrench
             xi_meas = f.copy()
-            measured = None if self._traj is not None else np.concatenate((x, matrix_to_quat(R)))
+            measured = None if self._traj is not None else _pose(oMf)
             traj = self._trajectory(t, measured, setpoint)
             des = obj_d = traj.evaluate(t)
             pos_err = des.position - x
 
         df = f_I - f_Id                                               # eq. 13 / 24 force error
         rot_err = pin.log3(des.rotation @ R.T)                        # axis-angle of R_d R^T
-        dx = np.concatenate((des.position - x, rot_err))              # dx = x_d - x
-        dxd = des.twist - J @ qd                                      # dxd = xd_d - J qd (eq. 9)
+        # The 6-vector algebra below runs on Python floats (a numpy call on 6 numbers costs
+        # ~0.5 us, a float operation ~30 ns): the same operations in the same order as the
+        # vector expressions in the comments, so the results are the same to the bit.
+        xd0, xd1, xd2 = des.position.tolist()
+        x0, x1, x2 = x.tolist()
+        dx = (xd0 - x0, xd1 - x1, xd2 - x2, *rot_err.tolist())      # dx = x_d - x
+        dxd = [a - b for a, b in zip(des.twist.tolist(), (J @ qd).tolist())]   # dxd = xd_d - J qd (eq. 9)
 
         if self._form == "kappa":   # M^-1 = (1/kappa) J D_bar^-1 J^T
             Minv = (J * self._Dik if self._D_diag else J @ self._Dik) @ J.T
         else:
             Minv = self._Minv
         if self._ratios:            # M^-1 B = b I, M^-1 K = k I
-            nu = des.accel + p.b_ratio * dxd + p.k_ratio * dx - Minv @ df          # eq. 18
+            b, k = p.b_ratio, p.k_ratio
+            # nu = xdd_d + b dxd + k dx - M^-1 df (eq. 18); rhs = nu - Jdot qd (eq. 11)
+            rhs = [a + b * v + k * e - m - j for a, v, e, m, j in
+                   zip(des.accel.tolist(), dxd, dx, (Minv @ df).tolist(), Jdqd.tolist())]
         else:
             B = self._B if self._B is not None else p.b_ratio * np.linalg.inv(Minv)
             K = self._K if self._K is not None else p.k_ratio * np.linalg.inv(Minv)
-            nu = des.accel + Minv @ (B @ dxd + K @ dx - df)                         # eq. 18
-        u = self._solve(q, J, nu - Jdqd)                                            # eq. 11
-        Du = self._params.D_bar * u if self._D_diag else self._params.D_bar @ u
+            nu = des.accel + Minv @ (B @ np.array(dxd) + K @ np.array(dx) - df)    # eq. 18
+            rhs = nu - Jdqd
+        u = self._solve(q, J, np.array(rhs))                                        # eq. 11
+        Du = p.D_bar * u if self._D_diag else p.D_bar @ u
         tau_demand = Du + est.H_hat                                                 # eq. 19 / 24
-        tau = np.minimum(np.maximum(tau_demand, -p.tau_max), p.tau_max)            # saturation
+        tau = np.minimum(np.maximum(tau_demand, self._neg_tau_max), p.tau_max)     # saturation
         saturated = tau != tau_demand
 
         self._pending = {"q": q, "tau": tau, "trajectory": traj, "setpoint": setpoint}
         desired_pose = obj_d.pose()
         diagnostics = {
-            "ee_pose": np.concatenate((x, matrix_to_quat(R))),
+            "ee_pose": _pose(oMf),
             "internal_wrench": f_I,
             "internal_wrench_desired": f_Id,
             "xi_measured": xi_meas,
             "desired_pose": desired_pose,
             "position_error": pos_err,
-            "orientation_error": np.float64(np.sqrt(rot_err @ rot_err)),
+            "orientation_error": np.float64(math.sqrt(rot_err @ rot_err)),
             "H_hat": est.H_hat,
             "force_error": df,
             "tau_demand": tau_demand,

@@ -38,6 +38,7 @@ from typing import Callable
 
 import numpy as np
 
+from .errors import BoundError
 from .metrics import StabilityCriterion, StabilityVerdict, assess_stability
 
 __all__ = ["Probe", "BisectionResult", "bisect", "BoundError", "BoundSpec", "find_bound",
@@ -46,10 +47,6 @@ __all__ = ["Probe", "BisectionResult", "bisect", "BoundError", "BoundSpec", "fin
 #: Time simulated after the step by a bound probe (s): long enough for a mode that the step
 #: hardly excites to grow into view, and for |lambda| = 0.996 to pass test (a) of cosim.metrics.
 DEFAULT_HORIZON = 2.0
-
-
-class BoundError(ValueError):
-    """Bad bisection input: a bracket that does not bracket, a bad tolerance."""
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Exception classes of the co-simulation package (one module, builtin bases)."""
 
-__all__ = ["ScenarioError", "AlgebraicLoopError", "FMUError"]
+__all__ = ["ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError"]
 
 
 class ScenarioError(ValueError):
@@ -43,3 +43,7 @@ class FMUError(RuntimeError):
         if self.log:
             msg += ": " + " | ".join(self.log[-5:])
         super().__init__(msg)
+
+
+class BoundError(ValueError):
+    """Bad bisection input: a bracket that does not bracket, a bad tolerance."""

@@ -47,7 +47,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from .errors import AlgebraicLoopError, FMUError, ScenarioError
 from .scenario import Scenario
 
-__all__ = ["Master", "RunResult", "run", "schedule"]
+__all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
 
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
 _GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
@@ -88,12 +88,8 @@ def _needed_outputs(scenario, extra):
     return need
 
 
-def schedule(scenario, extra=()):
-    """Layers of variable nodes in direct-feedthrough order.
-
-    Returns a list of layers; a layer is (gets, sets) with gets: list of (instance, output)
-    and sets: list of (instance, input).  Raises AlgebraicLoopError on a cycle.
-    """
+def _graph(scenario, extra):
+    """Variable nodes ('o'|'i', instance, name) and direct-feedthrough edges."""
     outs = _needed_outputs(scenario, extra)
     ins = {(di, dv) for _, _, di, dv in scenario.connections}
     nodes = [("o",) + o for o in sorted(outs)] + [("i",) + i for i in sorted(ins)]
@@ -114,6 +110,17 @@ def schedule(scenario, extra=()):
         for u in ft:
             if (iname, u) in ins:            # an unconnected input is a constant here
                 edge(("i", iname, u), ("o", iname, y))
+    return nodes, succ, indeg
+
+
+def schedule(scenario, extra=()):
+    """Layers of variable nodes in direct-feedthrough order.
+
+    Returns a list of layers; a layer is (gets, sets) with gets: list of (instance, output)
+    and sets: list of (instance, input).  Raises AlgebraicLoopError on a cycle.
+    """
+    nodes, succ, indeg = _graph(scenario, extra)
+    indeg = dict(indeg)
     layers = []
     ready = [n for n in nodes if indeg[n] == 0]
     done = 0
@@ -132,6 +139,86 @@ def schedule(scenario, extra=()):
         left = {n for n in nodes if indeg[n] > 0}
         raise AlgebraicLoopError(scenario.path, _find_cycle(left, succ))
     return layers
+
+
+def call_order(scenario, extra=(), max_states=20000):
+    """The feedthrough schedule as the fewest fmi2Get/fmi2Set calls: a list of
+    ('get'|'set', instance, FMI type, [names]) in an order that respects every
+    direct-feedthrough dependency.
+
+    A call takes every ready variable of one (instance, direction, type); which one to
+    issue next is chosen by an A* search over the set of variables done (cost: one per
+    call; bound: the number of (instance, direction, type) still to serve), so that, e.g.,
+    a controller whose peer input comes from the other arm gets all its inputs in one
+    fmi2SetReal and all its outputs in one fmi2GetReal when an order allows it.  The order
+    changes no value: every input is still set from its source after the source's own
+    inputs.  Beyond ``max_states`` explored, the layer order of :func:`schedule` is used.
+    Raises AlgebraicLoopError on a cycle.
+    """
+    import heapq
+    layers = schedule(scenario, extra)          # refuses algebraic loops
+    nodes, succ, _ = _graph(scenario, extra)
+    index = {n: i for i, n in enumerate(nodes)}
+    preds = [0] * len(nodes)                    # bit masks of predecessors
+    for a, bs in succ.items():
+        for b in bs:
+            preds[index[b]] |= 1 << index[a]
+    kinds = {}
+    for i, n in enumerate(nodes):
+        t = scenario.instances[n[1]].model.vars[n[2]].type
+        kinds.setdefault((n[0], n[1], t), []).append(i)
+    groups = list(kinds.items())
+    full = (1 << len(nodes)) - 1
+
+    def bound(done):
+        return sum(1 for _, idx in groups if any(not (done >> i) & 1 for i in idx))
+
+    def moves(done):
+        for g, (key, idx) in enumerate(groups):
+            take = 0
+            for i in idx:
+                if not (done >> i) & 1 and preds[i] & done == preds[i]:
+                    take |= 1 << i
+            if take:
+                yield g, take
+
+    best = None
+    heap = [(bound(0), 0, 0, ())]
+    seen = {0: 0}
+    explored = 0
+    while heap and explored < max_states:
+        f, cost, done, path = heapq.heappop(heap)
+        if done == full:
+            best = path
+            break
+        if seen.get(done, cost) < cost:
+            continue
+        explored += 1
+        for g, take in moves(done):
+            nd = done | take
+            c = cost + 1
+            if c < seen.get(nd, 1 << 30):
+                seen[nd] = c
+                heapq.heappush(heap, (c + bound(nd), c, nd, path + ((g, take),)))
+    calls = []
+    if best is None:                            # too large to search: layer by layer
+        for gets, sets in layers:
+            for kind, items in (("get", gets), ("set", sets)):
+                by = {}
+                for iname, n in items:
+                    t = scenario.instances[iname].model.vars[n].type
+                    by.setdefault((iname, t), []).append(n)
+                calls += [(kind, i, t, ns) for (i, t), ns in by.items()]
+    else:
+        for g, take in best:
+            (d, iname, t), idx = groups[g]
+            calls.append(("get" if d == "o" else "set", iname, t,
+                          [nodes[i][2] for i in idx if (take >> i) & 1]))
+    # value-reference order inside a call: contiguous references are one slice in the FMU
+    for _k, iname, _t, ns in calls:
+        v = scenario.instances[iname].model.vars
+        ns.sort(key=lambda n: v[n].vr)
+    return calls
 
 
 def _find_cycle(left, succ):
@@ -281,6 +368,7 @@ class Master:
         extra += [(s.instance, n) for s in scenario.stops for n in s.names]
         self.extra = extra
         self.layers = schedule(scenario, extra)
+        self.calls = call_order(scenario, extra)
         self._build_slots(extra)
 
     # -- V: every scalar value the master reads or sets, one float64 slot each ----------
@@ -290,10 +378,8 @@ class Master:
         order = []
         # batch order of the feedthrough schedule, so that every batch is a contiguous
         # slice of V (its ctypes buffer is then V's own memory: no copy)
-        for gets, sets in self.layers:
-            for items in (gets, sets):
-                for iname, t, ns in self._grouped(items):
-                    order += [(iname, n) for n in ns]
+        for _kind, iname, _t, ns in self.calls:
+            order += [(iname, n) for n in ns]
         for iname, ref in extra:
             model = sc.instances[iname].model
             for n in model.expand(ref):
@@ -373,6 +459,14 @@ class Master:
             later = [g for lay in layers[1:] for g in lay[0]]
             sets = [s for lay in layers for s in lay[1]]
             layers = [(gets0, sets), (later, [])]
+        if algorithm != "jacobi":
+            for kind, iname, t, ns in self.calls:
+                if kind == "get":
+                    steps.append(("get", self._batch(slaves[iname], ns, t, "get", V), None))
+                else:
+                    src = np.array([src_of[iname, n] for n in ns], dtype=np.intp)
+                    steps.append(("set", self._batch(slaves[iname], ns, t, "set", V), src))
+            return steps
         for gets, sets in layers:
             for iname, t, ns in self._grouped(gets):
                 steps.append(("get", self._batch(slaves[iname], ns, t, "get", V), None))

@@ -277,7 +277,7 @@ def _theory(scenario_path, overrides) -> dict:
 def _compliant_prediction(spec: BoundSpec, k: float) -> dict:
     """Linearised single-arm contact loop (stability.compliant_kappa_bound) at the plant's q0."""
     from controllers import stability as st
-    from plant.puma560 import Puma560, pose_to_se3
+    from plant.puma560 import COULOMB_V0, FrictionModel, Puma560, pose_to_se3
 
     from .scenario import Scenario
     sc = Scenario.load(spec.scenario).with_values(dict(spec.overrides))
@@ -290,13 +290,17 @@ def _compliant_prediction(spec: BoundSpec, k: float) -> dict:
     L = st.cartesian_inertia(J, v("arm1.D_bar"))
     M2 = 2.0 * L  # kappa = 2
     b_r, k_r = float(sc.value("arm1.b_ratio")), float(sc.value("arm1.k_ratio"))
+    # the plant's friction linearised at rest: viscous plus the slope of the smoothed Coulomb
+    # term (mean of its two sides), valid for the small oscillations around the bound
+    Fv = (FrictionModel().visc + FrictionModel().mid / COULOMB_V0
+          if bool(sc.value("plant.friction")) else None)
     free = st.spectral_radius(st.contact_loop_matrix(J, D, v("arm1.D_bar"), M2, b_r * M2, k_r * M2, 0.0, 0.0,
-                                                     sc.step_size))
+                                                     sc.step_size, joint_damping=Fv))
     try:
         kb = st.compliant_kappa_bound(J, D, v("arm1.D_bar"), k, c, sc.step_size,
                                       b_ratio=float(sc.value("arm1.b_ratio")),
                                       k_ratio=float(sc.value("arm1.k_ratio")),
-                                      normal=tuple(v("plant.surface_normal")))
+                                      normal=tuple(v("plant.surface_normal")), joint_damping=Fv)
     except Exception as e:  # noqa: BLE001 - a prediction that cannot be made is reported as such
         return {"kappa_bound": None, "damping": c, "note": f"{type(e).__name__}: {e}", "free_radius": free}
     return {"kappa_bound": kb if math.isfinite(kb) else None, "damping": c, "free_radius": free,
@@ -793,7 +797,7 @@ def _compliant_section(results, w):
       "\"compliant\"` (the plant's default grasp damping) and the rod held (free), as in the experiment: with "
       "the rod clamped and the grasp compliant the arms drift apart from t = 0 (see the deviations). The linearised prediction is "
       "`stability.compliant_kappa_bound` (exact sampled linearisation of the single-arm contact loop with the "
-      "time-delay estimator, joint friction left out); n/a = no kappa stabilises the linearised loop. A simulated "
+      "time-delay estimator, the plant's joint friction linearised at rest); n/a = no kappa stabilises the linearised loop. A simulated "
       "n/a means no bound in the (widened) bracket. *Around the bound*: the verdicts at multiples of the final "
       "bracket's ends (f < 1: of the unstable end, f > 1: of the stable end), since stability need not be monotone in "
       "kappa with a stiff contact. A run whose contact force exceeds the scenario's divergence stop ("
@@ -1005,25 +1009,23 @@ def _deviations_section(results, w):
         st = (f13.get("stability") or {}).get("stable")
         w(f"- Fig. 13 (kappa = 0.9, dual arm): the experiment put the boundary at about 0.9 (quoted); the rigid "
           f"clamped model is {'stable' if st else 'not stable'} there.")
-    peaks = [(r["key"], r.get("pre_step_peak_force")) for r in steps.values() if r.get("pre_step_peak_force")]
+    peaks = [(r["key"], r.get("pre_step_peak_force")) for r in steps.values()
+             if (r.get("pre_step_peak_force") or 0.0) > 1.0]   # N: more than rounding
     if peaks:
         k, v = max(peaks, key=lambda x: x[1])
         w(f"- Start-up transient: before the step, with zero force commanded, the runs show a force transient at the "
           f"first samples (up to {fmt(v, 3)} N in {k}; {fmt(dict(peaks).get('fig07'), 3)} N in fig07). It comes from "
-          "the controller's first samples (the time-delay estimate has no history yet) and the plant starting at "
-          "tau = g(q0); it has died out before the step at t = 0.1 s in the rigid runs, but on a compliant surface it can "
+          "the controller's first samples (the time-delay estimate has no history yet; see arm*.tde_start) and "
+          "the plant starting at tau = g(q0); it has died out before the step at t = 0.1 s in the rigid runs, but on a compliant surface it can "
           "make the tip bounce before the step.")
     comp1 = [b for b in results["bounds"] if b.get("contact") == "compliant" and b["theorem"] == 1
              and (b.get("theory") or {}).get("predicted")]
     if comp1:
         fr = comp1[0]["theory"]["predicted"].get("free_radius")
         n_na = sum(1 for b in comp1 if b["theory"]["predicted"].get("kappa_bound") is None)
-        w(f"- Linearised contact prediction: {n_na} of {len(comp1)} rows are n/a. The linearised loop of "
-          f"stability.contact_loop_model has spectral radius {fmt(fr, 4)} at kappa = 2 even with no contact at all "
-          "(a mode of the time-delay estimator with its finite-difference acceleration in the free directions); it "
-          "leaves joint friction out, while the simulated plant has viscous and Coulomb friction, under which the "
-          "same free directions settle. So the prediction cannot be compared with the simulation on this plant; "
-          "the simulated column stands alone.")
+        if n_na:
+            w(f"- Linearised contact prediction: {n_na} of {len(comp1)} rows are n/a (no kappa stabilises "
+              f"the linearised loop); with no contact its spectral radius at kappa = 2 is {fmt(fr, 4)}.")
     sweeps = _sweeps(results["bounds"])
     for (th, series), sweep in sweeps.items():
         bs = [(b.get("simulated") or {}).get("bound") for b in sweep]

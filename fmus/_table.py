@@ -305,7 +305,7 @@ class TableSlave(Fmi2Slave):
 
     def _make_plan(self, kind: str, vrs: list):
         lay = self._lay
-        t = kind[4:]
+        t = kind[3:]
         if kind.startswith("get"):
             if not lay.readable[t].issuperset(vrs):
                 raise self._bad_vrs(f"read as {t}", vrs, lay.readable[t])
