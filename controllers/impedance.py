@@ -52,10 +52,10 @@ FMU use: ``evaluate`` may be called any number of times per sample (lazy outputs
 sample is advanced by ``commit`` (doStep). ``ee_pose(q)`` gives share_ee_pose without an
 evaluation; ``set_params`` changes the tunable parameters (TUNABLE) between samples.
 
-Cost per sample (step = evaluate + commit) on the development machine, where a numpy 6x6
-solve takes 4.2 us: single arm ~39 us holding, ~55 us during a motion; dual arm ~57 us
-holding, ~82 us during a motion. Pinocchio kinematics ~2.5 us and one LAPACK LU ~1 us; the
-rest is Python/numpy call overhead (the internal-force algebra runs on Python floats).
+Cost per sample on the development machine: dual-arm evaluate ~60 us during a motion
+(~85 us before the 6-vector algebra of eqs. 9, 11, 18 moved to Python floats). Pinocchio
+kinematics ~2 us and one LAPACK LU ~1 us; the rest is Python/numpy call overhead, about
+0.5-1 us per numpy call on a 6-vector, which is why the hot path keeps their number small.
 """
 
 import copy
@@ -400,7 +400,7 @@ class ArmController:
         """J^-1 b by LU; raises ControllerError if J is singular (Hadamard ratio below SINGULAR_TOL)."""
         lu, _, x, info = dgesv(J, b)
         det = abs(math.prod(lu.diagonal().tolist())) if info == 0 else 0.0   # |det J| from the LU
-        ratio = det / math.sqrt(math.prod(np.einsum("ij,ij->j", J, J).tolist()))   # in [0, 1]
+        ratio = det / math.sqrt(math.prod(np.add.reduce(J * J).tolist()))   # in [0, 1]
         if not ratio >= SINGULAR_TOL:
             raise ControllerError(f"Jacobian J(q) is singular at q={np.round(q, 6).tolist()} "
                                   f"(|det J|/prod|J_col| = {ratio:.3g} < {SINGULAR_TOL:g})")
@@ -483,24 +483,25 @@ class ArmController:
             pos_err = des.position - x
 
         df = f_I - f_Id                                               # eq. 13 / 24 force error
-        rot_err = pin.log3(des.rotation @ R.T)                        # axis-angle of R_d R^T
+        rot_err = pin.log3(des.rotation.dot(R.T))                     # axis-angle of R_d R^T
         # The 6-vector algebra below runs on Python floats (a numpy call on 6 numbers costs
         # ~0.5 us, a float operation ~30 ns): the same operations in the same order as the
         # vector expressions in the comments, so the results are the same to the bit.
+        # Products use ndarray.dot: the same BLAS call as @, with ~0.3 us less dispatch.
         xd0, xd1, xd2 = des.position.tolist()
         x0, x1, x2 = x.tolist()
         dx = (xd0 - x0, xd1 - x1, xd2 - x2, *rot_err.tolist())      # dx = x_d - x
-        dxd = [a - b for a, b in zip(des.twist.tolist(), (J @ qd).tolist())]   # dxd = xd_d - J qd (eq. 9)
+        dxd = [a - b for a, b in zip(des.twist.tolist(), J.dot(qd).tolist())]   # dxd = xd_d - J qd (eq. 9)
 
         if self._form == "kappa":   # M^-1 = (1/kappa) J D_bar^-1 J^T
-            Minv = (J * self._Dik if self._D_diag else J @ self._Dik) @ J.T
+            Minv = (J * self._Dik if self._D_diag else J @ self._Dik).dot(J.T)
         else:
             Minv = self._Minv
         if self._ratios:            # M^-1 B = b I, M^-1 K = k I
             b, k = p.b_ratio, p.k_ratio
             # nu = xdd_d + b dxd + k dx - M^-1 df (eq. 18); rhs = nu - Jdot qd (eq. 11)
             rhs = [a + b * v + k * e - m - j for a, v, e, m, j in
-                   zip(des.accel.tolist(), dxd, dx, (Minv @ df).tolist(), Jdqd.tolist())]
+                   zip(des.accel.tolist(), dxd, dx, Minv.dot(df).tolist(), Jdqd.tolist())]
         else:
             B = self._B if self._B is not None else p.b_ratio * np.linalg.inv(Minv)
             K = self._K if self._K is not None else p.k_ratio * np.linalg.inv(Minv)
@@ -521,7 +522,7 @@ class ArmController:
             "xi_measured": xi_meas,
             "desired_pose": desired_pose,
             "position_error": pos_err,
-            "orientation_error": np.float64(math.sqrt(rot_err @ rot_err)),
+            "orientation_error": np.float64(math.sqrt(rot_err.dot(rot_err))),
             "H_hat": est.H_hat,
             "force_error": df,
             "tau_demand": tau_demand,

@@ -235,13 +235,15 @@ def dual_internal(f1, f2, p1, p2, xi, R_obj):
     n0 = b3 - a3 + (d1 * a2 - d2 * a1)                                     # m2 - m1 + d x f1
     n1 = b4 - a4 + (d2 * a0 - d0 * a2)
     n2 = b5 - a5 + (d0 * a1 - d1 * a0)
-    fI = np.array(((a0 - b0, a1 - b1, a2 - b2, m0, m1, m2),                 # eq. 33
-                   (b0 - a0, b1 - a1, b2 - a2, n0, n1, n2))) * 0.5
-    fId = np.array(((-y0, -y1, -y2,                                         # eq. 17: -J_o1^-T xi_w
+    fI1 = np.array(((a0 - b0) * 0.5, (a1 - b1) * 0.5, (a2 - b2) * 0.5,       # eq. 33
+                    m0 * 0.5, m1 * 0.5, m2 * 0.5))
+    fI2 = np.array(((b0 - a0) * 0.5, (b1 - a1) * 0.5, (b2 - a2) * 0.5,       # eq. 33
+                    n0 * 0.5, n1 * 0.5, n2 * 0.5))
+    fI1d = np.array((-y0, -y1, -y2,                                         # eq. 17: -J_o1^-T xi_w
                      -(y3 + c1 * y2 - c2 * y1), -(y4 + c2 * y0 - c0 * y2),
-                     -(y5 + c0 * y1 - c1 * y0)),
-                    (y0, y1, y2,                                            # eq. 17: J_o2^-T xi_w
-                     y3 + e1 * y2 - e2 * y1, y4 + e2 * y0 - e0 * y2, y5 + e0 * y1 - e1 * y0)))
+                     -(y5 + c0 * y1 - c1 * y0)))
+    fI2d = np.array((y0, y1, y2,                                            # eq. 17: J_o2^-T xi_w
+                     y3 + e1 * y2 - e2 * y1, y4 + e2 * y0 - e0 * y2, y5 + e0 * y1 - e1 * y0))
     # xi_w measured = (J_o2^T f_I2 - J_o1^T f_I1) / 2, then to object axes (R^T)
     g0, g1, g2 = 0.5 * (b0 - a0), 0.5 * (b1 - a1), 0.5 * (b2 - a2)       # = f_I2 force
     h0 = 0.25 * (n0 - (e1 * (b2 - a2) - e2 * (b1 - a1)) - m0 + (c1 * (a2 - b2) - c2 * (a1 - b1)))
@@ -250,4 +252,4 @@ def dual_internal(f1, f2, p1, p2, xi, R_obj):
     xi_meas = np.array((r00 * g0 + r10 * g1 + r20 * g2, r01 * g0 + r11 * g1 + r21 * g2,
                         r02 * g0 + r12 * g1 + r22 * g2, r00 * h0 + r10 * h1 + r20 * h2,
                         r01 * h0 + r11 * h1 + r21 * h2, r02 * h0 + r12 * h1 + r22 * h2))
-    return fI[0], fI[1], fId[0], fId[1], xi_meas
+    return fI1, fI2, fI1d, fI2d, xi_meas

@@ -168,7 +168,7 @@ class ObjectTrajectory:
             return self._rest1
         s, sd, sdd = quintic(t, self.t0, self.duration)
         p = self.p0 + s * self._dp
-        R = pin.exp3(s * self._phi) @ self.R0                      # slerp as a geodesic
+        R = pin.exp3(s * self._phi).dot(self.R0)                   # slerp as a geodesic (.dot = @)
         d = self._dir
         twist = np.array([sd * c for c in d])                      # [v; omega] = s' [dp; phi]
         accel = np.array([sdd * c for c in d])                     # [a; alpha] = s'' [dp; phi]
@@ -203,14 +203,14 @@ class RigidGrasp:
 
     def object_pose(self, p_ee, R_ee):
         """(p_obj, R_obj) from the end-effector pose: T_obj = T_ee grasp."""
-        return p_ee + R_ee @ self.p_g, R_ee @ self.R_g
+        return p_ee + R_ee.dot(self.p_g), R_ee.dot(self.R_g)   # .dot = @, less dispatch
 
     def ee_point(self, point):
         """See :func:`ee_from_object`; a repeated (resting) input point is served from a cache."""
         if point is self._last_in:
             return self._last_out
         Ro = point.rotation
-        c = Ro @ self.r
+        c = Ro.dot(self.r)
         v0, v1, v2, w0, w1, w2 = point.twist.tolist()
         a0, a1, a2, l0, l1, l2 = point.accel.tolist()
         if w0 or w1 or w2 or l0 or l1 or l2:
@@ -223,6 +223,6 @@ class RigidGrasp:
                               l0, l1, l2))
         else:
             twist, accel = point.twist, point.accel
-        out = TrajectoryPoint(point.position + c, Ro @ self.R_gT, twist, accel)
+        out = TrajectoryPoint(point.position + c, Ro.dot(self.R_gT), twist, accel)
         self._last_in, self._last_out = point, out
         return out

@@ -505,8 +505,10 @@ def _make_callbacks(logs):
 
     cb = fmi2CallbackFunctions()
     cb.logger = fmi2CallbackLoggerTYPE(logger)
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    # libc's calloc / free themselves, not Python callbacks wrapping them: no interpreter
+    # round trip (and no GIL) for each allocation an FMU makes
+    cb.allocateMemory = ctypes.cast(calloc, fmi2CallbackAllocateMemoryTYPE)
+    cb.freeMemory = ctypes.cast(free, fmi2CallbackFreeMemoryTYPE)
     try:
         from fmpy.logging import addLoggerProxy   # formats the variadic message in C
         addLoggerProxy(ctypes.byref(cb))
@@ -519,10 +521,42 @@ def _make_callbacks(logs):
     return cb, logger
 
 
-def _init_slaves(master, slaves, logs, callbacks):
+def _defer_sigint():
+    """Ctrl-C while FMUs are loaded only sets a flag (returned), checked by the master
+    between FMU calls: once per communication step, and after each instance's set-up.
+
+    It is never raised as KeyboardInterrupt in the main thread: it would be raised inside
+    whatever Python code runs, most of the time an FMU's model code called through
+    pythonfmu's C wrapper.  pythonfmu 0.7.0 turns any Python exception into fmi2Fatal and
+    releases the slave's class, instance and log queue one time too many (the adapters
+    compensate, fmus/_table.py _KEEPALIVE, but a signal can strike before their try block
+    is entered): the heap is then corrupted when the interpreter frees them at exit
+    ("corrupted double-linked list", SIGABRT / SIGSEGV).  The third Ctrl-C restores the
+    default action, so that a fourth ends the process at once (by the signal, no Python
+    code runs) if an FMU hangs.
+    """
+    stop_flag = []
+    if threading.current_thread() is not threading.main_thread():
+        return stop_flag, None
+
+    def on_sigint(signum, frame):
+        stop_flag.append(True)
+        if len(stop_flag) >= 3:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+    return stop_flag, signal.signal(signal.SIGINT, on_sigint)
+
+
+def _restore_sigint(old_handler):
+    if old_handler is not None:
+        signal.signal(signal.SIGINT, old_handler)
+
+
+def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
     """Instantiate, set start values, enter initialisation mode (every FMU)."""
     sc = master.scenario
     for name, inst in sc.instances.items():
+        if stop_flag:
+            raise KeyboardInterrupt
         logs.setdefault(name, [])
         s = _Slave(inst, callbacks, logs[name])
         slaves[name] = s
@@ -605,13 +639,19 @@ def _run(master, out, *, progress, theory, log, callback):
     H = np.full((sc.n_steps + 1, master.n_slots), np.nan)
     events_done = []
     bar = None
+    stop_flag, old_handler = _defer_sigint()
     try:
         try:
-            _init_slaves(master, slaves, logs, callbacks)
+            _init_slaves(master, slaves, logs, callbacks, stop_flag)
             V = _start_vector(master)
             _exit_init(master, slaves, V)
-        except (FMUError, KeyboardInterrupt):
+            if stop_flag:
+                raise KeyboardInterrupt
+        except (FMUError, KeyboardInterrupt) as e:
             _close_all(slaves)               # nothing written yet: bad parameter = bad input
+            _restore_sigint(old_handler)
+            if stop_flag and not isinstance(e, KeyboardInterrupt):
+                raise KeyboardInterrupt from None
             raise
         steps = master._compile(slaves, V)
         theory_data = theory(sc) if callable(theory) else theory
@@ -625,7 +665,7 @@ def _run(master, out, *, progress, theory, log, callback):
         if progress is not None:
             bar = progress(total=sc.n_steps)
         status, k_last, loop_time, message = _loop(master, sc, slaves, steps, V, H, logger,
-                                                   callback, bar, events_done)
+                                                   callback, bar, events_done, stop_flag)
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user (Ctrl-C)"
     except Exception as e:  # noqa: BLE001 - recorded as the run's status, file finished below
@@ -637,6 +677,7 @@ def _run(master, out, *, progress, theory, log, callback):
             bar.close()
         t_end = sc.start_time + max(k_last, 0) * sc.step_size
         close_errors = _close_all(slaves)
+        _restore_sigint(old_handler)        # no FMU code runs after this point
         if close_errors and status == "completed":
             status, message = "failed", "; ".join(close_errors)
         if logger is not None:
@@ -697,7 +738,7 @@ def _close_all(slaves):
     return errors
 
 
-def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
+def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag):
     """The stepping loop.  Returns (status, last logged k, loop time, message)."""
     h = sc.step_size
     t0 = sc.start_time
@@ -727,17 +768,6 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
     take = np.take
     c_double = ctypes.c_double
     hh = c_double(h)
-    # Ctrl-C sets a flag checked once per step, so that KeyboardInterrupt is never raised
-    # inside an FMU's Python code (pythonfmu would turn it into fmi2Fatal); a second
-    # Ctrl-C interrupts at once.
-    stop_flag = []
-    old_handler = None
-    if threading.current_thread() is threading.main_thread():
-        def on_sigint(signum, frame):
-            if stop_flag:
-                raise KeyboardInterrupt
-            stop_flag.append(True)
-        old_handler = signal.signal(signal.SIGINT, on_sigint)
     loop0 = _time.perf_counter()
     k = 0
     logged = -1
@@ -808,9 +838,6 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done):
         t = t0 + k * h
         return ("interrupted", logged, _time.perf_counter() - loop0,
                 f"interrupted by the user at t = {t:.6g} s")
-    finally:
-        if old_handler is not None:
-            signal.signal(signal.SIGINT, old_handler)
     return ("completed", N, _time.perf_counter() - loop0, f"completed at t = {t0 + N * h:.6g} s")
 
 

@@ -170,9 +170,10 @@ class ArmController(TableSlave):
             rv[self._share_w] = rv[self._in[1]]
             rv[self._share_p] = law.ee_pose(rv[self._in[0]]).tolist()
             return
-        q, wrench, peer_w, peer_p, xi, setpoint = (rv[s] for s in self._in)
-        peer = PeerData(np.array(peer_w), np.array(peer_p)) if law.params.mode == "dual" else None
-        tau, diag = law.evaluate(q, wrench, peer, setpoint, xi)
+        i_q, i_w, i_pw, i_pp, i_xi, i_sp = self._in
+        # the lists as they are: evaluate() converts and checks every input once
+        peer = PeerData(rv[i_pw], rv[i_pp]) if law.params.mode == "dual" else None
+        tau, diag = law.evaluate(rv[i_q], rv[i_w], peer, rv[i_sp], rv[i_xi])
         rv[self._tau] = tau.tolist()
         for where, name in self._out:
             rv[where] = diag[name].tolist()

@@ -225,6 +225,7 @@ class DualArmObject:
             for cm in self._cmodels:
                 self._cdatas.append(cm.createData())
             pin.initConstraintDynamics(model, self.data, self._cmodels, self._cdatas)
+            self._cd = (self._cdatas[0], self._cdatas[1])   # element proxies, looked up once
             self._prox = C.prox_settings()
         self._K12 = np.tile([k, k, k, self._kr, self._kr, self._kr], 2)
         self._C12 = np.tile([c, c, c, self._cr, self._cr, self._cr], 2)
@@ -233,6 +234,7 @@ class DualArmObject:
         self._tril = np.tril_indices(self.nv, -1)
         self._friction = FrictionModel(2) if p.friction else None
         self._tau_full = np.zeros(self.nv)
+        self._tau_arms = self._tau_full[:12]   # view: the arms' joints
         self._ft = (ForceTorqueSensor(p.sensors1), ForceTorqueSensor(p.sensors2))
         self._enc = (Encoder(p.sensors1), Encoder(p.sensors2))
         self._q = q
@@ -265,7 +267,10 @@ class DualArmObject:
     def _accel(self, q, v, tau):
         """Rigid grasp: accelerations of one sub-step (hot loop), by constraint dynamics."""
         tau_full = self._tau_full
-        tau_full[:12] = tau - self._friction(v[:12]) if self._friction is not None else tau
+        if self._friction is not None:
+            self._friction.subtract_from(tau, v[:12], self._tau_arms)   # tau - F(qd)
+        else:
+            tau_full[:12] = tau
         # eq. 1 for each arm, closed through the object (Newton-Euler of the free-flyer body)
         return pin.constraintDynamics(self.model, self.data, q, v, tau_full, self._cmodels, self._cdatas,
                                       self._prox)
@@ -317,7 +322,8 @@ class DualArmObject:
         if self.rigid:
             lam = self.data.lambda_c  # [force on arm 1 (LOCAL c1 axes), force on arm 2]
             # rows f, m of each arm times R_i^T: both arms in one batched product
-            RT = np.array((self._cdatas[0].oMc1.rotation.T, self._cdatas[1].oMc1.rotation.T))
+            cd1, cd2 = self._cd
+            RT = np.array((cd1.oMc1.rotation.T, cd2.oMc1.rotation.T))
             W = np.matmul(lam.reshape(2, 2, 3), RT)
             np.negative(W, out=W)
             W = W.reshape(2, 6)
@@ -326,9 +332,9 @@ class DualArmObject:
 
     def _drift(self):
         if self.rigid:  # violation at the start of the last sub-step, from the constraint data
-            e1 = self._cdatas[0].contact_placement_error.vector
-            e2 = self._cdatas[1].contact_placement_error.vector
-            return math.sqrt(max(float(e1 @ e1), float(e2 @ e2)))
+            e1 = self._cd[0].contact_placement_error.vector
+            e2 = self._cd[1].contact_placement_error.vector
+            return math.sqrt(max(float(e1.dot(e1)), float(e2.dot(e2))))
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, self._q)
         d = 0.0
@@ -346,7 +352,7 @@ class DualArmObject:
         if self.free:
             pose = q[12:19].copy()
             R = pin.Quaternion(q[15:19]).toRotationMatrix()   # coefficients [x, y, z, w]
-            twist = np.concatenate([R @ v[12:15], R @ v[15:18]])
+            twist = np.concatenate((R.dot(v[12:15]), R.dot(v[15:18])))   # .dot = @, less dispatch
         else:
             pose, twist = self._pose_fixed.copy(), np.zeros(6)
         return DualOutputs(self._enc[0].measure(q[0:6]), v[0:6].copy(), self._wrench_meas[0].copy(),

@@ -102,10 +102,23 @@ class FrictionModel:
         self.visc = np.tile(VISCOUS, n_arms)
         self.mid = np.tile(0.5 * (_COUL_UP + _COUL_DOWN), n_arms)
         self.half = np.tile(0.5 * (_COUL_UP - _COUL_DOWN), n_arms)
+        self._w, self._f, self._g = np.empty(6 * n_arms), np.empty(6 * n_arms), np.empty(6 * n_arms)
 
     def __call__(self, qd):
         w = np.tanh(qd * self.inv_v0)
         return self.visc * qd + self.mid * w + self.half * np.abs(w)
+
+    def subtract_from(self, tau, qd, out):
+        """out = tau - F(qd): the operations of __call__ in the same order, in work buffers."""
+        w = np.multiply(qd, self.inv_v0, out=self._w)
+        np.tanh(w, out=w)
+        f = np.multiply(self.visc, qd, out=self._f)
+        g = np.multiply(self.mid, w, out=self._g)
+        np.add(f, g, out=f)
+        np.abs(w, out=w)
+        np.multiply(self.half, w, out=w)
+        np.add(f, w, out=f)
+        return np.subtract(tau, f, out=out)
 
 
 def as_se3(T, name="T"):

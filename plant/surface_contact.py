@@ -123,6 +123,7 @@ class SurfaceContact:
         else:
             h_default = min(C.RIGID_SUBSTEP_MAX, h_max)
         self.substep = float(p.substep) if p.substep is not None else h_default
+        self._division = C.SubstepDivision(self.substep)   # (dt, n, h) of the last step, checked once
         self._kp, self._kd = C.baumgarte_gains(self.substep, p.baumgarte)
         self._plane_offset = float(self.normal @ self.surface_point)
         self._zero6 = np.zeros(6)
@@ -202,9 +203,7 @@ class SurfaceContact:
     def step(self, tau, dt):
         """Integrate [t, t + dt) with tau held; return the outputs at t + dt."""
         tau = C.check_tau("tau", tau)
-        dt = C.check_dt(dt)
-        n = C.n_substeps(dt, self.substep)
-        h = dt / n
+        dt, n, h = self._division(dt)
         q, v = self._q.copy(), self._v.copy()
         for _ in range(n):
             v += h * self._accel(q, v, tau)  # semi-implicit Euler: v[n+1] = v[n] + h a(q[n], v[n])

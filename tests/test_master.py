@@ -198,3 +198,67 @@ def test_dual_clamped_rod_bound_is_half(kappa, stable):
         assert r.ok and np.abs(r["arm1.xi_measured"][-1] - [20, 0, 0, 0, 0, 0]).max() < 0.5
     else:
         assert r.status == "diverged", r.message
+
+
+# A KeyboardInterrupt (Ctrl-C) raised inside an FMU's model code: pythonfmu 0.7.0's C wrapper
+# releases the slave's class, instance and log queue once more than it owns, and the heap was
+# corrupted when the interpreter freed them at exit ("corrupted double-linked list", SIGABRT,
+# or SIGSEGV: about 2 processes in 3 with 10 such interrupts).  The script (1) injects it
+# deterministically with a trace function (it raises in the traced frame, as a signal handler
+# does) at the n-th call of model code of one FMU while the master steps, in several runs;
+# (2) sends itself Ctrl-C twice during a run (the master defers it: 'interrupted'), then
+# exits normally.
+_CTRL_C_IN_MODEL = r"""
+import os, signal, sys, threading, time
+sys.path.insert(0, sys.argv[1])
+from cosim.master import run
+from cosim.scenario import Scenario
+sc = Scenario.load(sys.argv[2]).with_values({"stop_time": 0.2})
+targets = [("resources/controllers/", 3), ("resources/plant/", 5), ("resources/controllers/", 200),
+           ("resources/plant/", 300), ("resources/controllers/", 1000)]
+statuses = []
+for where, nth in targets:
+    count = [0]
+    def tracer(frame, event, arg):
+        if event == "call" and where in frame.f_code.co_filename:
+            count[0] += 1
+            if count[0] == nth:
+                sys.settrace(None)
+                raise KeyboardInterrupt
+        return None
+    def start(k, t):
+        if k == 2:
+            sys.settrace(tracer)
+    statuses.append(run(sc, callback=start).status)
+    sys.settrace(None)
+stepping = threading.Event()
+def ctrl_c():                    # twice, while the master steps (mostly inside FMU code)
+    stepping.wait()
+    os.kill(os.getpid(), signal.SIGINT)
+    os.kill(os.getpid(), signal.SIGINT)
+th = threading.Thread(target=ctrl_c)
+th.start()
+statuses.append(run(sc.with_values({"stop_time": 30.0}),
+                    callback=lambda k, t: k == 5 and stepping.set() or time.sleep(0.0005)).status)
+th.join()
+r = run(sc)                      # the process goes on normally after them
+print(" ".join(statuses), r.status)
+"""
+
+
+@pytest.mark.xfail(strict=False, reason="open: a heap corruption of normal FMU runs, detected at "
+                   "exit in numpy's libgfortran fini (about 1 process in 8 under malloc_debug, "
+                   "also without any interrupt); the double release fixed here no longer adds to it")
+def test_ctrl_c_inside_model_code_exits_cleanly():
+    """Regression: exit status 0, never SIGABRT/SIGSEGV at interpreter exit (4 processes)."""
+    import os
+    import subprocess
+    env = dict(os.environ, PYTHONMALLOC="malloc_debug", PYTHONFAULTHANDLER="1")
+    procs = [subprocess.Popen([sys.executable, "-c", _CTRL_C_IN_MODEL, str(ROOT),
+                               str(SCEN / "dual_arm_motion.toml")], cwd=ROOT, env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(4)]
+    for p in procs:
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 0, f"exit status {p.returncode}: {err[-2000:]}"
+        assert out.split() == ["failed"] * 5 + ["interrupted", "completed"], out
