@@ -1010,11 +1010,12 @@ def _deviations_section(results, w):
         w(f"- Fig. 13 (kappa = 0.9, dual arm): the experiment put the boundary at about 0.9 (quoted); the rigid "
           f"clamped model is {'stable' if st else 'not stable'} there.")
     peaks = [(r["key"], r.get("pre_step_peak_force")) for r in steps.values()
-             if (r.get("pre_step_peak_force") or 0.0) > 1.0]   # N: more than rounding
+             if r.get("status") == "completed"            # a diverging run's peak is not a start-up
+             and (r.get("pre_step_peak_force") or 0.0) > 1.0]   # N: more than rounding
     if peaks:
         k, v = max(peaks, key=lambda x: x[1])
         w(f"- Start-up transient: before the step, with zero force commanded, the runs show a force transient at the "
-          f"first samples (up to {fmt(v, 3)} N in {k}; {fmt(dict(peaks).get('fig07'), 3)} N in fig07). It comes from "
+          f"first samples (up to {fmt(v, 3)} N in {k}). It comes from "
           "the controller's first samples (the time-delay estimate has no history yet; see arm*.tde_start) and "
           "the plant starting at tau = g(q0); it has died out before the step at t = 0.1 s in the rigid runs, but on a compliant surface it can "
           "make the tip bounce before the step.")
