@@ -42,7 +42,7 @@ from .errors import BoundError
 from .metrics import StabilityCriterion, StabilityVerdict, assess_stability
 
 __all__ = ["Probe", "BisectionResult", "bisect", "BoundError", "BoundSpec", "find_bound",
-           "probe_run", "force_error", "step_time", "add_arguments", "configure", "command", "main"]
+           "probe_run", "force_error", "step_time", "toml_value", "add_arguments", "configure", "command", "main"]
 
 #: Time simulated after the step by a bound probe (s): long enough for a mode that the step
 #: hardly excites to grow into view, and for |lambda| = 0.996 to pass test (a) of cosim.metrics.
@@ -239,7 +239,7 @@ class BoundSpec:
         if self.ray is not None:
             parts += ["--ray", ",".join(f"{v:g}" for v in self.ray)]
         for k, v in self.overrides.items():
-            parts += ["--set", f"{k}={_toml(v)}"]
+            parts += ["--set", f"{k}={toml_value(v)}"]
         if self.horizon != DEFAULT_HORIZON:
             parts += ["--horizon", f"{self.horizon:g}"]
         if self.rtol != 0.005:
@@ -257,13 +257,14 @@ def _rel(path) -> str:
         return str(p)
 
 
-def _toml(v) -> str:
+def toml_value(v) -> str:
+    """A --set value as TOML text (the form `rifi run --set` parses back)."""
     if isinstance(v, str):
         return f'"{v}"'
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (list, tuple)):
-        return "[" + ",".join(_toml(x) for x in v) + "]"
+        return "[" + ",".join(toml_value(x) for x in v) + "]"
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 

@@ -65,12 +65,7 @@ def plot_response(path, t, wrench, position_error, orientation_error, title: str
     ax[1, 0].set_xlabel("time (s)")
     ax[1, 1].set_xlabel("time (s)")
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_bound_vs_stiffness(path, series: list[dict], title: str, ylabel: str = "kappa bound",
@@ -95,6 +90,11 @@ def plot_bound_vs_stiffness(path, series: list[dict], title: str, ylabel: str = 
     ax.grid(True, which="both", lw=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title)
+    return _save(fig, path)
+
+
+def _save(fig, path):
+    """Write the figure as PNG (creating its folder) and release it."""
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

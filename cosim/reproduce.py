@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .bound import (DEFAULT_HORIZON, BoundError, BoundSpec, contact_flag, find_bound, force_error, is_dual,
-                    jsonable, step_time)
+                    jsonable, step_time, toml_value)
 from .metrics import StabilityCriterion, assess_stability, step_metrics, tracking_metrics
 
 __all__ = ["PAPER", "Case", "BoundCase", "figure_cases", "bound_cases", "run_case", "run_bound",
@@ -106,7 +106,7 @@ class Case:
     def command(self, out: str | None = None) -> str:
         parts = ["rifi run", f"scenarios/{self.scenario}"]
         for k, v in self.overrides.items():
-            parts += ["--set", f"{k}={_toml(v)}"]
+            parts += ["--set", f"{k}={toml_value(v)}"]
         if self.stop_time is not None:
             parts += ["--set", f"stop_time={self.stop_time:g}"]
         if out:
@@ -131,16 +131,6 @@ class BoundCase:
     damping: float | None = None  # N s/m, when the series sets it
     verify: tuple = ()  # factors f: probe f * bound after the bisection (is it stable above?)
     long_check: tuple | None = None  # (factor, horizon): one long run above the bound
-
-
-def _toml(v) -> str:
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(_toml(x) for x in v) + "]"
-    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def _both(arms, values):
