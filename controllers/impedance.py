@@ -49,8 +49,11 @@ In dual mode ``xi_measured`` is J_o2^T f_I2 = -J_o1^T f_I1 in object axes (eq. 1
 ``desired_pose`` the object's and ``desired_ee_pose`` this arm's desired tool pose.
 
 FMU use: ``evaluate`` may be called any number of times per sample (lazy outputs); the
-sample is advanced by ``commit`` (doStep). ``ee_pose(q)`` gives share_ee_pose without an
-evaluation; ``set_params`` changes the tunable parameters (TUNABLE) between samples.
+sample is advanced by ``commit`` (doStep). ``evaluate_flat`` is ``evaluate`` with the FMU's
+lists in and out (tau and the output diagnostics in table order, no dict, no arrays per
+output); both run the same ``_law``, so the numbers are the same to the bit.
+``ee_pose(q)`` gives share_ee_pose without an evaluation; ``set_params`` changes the
+tunable parameters (TUNABLE) between samples.
 
 Cost per sample on the development machine: dual-arm evaluate ~60 us during a motion
 (~85 us before the 6-vector algebra of eqs. 9, 11, 18 moved to Python floats). Pinocchio
@@ -291,6 +294,21 @@ def _vec(name, v, n):
     return a
 
 
+def _floats(name, v, n):
+    """_vec for the FMU's inputs, which are lists of n floats: one conversion, one finite test.
+
+    Anything else (or a non-finite sum) goes through _vec, which converts or raises the same
+    error as evaluate().
+    """
+    if type(v) is list and len(v) == n:
+        try:
+            if math.isfinite(sum(v)):   # NaN or inf anywhere makes the sum non-finite
+                return np.array(v, dtype=float)
+        except TypeError:
+            pass
+    return _vec(name, v, n)
+
+
 def _pose(M):
     """7-vector [p, quat (qw >= 0)] of a pin.SE3 (the quaternion of trajectory.matrix_to_quat)."""
     pose = pin.SE3ToXYZQUAT(M)
@@ -391,7 +409,7 @@ class ArmController:
 
     def ee_pose(self, q):
         """Tool pose in world (7-vector) from q with the nominal kinematics (share_ee_pose)."""
-        q = _vec("q", q, 6)
+        q = _floats("q", q, 6)   # the FMU passes a list, in-process callers an array
         pin.forwardKinematics(self._model, self._data, q)
         return _pose(pin.updateFramePlacement(self._model, self._data, self._fid))
 
@@ -440,25 +458,85 @@ class ArmController:
         diagnostics : dict of numpy arrays (see the contract; plus ``tau_demand``,
             ``saturated``, ``desired_ee_pose``, ``sample``, ``time``)
         """
-        p = self._params
         q = _vec("q", q, 6)
         f = _vec("wrench", wrench, 6)
         setpoint = np.zeros(7) if setpoint is None else _vec("setpoint", setpoint, 7)
         xi = np.zeros(6) if xi is None else _vec("xi", xi, 6)
+        f_peer = x_peer = None
+        if self._dual:
+            if peer is None:
+                raise ControllerError("peer (PeerData) is required in mode='dual', got None")
+            f_peer = _vec("peer.wrench", peer.wrench, 6)
+            x_peer = _vec("peer.ee_pose", peer.ee_pose, 7)[:3]
+        (tau, tau_demand, f_I, f_Id, xi_meas, obj_d, des, pos_err, rot_err, H_hat, df, oMf,
+         t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
+        desired_pose = obj_d.pose()
+        diagnostics = {
+            "ee_pose": _pose(oMf),
+            "internal_wrench": f_I,
+            "internal_wrench_desired": f_Id,
+            "xi_measured": xi_meas,
+            "desired_pose": desired_pose,
+            "position_error": pos_err,
+            "orientation_error": np.float64(math.sqrt(rot_err.dot(rot_err))),
+            "H_hat": H_hat,
+            "force_error": df,
+            "tau_demand": tau_demand,
+            "saturated": tau != tau_demand,
+            "desired_ee_pose": des.pose() if self._dual else desired_pose.copy(),
+            "sample": np.int64(self._k),
+            "time": np.float64(t),
+        }
+        return tau.copy(), diagnostics
+
+    def evaluate_flat(self, q, wrench, peer_wrench, peer_ee_pose, setpoint, xi):
+        """evaluate() for the FMU: inputs and outputs as flat lists of floats (hot path).
+
+        The inputs are the FMU's value lists (q 6, wrench 6, peer_wrench 6, peer_ee_pose 7,
+        setpoint 7, xi 6; the peer data are ignored in single mode), checked as evaluate()
+        checks them. Returns (tau (6 floats), diagnostics (41 floats) in the FMU's output
+        order: internal_wrench, internal_wrench_desired, xi_measured, desired_pose,
+        position_error, orientation_error, H_hat, force_error). Same numbers as evaluate(),
+        without the diagnostics the FMU does not output and without a dict.
+        """
+        q = _floats("q", q, 6)
+        f = _floats("wrench", wrench, 6)
+        setpoint = _floats("setpoint", setpoint, 7)
+        xi = _floats("xi", xi, 6)
+        f_peer = x_peer = None
+        if self._dual:
+            f_peer = _floats("peer.wrench", peer_wrench, 6)
+            x_peer = _floats("peer.ee_pose", peer_ee_pose, 7)[:3]
+        (tau, _demand, f_I, f_Id, xi_meas, obj_d, _des, pos_err, rot_err, H_hat, df, _oMf,
+         _t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
+        # one list of floats in table order (the FMU writes it with one slice assignment);
+        # joining .tolist() pieces is cheaper than np.concatenate and one conversion
+        flat = f_I.tolist()
+        for part in (f_Id, xi_meas, obj_d.pose(), pos_err):
+            flat += part.tolist()
+        flat.append(math.sqrt(rot_err.dot(rot_err)))
+        flat += H_hat.tolist()
+        flat += df.tolist()
+        return tau.tolist(), flat
+
+    def _law(self, q, f, f_peer, x_peer, setpoint, xi):
+        """The law at sample k from checked inputs (arrays; f_peer, x_peer None in single mode).
+
+        Stores the pending sample for commit(); returns (tau, tau_demand, f_I, f_Id, xi_meas,
+        obj_d, des, pos_err, rot_err, H_hat, df, oMf, t).
+        """
+        p = self._params
         t = self._k * p.sample_period                      # time from the sample count
 
         est = self._tde.estimate(q)                        # eq. 8
         qd = est.qd
         oMf, J, Jdqd = self._kinematics(q, qd)
         x, R = oMf.translation, oMf.rotation
+        H_hat = est.H_hat
         if self._k == 0 and p.tde_start == "static":       # H at rest: eq. 3 with qd = qdd = 0
-            est = est._replace(H_hat=self.arm.gravity(q) + J.T @ f)
+            H_hat = self.arm.gravity(q) + J.T @ f
 
         if self._dual:
-            if peer is None:
-                raise ControllerError("peer (PeerData) is required in mode='dual', got None")
-            f_peer = _vec("peer.wrench", peer.wrench, 6)
-            x_peer = _vec("peer.ee_pose", peer.ee_pose, 7)[:3]
             x_obj, R_obj = self._grasp.object_pose(x, R)   # object frame through the grasp
             p_own = x_obj - x                              # eq. 16: p from the ee to the object
             p_peer = x_obj - x_peer
@@ -509,29 +587,12 @@ class ArmController:
             rhs = nu - Jdqd
         u = self._solve(q, J, np.array(rhs))                                        # eq. 11
         Du = p.D_bar * u if self._D_diag else p.D_bar @ u
-        tau_demand = Du + est.H_hat                                                 # eq. 19 / 24
+        tau_demand = Du + H_hat                                                 # eq. 19 / 24
         tau = np.minimum(np.maximum(tau_demand, self._neg_tau_max), p.tau_max)     # saturation
-        saturated = tau != tau_demand
 
         self._pending = {"q": q, "tau": tau, "trajectory": traj, "setpoint": setpoint}
-        desired_pose = obj_d.pose()
-        diagnostics = {
-            "ee_pose": _pose(oMf),
-            "internal_wrench": f_I,
-            "internal_wrench_desired": f_Id,
-            "xi_measured": xi_meas,
-            "desired_pose": desired_pose,
-            "position_error": pos_err,
-            "orientation_error": np.float64(math.sqrt(rot_err.dot(rot_err))),
-            "H_hat": est.H_hat,
-            "force_error": df,
-            "tau_demand": tau_demand,
-            "saturated": saturated,
-            "desired_ee_pose": des.pose() if self._dual else desired_pose.copy(),
-            "sample": np.int64(self._k),
-            "time": np.float64(t),
-        }
-        return tau.copy(), diagnostics
+        return (tau, tau_demand, f_I, f_Id, xi_meas, obj_d, des, pos_err, rot_err, H_hat, df, oMf,
+                t)
 
     def commit(self):
         """Advance one sample using the last evaluate(): q_k and tau_k become history."""

@@ -344,11 +344,48 @@ class _Slave:
             except Exception as e:  # noqa: BLE001
                 errors.append(f"{self.name}: fmi2FreeInstance: {e}")
             self.instantiated = False
-        # The shared library stays loaded (no dlclose): pythonfmu's binary embeds Python
-        # objects, and unloading it while the interpreter still holds them corrupts the heap
-        # at exit.  The OS reclaims it with the process; a reloaded FMU reuses the handle.
+        _drop_pythonfmu_state(self.fmu)
+        # The shared library stays loaded (no freeLibrary): glibc would not unload it anyway
+        # (pythonfmu's binary defines STB_GNU_UNIQUE symbols, which make it NODELETE), so its
+        # static destructors run at process exit whatever we do; see _drop_pythonfmu_state.
+        # A reloaded FMU reuses the handle.
         _LOADED.append(self.fmu)
         return errors
+
+
+def _drop_pythonfmu_state(fmu):
+    """Release the global ``pyState`` of a pythonfmu 0.7.0 binary now, while the process runs.
+
+    Each libpythonfmu-export copy (one per FMU) holds a static ``std::shared_ptr<PyState>``
+    (made on the first fmi2Instantiate; each instance also holds a copy) and an ELF destructor
+    ``onLibraryUnload`` that calls ``finalizePythonInterpreter()``, i.e. ``pyState = nullptr``.
+    At process exit the C++ static destructor of that shared_ptr runs first (exit handlers,
+    __cxa_atexit): it frees the 128-byte control block + PyState but leaves the pointers in
+    place; then _dl_fini runs onLibraryUnload, which decrements the use count at offset 8 of
+    the freed block.  That write lands in malloc's free-list links of the chunk (the ``bk``
+    pointer when the chunk sits in a small/unsorted bin), and the next free that touches the
+    list -- libgfortran's close_units at its own fini -- aborts: "corrupted double-linked
+    list" (valgrind: invalid read in finalizePythonInterpreter of a block freed by
+    __run_exit_handlers, allocated by pythonfmu::createInstance).  Calling the exported
+    ``finalizePythonInterpreter()`` ourselves empties the shared_ptr while it is alive:
+    live instances keep their own reference, the next fmi2Instantiate makes a new PyState,
+    and at exit both the destructor and onLibraryUnload find it empty.  Idempotent; a no-op
+    for libraries that do not export the function (not pythonfmu).
+    """
+    try:
+        fn = fmu.dll.finalizePythonInterpreter
+    except AttributeError:
+        return
+    fn.argtypes = []
+    fn.restype = None
+    fn()
+
+
+@atexit.register
+def _drop_all_pythonfmu_states():
+    # a net for slaves never closed: Python's atexit runs before the C exit handlers
+    for fmu in _LOADED:
+        _drop_pythonfmu_state(fmu)
 
 
 class Master:

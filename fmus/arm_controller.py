@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.impedance import ArmController as _Law
-from controllers.impedance import ControllerParams, PeerData
+from controllers.impedance import ControllerParams
 from fmus._table import (JOINT_LABELS, M6_LABELS, M6_UNITS, POSE_LABELS, POSE_UNITS,
                          WRENCH_LABELS, WRENCH_UNITS, TableSlave, Var)
 from fmus.errors import FmuError
@@ -119,8 +119,10 @@ VARIABLES = (
 )
 
 _TUNABLE = ("impedance_form", "kappa", "m_trans", "m_rot", "b_ratio", "k_ratio")
+# the law's outputs after tau, in table order = the order of ArmController.evaluate_flat()
 _DIAGNOSTICS = ("internal_wrench", "internal_wrench_desired", "xi_measured", "desired_pose",
-                "position_error", "H_hat", "force_error")
+                "position_error", "orientation_error", "H_hat", "force_error")
+_N_DIAGNOSTICS = 6 + 6 + 6 + 7 + 3 + 1 + 6 + 6
 
 
 def _tunables(value) -> dict:
@@ -151,9 +153,13 @@ class ArmController(TableSlave):
         super().__init__(**kwargs)
         w = self._lay.where
         self._in = tuple(w[n] for n in _INPUTS)
-        self._out = tuple((w[n], n) for n in _DIAGNOSTICS)
         self._tau = w["tau"]
-        self._orient = w["orientation_error"]
+        # the diagnostics are contiguous in the table, in the order evaluate_flat returns
+        # them: one slice assignment writes all 41 values
+        self._diag = slice(w[_DIAGNOSTICS[0]].start, w[_DIAGNOSTICS[-1]].stop)
+        if self._diag.stop - self._diag.start != _N_DIAGNOSTICS:
+            raise FmuError(f"ArmController table: the diagnostics {_DIAGNOSTICS} are not "
+                           f"contiguous ({self._diag})")
         self._share_w, self._share_p = w["share_wrench"], w["share_ee_pose"]
 
     def _make_core(self):
@@ -171,13 +177,11 @@ class ArmController(TableSlave):
             rv[self._share_p] = law.ee_pose(rv[self._in[0]]).tolist()
             return
         i_q, i_w, i_pw, i_pp, i_xi, i_sp = self._in
-        # the lists as they are: evaluate() converts and checks every input once
-        peer = PeerData(rv[i_pw], rv[i_pp]) if law.params.mode == "dual" else None
-        tau, diag = law.evaluate(rv[i_q], rv[i_w], peer, rv[i_sp], rv[i_xi])
-        rv[self._tau] = tau.tolist()
-        for where, name in self._out:
-            rv[where] = diag[name].tolist()
-        rv[self._orient] = float(diag["orientation_error"])
+        # the lists as they are: evaluate_flat() converts and checks every input once and
+        # returns the outputs as lists (the peer data are ignored in single mode)
+        tau, diag = law.evaluate_flat(rv[i_q], rv[i_w], rv[i_pw], rv[i_pp], rv[i_sp], rv[i_xi])
+        rv[self._tau] = tau
+        rv[self._diag] = diag
 
     def _step(self, current_time, step_size):
         period = self._core.params.sample_period

@@ -15,6 +15,7 @@ import numpy as np
 from fmus._table import (JOINT_LABELS, LINK_POSES_LABELS, LINK_POSES_UNITS, POSE_LABELS,
                          POSE_UNITS, TWIST_LABELS, TWIST_UNITS, WRENCH_LABELS, WRENCH_UNITS,
                          TableSlave, Var, sensor_kwargs, sensor_rows)
+from fmus.errors import FmuError
 from plant.dual_arm_object import DualArmObject, DualArmObjectParams
 from plant.layout import grasp_frames
 from plant.puma560 import se3_to_pose
@@ -105,7 +106,10 @@ VARIABLES = (
         group="poses"),
 )
 
-_OUTPUTS = ("q1", "qd1", "wrench1", "q2", "qd2", "wrench2", "object_pose", "object_twist")
+# the plant group in table order = the order of DualArmObject.outputs_flat()
+_OUTPUTS = ("q1", "qd1", "wrench1", "q2", "qd2", "wrench2", "object_pose", "object_twist",
+            "constraint_drift")
+_N_OUTPUTS = 6 * 6 + 7 + 6 + 1
 
 
 def params_from_values(value) -> DualArmObjectParams:
@@ -138,30 +142,30 @@ class DualArmObjectPlant(TableSlave):
         super().__init__(**kwargs)
         w = self._lay.where
         self._tau = (w["tau1"], w["tau2"])
-        self._outs = tuple(w[n] for n in _OUTPUTS)
-        self._drift = w["constraint_drift"]
+        # the plant outputs are contiguous in the table, in the order of outputs_flat():
+        # one slice assignment writes all 50 values
+        self._outs = slice(w[_OUTPUTS[0]].start, w["constraint_drift"] + 1)
+        if self._outs.stop - self._outs.start != _N_OUTPUTS:
+            raise FmuError(f"DualArmObjectPlant table: the outputs {_OUTPUTS} are not "
+                           f"contiguous ({self._outs})")
         self._poses = (w["arm1_link_poses"], w["arm2_link_poses"])
 
     def _make_core(self):
         return DualArmObject(params_from_values(self.value))
 
-    def _write_outputs(self, out):
-        rv = self._rv
-        for where, arr in zip(self._outs, out[:8]):
-            rv[where] = arr.tolist()
-        rv[self._drift] = float(out.constraint_drift)
-
     def _refresh(self, group):
         plant = self._ensure_core()
         if group == "poses":
-            for where, poses in zip(self._poses, plant.link_poses()):
-                self._rv[where] = poses.ravel().tolist()
+            for where, poses in zip(self._poses, plant.link_poses_flat()):
+                self._rv[where] = poses
         else:
-            self._write_outputs(plant.outputs())
+            self._rv[self._outs] = plant.outputs_flat()
 
     def _step(self, current_time, step_size):
         rv = self._rv
-        self._write_outputs(self._core.step(rv[self._tau[0]], rv[self._tau[1]], step_size))
+        plant = self._core
+        plant.advance(rv[self._tau[0]], rv[self._tau[1]], step_size)
+        rv[self._outs] = plant.outputs_flat()
         self._stale.discard("plant")
         self._stale.add("poses")
         return True

@@ -15,6 +15,7 @@ import numpy as np
 from fmus._table import (JOINT_LABELS, LINK_POSES_LABELS, LINK_POSES_UNITS, POSE_LABELS,
                          POSE_UNITS, WRENCH_LABELS, WRENCH_UNITS, TableSlave, Var,
                          sensor_kwargs, sensor_rows)
+from fmus.errors import FmuError
 from plant.puma560 import se3_to_pose
 from plant.sensors import SensorParams
 from plant.surface_contact import SurfaceContact, SurfaceContactParams
@@ -94,7 +95,11 @@ class SurfaceContactPlant(TableSlave):
         super().__init__(**kwargs)
         w = self._lay.where
         self._tau_in = w["tau"]
-        self._outs = tuple(w[n] for n in ("q", "qd", "wrench", "tip_position"))
+        # q, qd, wrench, tip_position are contiguous in the table: one slice, one list
+        self._outs = slice(w["q"].start, w["tip_position"].stop)
+        if self._outs.stop - self._outs.start != 6 + 6 + 6 + 3:
+            raise FmuError(f"SurfaceContactPlant table: q .. tip_position are not contiguous "
+                           f"({self._outs})")
         self._contact = w["in_contact"]
         self._poses = w["link_poses"]
 
@@ -103,8 +108,11 @@ class SurfaceContactPlant(TableSlave):
 
     def _write_outputs(self, out):
         rv = self._rv
-        for where, arr in zip(self._outs, out[:4]):
-            rv[where] = arr.tolist()
+        flat = out.q.tolist()          # list pieces joined: cheaper than four slice writes
+        flat += out.qd.tolist()
+        flat += out.wrench.tolist()
+        flat += out.tip_position.tolist()
+        rv[self._outs] = flat
         rv[self._contact] = bool(out.in_contact)
 
     def _refresh(self, group):

@@ -32,6 +32,9 @@ twist sqrt(2 k_r / I_x); clamped: sqrt(k / m_t), m_t the smallest Cartesian mass
 point); pass substep = 0.2 / fastest_mode to resolve the sensor vibration itself (slow).
 Both default sub-steps also stay below the friction limit (_common.friction_substep).
 
+FMU use: ``advance`` is ``step`` without building the outputs; ``outputs_flat`` and
+``link_poses_flat`` give the same numbers as flat lists of floats (the FMU's value list).
+
 Outputs: wrench_i is the wrench end effector i EXERTS on the object, world axes, about its
 tool point, as acting during the last sub-step. Before the first step the held torques are
 tau_i = g_i(q_i) + J_i^T w_i with w_i = (0, 0, W/2, 0, 0, 0) (each arm carries half the
@@ -49,7 +52,8 @@ import pinocchio as pin
 from . import _common as C
 from . import layout
 from .errors import PlantError
-from .puma560 import FrictionModel, Puma560, add_arm, as_se3, frame_poses, pose_to_se3, se3_to_pose
+from .puma560 import (FrictionModel, Puma560, add_arm, as_se3, frame_pose_list, frame_poses, pose_to_se3,
+                      se3_to_pose)
 from .sensors import Encoder, ForceTorqueSensor, SensorParams
 
 __all__ = ["DualArmObjectParams", "DualArmObject", "DualOutputs", "GRASP_MODELS", "OBJECT_CONSTRAINTS",
@@ -186,6 +190,8 @@ class DualArmObject:
             q[12:19] = se3_to_pose(oMt1 * self.grasps[0])
         self._oMo_fixed = oMo0
         self._pose_fixed = se3_to_pose(oMo0)
+        self._zero3 = np.zeros(3)   # the clamped rod's velocities (read-only)
+        self._zero3.setflags(write=False)
         # fixed world grasp frames of the clamped object: the tool poses at q0 (exactly consistent)
         self._oMg_fixed = [self.arms[i].fkine_se3(qs[i]) for i in range(2)]
         # --- stiffness, damping, sub-step ---------------------------------------------------------
@@ -345,22 +351,50 @@ class DualArmObject:
         return d
 
     # --- public API -----------------------------------------------------------------------------
+    def _object_motion(self):
+        """(pose (7, not a copy), linear and angular velocity (3 each, world axes)) of the rod."""
+        if not self.free:
+            return self._pose_fixed, self._zero3, self._zero3
+        q, v = self._q, self._v
+        R = pin.Quaternion(q[15:19]).toRotationMatrix()   # coefficients [x, y, z, w]
+        return q[12:19], R.dot(v[12:15]), R.dot(v[15:18])   # .dot = @, less dispatch
+
     def outputs(self):
         """DualOutputs at the current time. constraint_drift: max over the grasps of
         |log6(tool^-1 grasp)| (m and rad); for `compliant`, the sensor deflection."""
         q, v = self._q, self._v
-        if self.free:
-            pose = q[12:19].copy()
-            R = pin.Quaternion(q[15:19]).toRotationMatrix()   # coefficients [x, y, z, w]
-            twist = np.concatenate((R.dot(v[12:15]), R.dot(v[15:18])))   # .dot = @, less dispatch
-        else:
-            pose, twist = self._pose_fixed.copy(), np.zeros(6)
+        pose, lin, ang = self._object_motion()
         return DualOutputs(self._enc[0].measure(q[0:6]), v[0:6].copy(), self._wrench_meas[0].copy(),
                            self._enc[1].measure(q[6:12]), v[6:12].copy(), self._wrench_meas[1].copy(),
-                           pose, twist, self._drift())
+                           pose.copy(), np.concatenate((lin, ang)), self._drift())
+
+    def outputs_flat(self):
+        """outputs() as one list of 50 floats in DualOutputs order (the FMU's output values).
+
+        The same numbers; one list built from .tolist() pieces instead of nine arrays that
+        the FMU would convert one by one (~3 us less per step).
+        """
+        q, v = self._q, self._v
+        pose, lin, ang = self._object_motion()
+        flat = self._enc[0].measure(q[0:6]).tolist()
+        flat += v[0:6].tolist()
+        flat += self._wrench_meas[0].tolist()
+        flat += self._enc[1].measure(q[6:12]).tolist()
+        flat += v[6:12].tolist()
+        flat += self._wrench_meas[1].tolist()
+        flat += pose.tolist()
+        flat += lin.tolist()
+        flat += ang.tolist()
+        flat.append(self._drift())
+        return flat
 
     def step(self, tau1, tau2, dt):
         """Integrate [t, t + dt) with tau1, tau2 held; return the outputs at t + dt."""
+        self.advance(tau1, tau2, dt)
+        return self.outputs()
+
+    def advance(self, tau1, tau2, dt):
+        """step() without building the outputs (the FMU reads outputs_flat() instead)."""
         tau = C.check_tau_pair(tau1, tau2)
         dt, n, h = self._division(dt)
         q, v = self._q.copy(), self._v.copy()
@@ -384,13 +418,18 @@ class DualArmObject:
         self._wrench_true = wrenches
         self._wrench_meas = [self._ft[0].measure(wrenches[0], dt), self._ft[1].measure(wrenches[1], dt)]
         self._steps += 1
-        return self.outputs()
 
     def link_poses(self):
         """((7, 7), (7, 7)): poses in world of links 1..6 and the tool of each arm."""
         pin.forwardKinematics(self.model, self.data, self._q)
         P = frame_poses(self.model, self.data, self._pose_frames)
         return P[:7], P[7:]
+
+    def link_poses_flat(self):
+        """link_poses() as two flat lists of 49 floats (the FMU's output values)."""
+        pin.forwardKinematics(self.model, self.data, self._q)
+        P = frame_pose_list(self.model, self.data, self._pose_frames)
+        return P[:49], P[49:]
 
     @property
     def steps(self):

@@ -28,7 +28,7 @@ __all__ = [
     "MOTOR_JM", "GEAR_RATIO", "MOTOR_B", "MOTOR_TC_POS", "MOTOR_TC_NEG", "ARMATURE",
     "VISCOUS", "TORQUE_LIMITS", "PEDESTAL_HEIGHT", "COULOMB_V0", "QZ", "QR", "QS", "QN",
     "PAPER_D_BAR", "friction_torque", "FrictionModel", "pose_to_se3", "se3_to_pose", "as_se3", "add_arm",
-    "frame_poses",
+    "frame_poses", "frame_pose_list",
 ]
 
 # Standard DH (puma560.md, Corke & Armstrong-Helouvry 1994). Offsets are all zero.
@@ -167,6 +167,26 @@ def frame_poses(model, data, frame_ids):
     out = np.array([to_pose(update(model, data, f)) for f in frame_ids])
     out[:, 3:] *= np.where(out[:, 6:7] < 0.0, -1.0, 1.0)  # qw >= 0 (x -1 is an exact negation)
     return out
+
+
+def frame_pose_list(model, data, frame_ids):
+    """frame_poses() as one flat list of floats, 7 per frame (the FMU's output values).
+
+    The same numbers (SE3ToXYZQUATtuple is SE3ToXYZQUAT as a tuple of floats); the sign
+    of each quaternion is fixed on Python floats (an exact negation, as x -1 in
+    frame_poses), without building and converting an array (~7 us instead of ~12).
+    """
+    update = pin.updateFramePlacement
+    to_pose = pin.SE3ToXYZQUATtuple
+    flat = []
+    for f in frame_ids:
+        pose = to_pose(update(model, data, f))
+        if pose[6] < 0.0:   # qw >= 0
+            flat += pose[:3]
+            flat += [-c for c in pose[3:]]
+        else:
+            flat += pose
+    return flat
 
 
 def _dh(i, pedestal):

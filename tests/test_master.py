@@ -246,11 +246,13 @@ print(" ".join(statuses), r.status)
 """
 
 
-@pytest.mark.xfail(strict=False, reason="open: a heap corruption of normal FMU runs, detected at "
-                   "exit in numpy's libgfortran fini (about 1 process in 8 under malloc_debug, "
-                   "also without any interrupt); the double release fixed here no longer adds to it")
 def test_ctrl_c_inside_model_code_exits_cleanly():
-    """Regression: exit status 0, never SIGABRT/SIGSEGV at interpreter exit (4 processes)."""
+    """Regression: exit status 0, never SIGABRT/SIGSEGV at interpreter exit (4 processes).
+
+    Also guards the exit-time use-after-free of pythonfmu's static PyState (see
+    cosim.master._drop_pythonfmu_state): without that fix about half of the processes,
+    interrupted or not, aborted at exit ("corrupted double-linked list" in libgfortran's
+    fini) when stdout/stderr are pipes, as here."""
     import os
     import subprocess
     env = dict(os.environ, PYTHONMALLOC="malloc_debug", PYTHONFAULTHANDLER="1")
