@@ -448,7 +448,8 @@ def diagonal_bound(J, D_bar, m_ray, extra_delay=0, J2=None, D_bar2=None, p1=None
     change in its internal force (eq. 33). Any other ratio comes from the configurations.
     The mean of two object-frame gains need not have eigenvalues with positive real part (each
     is similar to a product of SPD matrices, their sum is not): then no scale is stable and the
-    result is inf (e.g. the layout's dual pose along the ray (36, 1.3)).
+    result is inf (e.g. the rod's internal shear mode when the arms' vertical-pitch lever is long:
+    plant/layout.py explains the choice of layout that avoids it along the paper's ray).
 
     Parameters
     ----------
