@@ -45,7 +45,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 from .errors import AlgebraicLoopError, FMUError, ScenarioError
-from .scenario import Scenario
+from .scenario import Scenario, file_key
 
 __all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
 
@@ -60,12 +60,10 @@ _CALLBACKS = []       # fmi2CallbackFunctions kept alive (see _make_callbacks)
 
 
 def _unzip(path):
-    p = Path(path).resolve()
-    st = p.stat()
-    key = (str(p), st.st_mtime_ns, st.st_size)
+    key = file_key(path)
     d = _EXTRACTED.get(key)
     if d is None:
-        d = _EXTRACTED[key] = extract(str(p))
+        d = _EXTRACTED[key] = extract(key[0])
     return d
 
 

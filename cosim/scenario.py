@@ -151,14 +151,19 @@ def _feedthrough_annotation(path):
 _MODEL_CACHE = {}
 
 
-def model_info(path):
-    """ModelInfo for an FMU file, cached per (path, mtime, size)."""
+def file_key(path):
+    """(resolved path, mtime, size): identifies one version of an FMU file for the caches."""
     p = Path(path).resolve()
     st = p.stat()
-    key = (str(p), st.st_mtime_ns, st.st_size)
+    return (str(p), st.st_mtime_ns, st.st_size)
+
+
+def model_info(path):
+    """ModelInfo for an FMU file, cached per file version (file_key)."""
+    key = file_key(path)
     info = _MODEL_CACHE.get(key)
     if info is None:
-        info = _MODEL_CACHE[key] = ModelInfo(p)
+        info = _MODEL_CACHE[key] = ModelInfo(Path(key[0]))
     return info
 
 
