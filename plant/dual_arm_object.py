@@ -37,8 +37,9 @@ FMU use: ``advance`` is ``step`` without building the outputs; ``outputs_flat`` 
 
 Outputs: wrench_i is the wrench end effector i EXERTS on the object, world axes, about its
 tool point, as acting during the last sub-step. Before the first step the held torques are
-tau_i = g_i(q_i) + J_i^T w_i with w_i = (0, 0, W/2, 0, 0, 0) (each arm carries half the
-weight: a static start for the free rigid object).
+tau_i = g_i(q_i) + J_i^T w_i with w_i the equal share (0, 0, W/2, 0, 0, 0) of the weight at the
+object frame, moved to tool point i (force W/2 and moment p_i x f): a static start for the
+free rigid object with zero internal wrench in the sense of eqs. 14-15.
 """
 
 import copy
@@ -245,8 +246,14 @@ class DualArmObject:
         self._enc = (Encoder(p.sensors1), Encoder(p.sensors2))
         self._q = q
         self._v = np.zeros(self.nv)
-        w_half = np.array([0.0, 0.0, 0.5 * p.object_weight, 0.0, 0.0, 0.0])
-        self._tau = np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w_half
+        # each arm carries an equal share of the weight at the object frame, moved to its tool
+        # point: the static start with zero internal wrench (eqs. 14-15), so the controllers
+        # see no internal-force error at t0
+        f_half = np.array([0.0, 0.0, 0.5 * p.object_weight])
+        x_obj = oMo0.translation
+        w = [np.concatenate((f_half, np.cross(x_obj - self.arms[i].fkine(qs[i])[:3, 3], f_half)))
+             for i in range(2)]
+        self._tau = np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w[i]
                                     for i in range(2)])
         self._steps = 0
         if self.rigid:

@@ -6,7 +6,8 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from plant import layout
-from plant.dual_arm_object import GRAVITY, DualArmObject, DualArmObjectParams, rod_inertia
+from plant.dual_arm_object import (GRAVITY, ROT_STIFFNESS_RADIUS, DualArmObject, DualArmObjectParams,
+                                   rod_inertia)
 from plant.errors import PlantError
 from plant.puma560 import Puma560, pose_to_se3, se3_to_pose
 from plant.sensors import SensorParams
@@ -44,6 +45,16 @@ def test_layout_reaches_the_whole_motion_41_to_42():
     assert np.linalg.norm(d) == pytest.approx(layout.OBJECT_LENGTH)
 
 
+def equal_shares(s, weight):
+    """Each arm's equal share (0, 0, W/2, 0, 0, 0) of the weight at the object frame, moved to
+    its tool point: force W/2 and moment p_i x f (the static start with zero internal wrench)."""
+    out = s.outputs()
+    f = np.array([0.0, 0.0, weight / 2])
+    x_obj = np.asarray(out.object_pose[:3])
+    return [np.concatenate((f, np.cross(x_obj - arm.fkine(q)[:3, 3], f)))
+            for arm, q in zip(s.arms, (out.q1, out.q2))]
+
+
 def test_initial_grasp_is_static_and_carries_half_the_weight():
     s = make()
     out0 = s.outputs()
@@ -52,8 +63,10 @@ def test_initial_grasp_is_static_and_carries_half_the_weight():
     for _ in range(20):
         out = s.step(tau[:6], tau[6:], H)
     np.testing.assert_allclose(out.object_pose, out0.object_pose, atol=1e-10)
-    for w in (out.wrench1, out.wrench2):
-        np.testing.assert_allclose(w, [0, 0, 4.0, 0, 0, 0], atol=1e-8)
+    shares = equal_shares(s, 8.0)
+    for w, share in zip((out.wrench1, out.wrench2), shares):
+        np.testing.assert_allclose(w, share, atol=1e-8)
+    np.testing.assert_allclose(shares[0][4], -0.19 * 4.0, atol=1e-6)   # bending moment W/2 * L/2
     assert out.constraint_drift < 1e-9
 
 
@@ -116,18 +129,22 @@ def test_compliant_grasp_settles_with_the_sensor_deflection_of_the_spring_law():
     k = 1e7
     s = make(grasp_model="compliant", grasp_stiffness=k)
     tau = s.tau_held
+    shares = equal_shares(s, 8.0)
     for _ in range(100):
         out = s.step(tau[:6], tau[6:], H)
-    for w in (out.wrench1, out.wrench2):
-        np.testing.assert_allclose(w, [0, 0, 4.0, 0, 0, 0], atol=1e-3)
-    np.testing.assert_allclose(out.constraint_drift, 4.0 / k, rtol=0.05)  # k x = W / 2
+    for w, share in zip((out.wrench1, out.wrench2), shares):
+        np.testing.assert_allclose(w, share, atol=2e-3)
+    # k x = W / 2 and k_r theta = |p x f| (the sensor's deflection, |log6| of both parts)
+    kr = k * ROT_STIFFNESS_RADIUS ** 2
+    deflection = np.hypot(4.0 / k, np.linalg.norm(shares[0][3:]) / kr)
+    np.testing.assert_allclose(out.constraint_drift, deflection, rtol=0.05)
     assert np.abs(out.object_twist).max() < 1e-5
 
 
 def test_payload_weight_sets_mass():
     s = make(object_weight=30.0)
     assert s.mass == pytest.approx(30.0 / 9.81)
-    np.testing.assert_allclose(s.outputs().wrench1, [0, 0, 15.0, 0, 0, 0], atol=1e-8)
+    np.testing.assert_allclose(s.outputs().wrench1, equal_shares(s, 30.0)[0], atol=1e-8)
 
 
 def test_state_round_trip_is_exact():
