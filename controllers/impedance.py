@@ -72,7 +72,7 @@ import pinocchio as pin
 from scipy.linalg.lapack import dgesv   # LU solve + pivots: ~1 us, vs ~5 us for np.linalg.solve
 
 from controllers.errors import ControllerError, ControllerWarning
-from controllers.internal_force import dual_internal
+from controllers.internal_force import dual_internal_floats
 from controllers.tde import TimeDelayEstimator
 from controllers.trajectory import ObjectTrajectory, RigidGrasp, rt_to_pose
 from plant.errors import PlantError
@@ -281,7 +281,7 @@ class ControllerState:
     tde: object
     trajectory: ObjectTrajectory | None
     last_setpoint: np.ndarray | None
-    pending: dict | None
+    pending: tuple | None
 
 
 def _vec(name, v, n):
@@ -307,6 +307,17 @@ def _floats(name, v, n):
         except TypeError:
             pass
     return _vec(name, v, n)
+
+
+def _float_list(name, v, n):
+    """The FMU's input list of n floats as it is, after one finite test (else as _vec)."""
+    if type(v) is list and len(v) == n:
+        try:
+            if math.isfinite(sum(v)):   # NaN or inf anywhere makes the sum non-finite
+                return v
+        except TypeError:
+            pass
+    return _vec(name, v, n).tolist()
 
 
 def _pose(M):
@@ -426,14 +437,13 @@ class ArmController:
 
     # --- trajectory -----------------------------------------------------------------------
     def _trajectory(self, t, measured_pose, setpoint):
-        """(trajectory to use at t, setpoint to remember); nothing is stored here."""
+        """The trajectory to use at t (setpoint: 7 floats); nothing is stored here."""
         traj = self._traj
         if traj is None:   # first sample: hold the measured pose
             traj = ObjectTrajectory(measured_pose, measured_pose, t, 0.0)
-        sp = setpoint.tolist()   # list comparisons cost ~0.1 us, np.array_equal ~3 us
-        if any(sp) and (self._last_sp is None or sp != self._last_sp.tolist()):
-            if not np.linalg.norm(setpoint[3:]) > 1e-9:
-                raise ControllerError(f"setpoint quaternion must be non-zero, got {setpoint.tolist()}")
+        if any(setpoint) and setpoint != self._last_sp:   # list comparison: ~0.1 us
+            if not math.hypot(*setpoint[3:]) > 1e-9:
+                raise ControllerError(f"setpoint quaternion must be non-zero, got {setpoint}")
             start = traj.evaluate(t).pose()
             traj = ObjectTrajectory(start, setpoint, t, self._params.motion_duration)
         return traj
@@ -459,28 +469,28 @@ class ArmController:
             ``saturated``, ``desired_ee_pose``, ``sample``, ``time``)
         """
         q = _vec("q", q, 6)
-        f = _vec("wrench", wrench, 6)
-        setpoint = np.zeros(7) if setpoint is None else _vec("setpoint", setpoint, 7)
-        xi = np.zeros(6) if xi is None else _vec("xi", xi, 6)
+        f = _vec("wrench", wrench, 6).tolist()
+        setpoint = [0.0] * 7 if setpoint is None else _vec("setpoint", setpoint, 7).tolist()
+        xi = [0.0] * 6 if xi is None else _vec("xi", xi, 6).tolist()
         f_peer = x_peer = None
         if self._dual:
             if peer is None:
                 raise ControllerError("peer (PeerData) is required in mode='dual', got None")
-            f_peer = _vec("peer.wrench", peer.wrench, 6)
-            x_peer = _vec("peer.ee_pose", peer.ee_pose, 7)[:3]
+            f_peer = _vec("peer.wrench", peer.wrench, 6).tolist()
+            x_peer = _vec("peer.ee_pose", peer.ee_pose, 7).tolist()[:3]
         (tau, tau_demand, f_I, f_Id, xi_meas, obj_d, des, pos_err, rot_err, H_hat, df, oMf,
          t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
         desired_pose = obj_d.pose()
         diagnostics = {
             "ee_pose": _pose(oMf),
-            "internal_wrench": f_I,
-            "internal_wrench_desired": f_Id,
-            "xi_measured": xi_meas,
+            "internal_wrench": np.array(f_I),
+            "internal_wrench_desired": np.array(f_Id),
+            "xi_measured": np.array(xi_meas),
             "desired_pose": desired_pose,
             "position_error": pos_err,
             "orientation_error": np.float64(math.sqrt(rot_err.dot(rot_err))),
             "H_hat": H_hat,
-            "force_error": df,
+            "force_error": np.array(df),
             "tau_demand": tau_demand,
             "saturated": tau != tau_demand,
             "desired_ee_pose": des.pose() if self._dual else desired_pose.copy(),
@@ -500,52 +510,54 @@ class ArmController:
         without the diagnostics the FMU does not output and without a dict.
         """
         q = _floats("q", q, 6)
-        f = _floats("wrench", wrench, 6)
-        setpoint = _floats("setpoint", setpoint, 7)
-        xi = _floats("xi", xi, 6)
+        f = _float_list("wrench", wrench, 6)
+        setpoint = _float_list("setpoint", setpoint, 7)
+        xi = _float_list("xi", xi, 6)
         f_peer = x_peer = None
         if self._dual:
-            f_peer = _floats("peer.wrench", peer_wrench, 6)
-            x_peer = _floats("peer.ee_pose", peer_ee_pose, 7)[:3]
+            f_peer = _float_list("peer.wrench", peer_wrench, 6)
+            x_peer = _float_list("peer.ee_pose", peer_ee_pose, 7)[:3]
         (tau, _demand, f_I, f_Id, xi_meas, obj_d, _des, pos_err, rot_err, H_hat, df, _oMf,
          _t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
-        # one list of floats in table order (the FMU writes it with one slice assignment);
-        # joining .tolist() pieces is cheaper than np.concatenate and one conversion
-        flat = f_I.tolist()
-        for part in (f_Id, xi_meas, obj_d.pose(), pos_err):
-            flat += part.tolist()
+        # one list of floats in table order (the FMU writes it with one slice assignment)
+        flat = f_I + f_Id + xi_meas + obj_d.pose().tolist() + pos_err.tolist()
         flat.append(math.sqrt(rot_err.dot(rot_err)))
         flat += H_hat.tolist()
-        flat += df.tolist()
+        flat += df
         return tau.tolist(), flat
 
     def _law(self, q, f, f_peer, x_peer, setpoint, xi):
-        """The law at sample k from checked inputs (arrays; f_peer, x_peer None in single mode).
+        """The law at sample k from checked inputs: q an array, the others lists of floats
+        (f_peer, x_peer None in single mode).
 
         Stores the pending sample for commit(); returns (tau, tau_demand, f_I, f_Id, xi_meas,
-        obj_d, des, pos_err, rot_err, H_hat, df, oMf, t).
+        obj_d, des, pos_err, rot_err, H_hat, df, oMf, t) with f_I, f_Id, xi_meas and df lists.
+        The 6-vector algebra runs on Python floats (a numpy call on 6 numbers costs ~0.5 us,
+        a float operation ~30 ns), in the order of the vector expressions in the comments.
+        Products use ndarray.dot: the same BLAS call as @, with ~0.3 us less dispatch.
         """
         p = self._params
         t = self._k * p.sample_period                      # time from the sample count
 
-        est = self._tde.estimate(q)                        # eq. 8
-        qd = est.qd
+        qd, H_hat = self._tde.velocity_and_estimate(q)     # eq. 8
         oMf, J, Jdqd = self._kinematics(q, qd)
         x, R = oMf.translation, oMf.rotation
-        H_hat = est.H_hat
         if self._k == 0 and p.tde_start == "static":       # H at rest: eq. 3 with qd = qdd = 0
-            H_hat = self.arm.gravity(q) + J.T @ f
+            H_hat = self.arm.gravity(q) + J.T.dot(f)
 
         if self._dual:
             x_obj, R_obj = self._grasp.object_pose(x, R)   # object frame through the grasp
-            p_own = x_obj - x                              # eq. 16: p from the ee to the object
-            p_peer = x_obj - x_peer
+            o0, o1, o2 = x_obj.tolist()
+            x0, x1, x2 = x.tolist()
+            p_own = (o0 - x0, o1 - x1, o2 - x2)            # eq. 16: p from the ee to the object
+            p_peer = (o0 - x_peer[0], o1 - x_peer[1], o2 - x_peer[2])
             if p.arm_index == 1:
                 p1, p2, f1, f2 = p_own, p_peer, f, f_peer
             else:
                 p1, p2, f1, f2 = p_peer, p_own, f_peer, f
             # eqs. 14/33 (f_I), 17 (f_Id from xi rotated to world), xi measured in object axes
-            fI1, fI2, fI1d, fI2d, xi_meas = dual_internal(f1, f2, p1, p2, xi, R_obj)
+            fI1, fI2, fI1d, fI2d, xi_meas = dual_internal_floats(f1, f2, p1, p2, xi,
+                                                                 R_obj.tolist())
             f_I, f_Id = (fI1, fI1d) if p.arm_index == 1 else (fI2, fI2d)
             measured = None if self._traj is not None else rt_to_pose(x_obj, R_obj)
             traj = self._trajectory(t, measured, setpoint)
@@ -554,25 +566,21 @@ class ArmController:
             pos_err = obj_d.position - x_obj
         else:
             f_I, f_Id = f, xi                                         # eq. 24: total wrench
-            xi_meas = f.copy()
+            xi_meas = list(f)
             measured = None if self._traj is not None else _pose(oMf)
             traj = self._trajectory(t, measured, setpoint)
             des = obj_d = traj.evaluate(t)
             pos_err = des.position - x
+            x0, x1, x2 = x.tolist()
 
-        df = f_I - f_Id                                               # eq. 13 / 24 force error
+        df = [a - b for a, b in zip(f_I, f_Id)]                      # eq. 13 / 24 force error
         rot_err = pin.log3(des.rotation.dot(R.T))                     # axis-angle of R_d R^T
-        # The 6-vector algebra below runs on Python floats (a numpy call on 6 numbers costs
-        # ~0.5 us, a float operation ~30 ns): the same operations in the same order as the
-        # vector expressions in the comments, so the results are the same to the bit.
-        # Products use ndarray.dot: the same BLAS call as @, with ~0.3 us less dispatch.
         xd0, xd1, xd2 = des.position.tolist()
-        x0, x1, x2 = x.tolist()
         dx = (xd0 - x0, xd1 - x1, xd2 - x2, *rot_err.tolist())      # dx = x_d - x
         dxd = [a - b for a, b in zip(des.twist.tolist(), J.dot(qd).tolist())]   # dxd = xd_d - J qd (eq. 9)
 
         if self._form == "kappa":   # M^-1 = (1/kappa) J D_bar^-1 J^T
-            Minv = (J * self._Dik if self._D_diag else J @ self._Dik).dot(J.T)
+            Minv = (J * self._Dik if self._D_diag else J.dot(self._Dik)).dot(J.T)
         else:
             Minv = self._Minv
         if self._ratios:            # M^-1 B = b I, M^-1 K = k I
@@ -583,14 +591,13 @@ class ArmController:
         else:
             B = self._B if self._B is not None else p.b_ratio * np.linalg.inv(Minv)
             K = self._K if self._K is not None else p.k_ratio * np.linalg.inv(Minv)
-            nu = des.accel + Minv @ (B @ np.array(dxd) + K @ np.array(dx) - df)    # eq. 18
+            nu = des.accel + Minv @ (B @ np.array(dxd) + K @ np.array(dx) - np.array(df))  # eq. 18
             rhs = nu - Jdqd
         u = self._solve(q, J, np.array(rhs))                                        # eq. 11
-        Du = p.D_bar * u if self._D_diag else p.D_bar @ u
-        tau_demand = Du + H_hat                                                 # eq. 19 / 24
+        tau_demand = (p.D_bar * u if self._D_diag else p.D_bar.dot(u)) + H_hat      # eq. 19 / 24
         tau = np.minimum(np.maximum(tau_demand, self._neg_tau_max), p.tau_max)     # saturation
 
-        self._pending = {"q": q, "tau": tau, "trajectory": traj, "setpoint": setpoint}
+        self._pending = (q, tau, traj, setpoint)
         return (tau, tau_demand, f_I, f_Id, xi_meas, obj_d, des, pos_err, rot_err, H_hat, df, oMf,
                 t)
 
@@ -599,9 +606,8 @@ class ArmController:
         pend = self._pending
         if pend is None:
             raise ControllerError("commit() needs a preceding evaluate() at this sample")
-        self._tde.update(pend["q"], pend["tau"])
-        self._traj = pend["trajectory"]
-        self._last_sp = pend["setpoint"]
+        q, tau, self._traj, self._last_sp = pend
+        self._tde.update(q, tau)
         self._k += 1
         self._pending = None
 
@@ -616,7 +622,7 @@ class ArmController:
         """Deep copy of all state: parameters, TDE history, trajectory, set-point, counter."""
         return ControllerState(self._params, self._k, self._tde.get_state(),
                                copy.deepcopy(self._traj), None if self._last_sp is None
-                               else self._last_sp.copy(), copy.deepcopy(self._pending))
+                               else np.array(self._last_sp), copy.deepcopy(self._pending))
 
     def set_state(self, state):
         """Restore a state from get_state() (of a controller with the same fixed parameters)."""
@@ -626,5 +632,6 @@ class ArmController:
         self._k = int(state.sample)
         self._tde.set_state(state.tde)
         self._traj = copy.deepcopy(state.trajectory)
-        self._last_sp = None if state.last_setpoint is None else state.last_setpoint.copy()
+        self._last_sp = None if state.last_setpoint is None else np.asarray(
+            state.last_setpoint, dtype=float).tolist()
         self._pending = copy.deepcopy(state.pending)

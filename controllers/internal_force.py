@@ -40,6 +40,7 @@ __all__ = [
     "rotate_wrench",
     "wrench_to_world",
     "dual_internal",
+    "dual_internal_floats",
 ]
 
 
@@ -210,19 +211,30 @@ def measured_xi(f_I1, f_I2, p1, p2, R_obj=None):
 
 
 def dual_internal(f1, f2, p1, p2, xi, R_obj):
-    """Everything the dual-arm law needs from eqs. 14-17 in one scalar pass (hot path).
+    """Everything the dual-arm law needs from eqs. 14-17 (arrays in, arrays out).
 
     Returns (f_I1, f_I2, f_I1d, f_I2d, xi_measured): the internal wrenches (eq. 33), the
     desired ones B_I xi_w (eq. 17) with xi_w = blkdiag(R, R) xi (section V-B), and the
     measured xi in object axes (:func:`measured_xi`). Same results as the functions above
-    (tests check it), about 4 us instead of 15.
+    (tests check it); the arithmetic is :func:`dual_internal_floats`.
     """
-    a0, a1, a2, a3, a4, a5 = f1.tolist()
-    b0, b1, b2, b3, b4, b5 = f2.tolist()
-    c0, c1, c2 = p1.tolist()
-    e0, e1, e2 = p2.tolist()
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_obj.tolist()
-    x0, x1, x2, x3, x4, x5 = xi.tolist()
+    f = lambda v: np.asarray(v, dtype=float).tolist()  # noqa: E731
+    return tuple(np.array(v) for v in dual_internal_floats(
+        f(f1), f(f2), f(p1), f(p2), f(xi), f(R_obj)))
+
+
+def dual_internal_floats(f1, f2, p1, p2, xi, R_obj):
+    """:func:`dual_internal` on Python floats (the controller's hot path, ~4 us).
+
+    f1, f2, xi: 6 floats; p1, p2: 3 floats; R_obj: 3 rows of 3 floats. Returns five lists
+    of 6 floats. A numpy call on a 6-vector costs ~0.5 us, a float operation ~30 ns.
+    """
+    a0, a1, a2, a3, a4, a5 = f1
+    b0, b1, b2, b3, b4, b5 = f2
+    c0, c1, c2 = p1
+    e0, e1, e2 = p2
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_obj
+    x0, x1, x2, x3, x4, x5 = xi
     # xi in world axes
     y0, y1, y2 = (r00 * x0 + r01 * x1 + r02 * x2, r10 * x0 + r11 * x1 + r12 * x2,
                   r20 * x0 + r21 * x1 + r22 * x2)
@@ -235,21 +247,20 @@ def dual_internal(f1, f2, p1, p2, xi, R_obj):
     n0 = b3 - a3 + (d1 * a2 - d2 * a1)                                     # m2 - m1 + d x f1
     n1 = b4 - a4 + (d2 * a0 - d0 * a2)
     n2 = b5 - a5 + (d0 * a1 - d1 * a0)
-    fI1 = np.array(((a0 - b0) * 0.5, (a1 - b1) * 0.5, (a2 - b2) * 0.5,       # eq. 33
-                    m0 * 0.5, m1 * 0.5, m2 * 0.5))
-    fI2 = np.array(((b0 - a0) * 0.5, (b1 - a1) * 0.5, (b2 - a2) * 0.5,       # eq. 33
-                    n0 * 0.5, n1 * 0.5, n2 * 0.5))
-    fI1d = np.array((-y0, -y1, -y2,                                         # eq. 17: -J_o1^-T xi_w
-                     -(y3 + c1 * y2 - c2 * y1), -(y4 + c2 * y0 - c0 * y2),
-                     -(y5 + c0 * y1 - c1 * y0)))
-    fI2d = np.array((y0, y1, y2,                                            # eq. 17: J_o2^-T xi_w
-                     y3 + e1 * y2 - e2 * y1, y4 + e2 * y0 - e0 * y2, y5 + e0 * y1 - e1 * y0))
+    fI1 = [(a0 - b0) * 0.5, (a1 - b1) * 0.5, (a2 - b2) * 0.5,                # eq. 33
+           m0 * 0.5, m1 * 0.5, m2 * 0.5]
+    fI2 = [(b0 - a0) * 0.5, (b1 - a1) * 0.5, (b2 - a2) * 0.5,                # eq. 33
+           n0 * 0.5, n1 * 0.5, n2 * 0.5]
+    fI1d = [-y0, -y1, -y2,                                                  # eq. 17: -J_o1^-T xi_w
+            -(y3 + c1 * y2 - c2 * y1), -(y4 + c2 * y0 - c0 * y2), -(y5 + c0 * y1 - c1 * y0)]
+    fI2d = [y0, y1, y2,                                                     # eq. 17: J_o2^-T xi_w
+            y3 + e1 * y2 - e2 * y1, y4 + e2 * y0 - e0 * y2, y5 + e0 * y1 - e1 * y0]
     # xi_w measured = (J_o2^T f_I2 - J_o1^T f_I1) / 2, then to object axes (R^T)
     g0, g1, g2 = 0.5 * (b0 - a0), 0.5 * (b1 - a1), 0.5 * (b2 - a2)       # = f_I2 force
     h0 = 0.25 * (n0 - (e1 * (b2 - a2) - e2 * (b1 - a1)) - m0 + (c1 * (a2 - b2) - c2 * (a1 - b1)))
     h1 = 0.25 * (n1 - (e2 * (b0 - a0) - e0 * (b2 - a2)) - m1 + (c2 * (a0 - b0) - c0 * (a2 - b2)))
     h2 = 0.25 * (n2 - (e0 * (b1 - a1) - e1 * (b0 - a0)) - m2 + (c0 * (a1 - b1) - c1 * (a0 - b0)))
-    xi_meas = np.array((r00 * g0 + r10 * g1 + r20 * g2, r01 * g0 + r11 * g1 + r21 * g2,
-                        r02 * g0 + r12 * g1 + r22 * g2, r00 * h0 + r10 * h1 + r20 * h2,
-                        r01 * h0 + r11 * h1 + r21 * h2, r02 * h0 + r12 * h1 + r22 * h2))
+    xi_meas = [r00 * g0 + r10 * g1 + r20 * g2, r01 * g0 + r11 * g1 + r21 * g2,
+               r02 * g0 + r12 * g1 + r22 * g2, r00 * h0 + r10 * h1 + r20 * h2,
+               r01 * h0 + r11 * h1 + r21 * h2, r02 * h0 + r12 * h1 + r22 * h2]
     return fI1, fI2, fI1d, fI2d, xi_meas

@@ -107,6 +107,7 @@ class TimeDelayEstimator:
         self.h = float(sample_period)
         self._inv_h = 1.0 / self.h
         self._inv_h2 = 1.0 / (self.h * self.h)
+        self._Dh2 = None if self._D_diag is None else self._D_diag * self._inv_h2
         self.tau_initial = (np.zeros(n) if tau_initial is None
                             else _vector("tau_initial", tau_initial, n))
         self.reset()
@@ -116,22 +117,37 @@ class TimeDelayEstimator:
         self._q1 = None                       # q_{k-1}
         self._q2 = None                       # q_{k-2}
         self._tau1 = self.tau_initial.copy()  # tau_{k-1}
+        self._c = None                        # q_{k-2} - 2 q_{k-1}
+
+    def _second_difference(self, q):
+        """q_k - 2 q_{k-1} + q_{k-2} as q_k + c: c is exactly -q when the arm rests, so a
+        resting arm gets qdd = 0 and H_hat = tau_{k-1} to the bit (zero at the first sample)."""
+        return q * 0.0 if self._c is None else q + self._c
 
     def estimate(self, q):
         """Eq. 8 at the current sample from q_k; side-effect free."""
-        q1 = q if self._q1 is None else self._q1     # q_{-1} = q_0 (at rest)
-        q2 = q1 if self._q2 is None else self._q2    # q_{-2} = q_{-1}
-        qd = (q - q1) * self._inv_h                  # backward difference
-        qdd_prev = (q - 2.0 * q1 + q2) * self._inv_h2  # central difference at t_{k-1}
+        qdd_prev = self._second_difference(q) * self._inv_h2   # central difference at t_{k-1}
         Dq = self._D_diag * qdd_prev if self._D_diag is not None else self.D_bar @ qdd_prev
         H_hat = self._tau1 - Dq                      # eq. 8
-        return TDEEstimate(H_hat, qd, qdd_prev)
+        return TDEEstimate(H_hat, self.velocity(q), qdd_prev)
+
+    def velocity(self, q):
+        """qd_k = (q_k - q_{k-1}) / h, the backward difference (zero at the first sample)."""
+        return (q - (q if self._q1 is None else self._q1)) * self._inv_h
+
+    def velocity_and_estimate(self, q):
+        """(qd_k, H_hat_k): :meth:`estimate` without qdd_{k-1}, in five numpy operations."""
+        s = self._second_difference(q)
+        if self._Dh2 is not None:                    # D_bar qdd_{k-1} = (D_bar / h^2) s
+            return self.velocity(q), self._tau1 - self._Dh2 * s   # eq. 8
+        return self.velocity(q), self._tau1 - self.D_bar @ (s * self._inv_h2)
 
     def update(self, q, tau):
         """Advance one sample: q_k and the torque tau_k actually applied become history."""
         self._q2 = q.copy() if self._q1 is None else self._q1
         self._q1 = np.array(q, dtype=float)
         self._tau1 = np.array(tau, dtype=float)
+        self._c = self._q2 - 2.0 * self._q1
 
     def get_state(self):
         """A copy of the whole history."""
@@ -144,3 +160,4 @@ class TimeDelayEstimator:
             raise ControllerError(f"state must be a TDEState, got {type(state).__name__}")
         c = (lambda a: None if a is None else np.array(a, dtype=float))
         self._q1, self._q2, self._tau1 = c(state.q_prev), c(state.q_prev2), c(state.tau_prev)
+        self._c = None if self._q1 is None else self._q2 - 2.0 * self._q1

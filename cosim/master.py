@@ -800,7 +800,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     first = flat(master._compile(slaves, V, "feedthrough")) if sc.algorithm == "jacobi" \
         else gets_sets
     isfinite = np.isfinite
-    take = np.take
+    take = V.take            # the ndarray method: np.take adds a Python-level wrapper
     c_double = ctypes.c_double
     hh = c_double(h)
     loop0 = _time.perf_counter()
@@ -827,7 +827,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                         V[idx] = view
                 else:
                     if mode == 0:
-                        take(V, src, out=view)   # straight into the FMU's value array
+                        take(src, out=view)   # straight into the FMU's value array
                     else:
                         view[:] = V[src]
                         V[idx] = view
@@ -836,7 +836,8 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                         slave.check(fname, st)
             H[k] = V
             logged = k
-            finite = bool(isfinite(V).all())
+            # V.V is finite iff every value is (or it overflows: then the exact test decides)
+            finite = math.isfinite(V.dot(V)) or bool(isfinite(V).all())
             if logger is not None:
                 logger.step(t_ns, V, finite)
             if callback is not None:
