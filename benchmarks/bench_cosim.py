@@ -63,7 +63,7 @@ def _value_fn(sc, inst, table):
 
 
 def _inputs(sc, inst, names):
-    return {n: np.array(sc.value(f"{inst}.{n}"), dtype=float) for n in names}
+    return {n: [float(x) for x in np.ravel(sc.value(f"{inst}.{n}"))] for n in names}
 
 
 def _apply_events(sc, k, inputs):
@@ -76,19 +76,29 @@ def _apply_events(sc, k, inputs):
             if inst not in inputs or base not in inputs[inst]:
                 raise ValueError(f"in-process path: event on {inst}.{sname} not supported")
             if i is None:
-                inputs[inst][base] = float(v)
+                inputs[inst][base] = [float(v)]
             else:
                 inputs[inst][base][i] = float(v)
 
 
-def run_inprocess(sc, link_poses=True):
-    """Step the library classes exactly as the master steps the FMUs (feedthrough order).
+# slices of the flat lists the adapters exchange (DualArmObject.outputs_flat and
+# ArmController.evaluate_flat orders)
+_Q1, _W1, _Q2, _W2 = slice(0, 6), slice(12, 18), slice(18, 24), slice(30, 36)
+_D_IW, _D_XI, _D_H = slice(0, 6), slice(12, 18), slice(29, 35)
 
-    Supports the shipped scenarios without CommsDelay: single_arm_step (arm1 + plant
-    SurfaceContactPlant) and dual_arm_* (arm1, arm2 + plant DualArmObjectPlant).
-    Returns {'time', 'tau1', 'wrench1', 'q1', ... } numpy arrays over the n_steps + 1 points.
+
+def run_inprocess(sc, link_poses=True):
+    """Step the library classes exactly as the adapters and the master do (feedthrough order).
+
+    The same calls as the FMUs make (the flat-list APIs ``evaluate_flat``, ``ee_pose``,
+    ``advance`` / ``outputs_flat``, ``link_poses_flat``) in the master's order, with fresh
+    input lists per call as pythonfmu hands them over: what is left between this and the
+    FMU run is the FMI layer. Supports the shipped scenarios without CommsDelay:
+    single_arm_step (arm1 + SurfaceContactPlant) and dual_arm_* (arm1, arm2 +
+    DualArmObjectPlant). Returns {'time', 'tau1', 'wrench1', 'q1', ... } numpy arrays over
+    the n_steps + 1 points.
     """
-    from controllers.impedance import ArmController, PeerData
+    from controllers.impedance import ArmController
     from fmus.arm_controller import VARIABLES as ARM_VARS
     from fmus.arm_controller import params_from_values as arm_params
 
@@ -110,29 +120,31 @@ def run_inprocess(sc, link_poses=True):
         from fmus.dual_arm_object_plant import params_from_values as plant_params
         from plant.dual_arm_object import DualArmObject
         plant = DualArmObject(plant_params(_value_fn(sc, plant_name, PLANT_VARS)))
-        y = plant.outputs()
+        y = plant.outputs_flat()
         c1, c2 = ctrl["arm1"], ctrl["arm2"]
+        in1, in2 = inputs["arm1"], inputs["arm2"]
         for k in range(N + 1):
             _apply_events(sc, k, inputs)
-            # share_* depend on q and wrench only: the peer data of this sample
-            p1 = PeerData(np.array(y.wrench2), c2.ee_pose(y.q2))
-            p2 = PeerData(np.array(y.wrench1), c1.ee_pose(y.q1))
-            tau1, d1 = c1.evaluate(y.q1, y.wrench1, p1, inputs["arm1"]["setpoint"],
-                                   inputs["arm1"]["xi"])
-            tau2, d2 = c2.evaluate(y.q2, y.wrench2, p2, inputs["arm2"]["setpoint"],
-                                   inputs["arm2"]["xi"])
+            q1, w1, q2, w2 = y[_Q1], y[_W1], y[_Q2], y[_W2]
+            # share_* depend on q and wrench only: arm 2's first, as the master reads them
+            p2 = c2.ee_pose(y[_Q2]).tolist()
+            tau1, d1 = c1.evaluate_flat(y[_Q1], y[_W1], y[_W2], p2, list(in1["setpoint"]),
+                                        list(in1["xi"]))
+            p1 = c1.ee_pose(y[_Q1]).tolist()
+            tau2, d2 = c2.evaluate_flat(y[_Q2], y[_W2], y[_W1], p1, list(in2["setpoint"]),
+                                        list(in2["xi"]))
             if link_poses:
-                plant.link_poses()
-            for key, v in (("tau1", tau1), ("tau2", tau2), ("wrench1", y.wrench1),
-                           ("wrench2", y.wrench2), ("q1", y.q1), ("q2", y.q2),
-                           ("xi_measured1", d1["xi_measured"]),
-                           ("internal_wrench1", d1["internal_wrench"]), ("H_hat1", d1["H_hat"])):
-                rec[key].append(np.array(v, dtype=float))
+                plant.link_poses_flat()
+            for key, v in (("tau1", tau1), ("tau2", tau2), ("wrench1", w1), ("wrench2", w2),
+                           ("q1", q1), ("q2", q2), ("xi_measured1", d1[_D_XI]),
+                           ("internal_wrench1", d1[_D_IW]), ("H_hat1", d1[_D_H])):
+                rec[key].append(v)
             if k == N:
                 break
             c1.commit()
             c2.commit()
-            y = plant.step(tau1, tau2, h)       # tau_k held over [t_k, t_k+1)
+            plant.advance(tau1, tau2, h)       # tau_k held over [t_k, t_k+1)
+            y = plant.outputs_flat()
     else:
         from fmus.surface_contact_plant import VARIABLES as PLANT_VARS
         from fmus.surface_contact_plant import params_from_values as plant_params
@@ -140,23 +152,42 @@ def run_inprocess(sc, link_poses=True):
         plant = SurfaceContact(plant_params(_value_fn(sc, plant_name, PLANT_VARS)))
         y = plant.outputs()
         c1 = ctrl["arm1"]
+        in1 = inputs["arm1"]
         for k in range(N + 1):
             _apply_events(sc, k, inputs)
-            tau1, d1 = c1.evaluate(y.q, y.wrench, None, inputs["arm1"]["setpoint"],
-                                   inputs["arm1"]["xi"])
+            q, w = y.q.tolist(), y.wrench.tolist()
+            tau1, d1 = c1.evaluate_flat(list(q), list(w), None, None, list(in1["setpoint"]),
+                                        list(in1["xi"]))
             if link_poses:
-                plant.link_poses()
-            for key, v in (("tau1", tau1), ("wrench1", y.wrench), ("q1", y.q),
-                           ("xi_measured1", d1["xi_measured"]),
-                           ("internal_wrench1", d1["internal_wrench"]), ("H_hat1", d1["H_hat"])):
-                rec[key].append(np.array(v, dtype=float))
+                plant.link_poses().ravel().tolist()
+            for key, v in (("tau1", tau1), ("wrench1", w), ("q1", q),
+                           ("xi_measured1", d1[_D_XI]), ("internal_wrench1", d1[_D_IW]),
+                           ("H_hat1", d1[_D_H])):
+                rec[key].append(v)
             if k == N:
                 break
             c1.commit()
             y = plant.step(tau1, h)             # tau_k held over [t_k, t_k+1)
-    out = {k: np.array(v) for k, v in rec.items() if v}
+    out = {k: np.array(v, dtype=float) for k, v in rec.items() if v}
     out["time"] = sc.start_time + np.arange(N + 1) * h
     return out
+
+
+def machine_reference():
+    """Seconds for a fixed mix of small numpy and pinocchio calls and Python float work,
+    the kind of work one co-simulation step does: timed in every round, it shows how fast
+    the (shared) machine ran while the figures were taken."""
+    import pinocchio as pin
+    model = pin.buildSampleModelManipulator()
+    data = model.createData()
+    q, v = pin.neutral(model), np.full(model.nv, 0.1)
+    a = np.arange(6.0)
+    t = time.perf_counter()
+    for _ in range(2000):
+        pin.forwardKinematics(model, data, q, v)
+        b = (a * 0.5 + a).dot(a)
+        sum([x * b for x in a.tolist()])
+    return time.perf_counter() - t
 
 
 def _timed(fn):
@@ -178,7 +209,7 @@ def main(argv=None):
     master.run(None)                           # warm-up: extraction, imports
     run_inprocess(sc)
     rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_nolog_loop", "inproc",
-                            "cpu_fmu_mcap", "cpu_fmu_nolog", "cpu_inproc")}
+                            "cpu_fmu_mcap", "cpu_fmu_nolog", "cpu_inproc", "reference")}
     cpu = time.process_time
     for _ in range(max(args.repeat, 5)):
         # both paths side by side in each round; wall time and this process's CPU time
@@ -197,6 +228,7 @@ def main(argv=None):
         dt, _ = _timed(lambda: run_inprocess(sc))
         rows["cpu_inproc"].append(cpu() - c0)
         rows["inproc"].append(dt)
+        rows["reference"].append(machine_reference())
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = sc.n_steps + 1
     print(f"scenario {Path(args.scenario).name}: {sim:g} s simulated, {n} points, "
@@ -204,6 +236,8 @@ def main(argv=None):
     print(f"  FMUs + MCAP   loop {med['fmu_mcap_loop']:.3f} s  -> real-time factor "
           f"{sim / med['fmu_mcap_loop']:.2f} (whole run incl. set-up {med['fmu_mcap_total']:.3f} s"
           f" -> {sim / med['fmu_mcap_total']:.2f})")
+    rtf = sorted(sim / x for x in rows["fmu_mcap_loop"])
+    print(f"                real-time factor over the rounds: {rtf[0]:.2f} to {rtf[-1]:.2f}")
     print(f"  FMUs, no MCAP loop {med['fmu_nolog_loop']:.3f} s  -> {sim / med['fmu_nolog_loop']:.2f}x")
     print(f"  in-process         {med['inproc']:.3f} s  -> {sim / med['inproc']:.2f}x")
     print(f"  FMI overhead ratio (FMUs no MCAP / in-process): "
@@ -214,6 +248,10 @@ def main(argv=None):
     print(f"  CPU time (whole runs): FMUs + MCAP {med['cpu_fmu_mcap']:.3f} s -> "
           f"{sim / med['cpu_fmu_mcap']:.2f}x real time; FMUs {med['cpu_fmu_nolog']:.3f} s; "
           f"in-process {med['cpu_inproc']:.3f} s; ratio {med['cpu_fmu_nolog'] / med['cpu_inproc']:.3f}")
+    ref = sorted(rows["reference"])
+    print(f"  machine reference workload: median {med['reference'] * 1e3:.1f} ms "
+          f"(rounds {ref[0] * 1e3:.1f} to {ref[-1] * 1e3:.1f} ms; the same work on a quiet "
+          f"machine sets the scale: a slower reference means a loaded host)")
     if args.profile:
         import cProfile
         import pstats
