@@ -429,6 +429,10 @@ class ArmController:
         """J^-1 b by LU; raises ControllerError if J is singular (Hadamard ratio below SINGULAR_TOL)."""
         lu, _, x, info = dgesv(J, b)
         det = abs(math.prod(lu.diagonal().tolist())) if info == 0 else 0.0   # |det J| from the LU
+        # prod |J_col| <= (|J|_F^2 / 6)^3 (AM-GM): a det above tol times that bound passes
+        # without the column norms
+        if det >= SINGULAR_TOL * (np.vdot(J, J) / 6.0) ** 3:
+            return x
         ratio = det / math.sqrt(math.prod(np.add.reduce(J * J).tolist()))   # in [0, 1]
         if not ratio >= SINGULAR_TOL:
             raise ControllerError(f"Jacobian J(q) is singular at q={np.round(q, 6).tolist()} "

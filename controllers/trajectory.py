@@ -142,7 +142,7 @@ class ObjectTrajectory:
         self.duration = float(duration)
         self._dp = self.p1 - self.p0
         self._phi = pin.log3(self.R1 @ self.R0.T)   # world-axes rotation vector, |phi| <= pi
-        self._dir = tuple(self._dp.tolist() + self._phi.tolist())   # [dp; phi] as floats
+        self._dir = np.concatenate((self._dp, self._phi))   # [dp; phi]
         zero = np.zeros(6)
         zero.setflags(write=False)
         self._rest0 = TrajectoryPoint(self.p0, self.R0, zero, zero)   # shared, never mutated
@@ -169,10 +169,8 @@ class ObjectTrajectory:
         s, sd, sdd = quintic(t, self.t0, self.duration)
         p = self.p0 + s * self._dp
         R = pin.exp3(s * self._phi).dot(self.R0)                   # slerp as a geodesic (.dot = @)
-        d = self._dir
-        twist = np.array([sd * c for c in d])                      # [v; omega] = s' [dp; phi]
-        accel = np.array([sdd * c for c in d])                     # [a; alpha] = s'' [dp; phi]
-        return TrajectoryPoint(p, R, twist, accel)
+        return TrajectoryPoint(p, R, sd * self._dir,                # [v; omega] = s' [dp; phi]
+                               sdd * self._dir)                     # [a; alpha] = s'' [dp; phi]
 
 
 def ee_from_object(point, grasp):

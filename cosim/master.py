@@ -787,12 +787,14 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     for s in sc.stops:
         idx = np.array([slot[s.instance, n] for n in s.names], dtype=np.intp)
         stops.append((s, idx))
-    do_steps = [(s, s.fn["fmi2DoStep"], s.c) for s in slaves.values()]
+    one = ctypes.c_int(1)   # noSetFMUStatePriorToCurrentPoint = fmi2True
+    do_steps = [(s, _raw(s.fn["fmi2DoStep"]), ctypes.c_void_p(s.c)) for s in slaves.values()]
     # flatten the schedule into closures-free tuples for speed
     def flat(ops):
         # mode 0: direct (V's memory), 1: Real via a buffer, 2: Integer / Boolean
         return [(kind == "get", 0 if direct else 1 if view.dtype == np.float64 else 2, slave,
-                 fn, fname, slave.c, vrs, nv, buf, view, idx, src)
+                 _raw(fn), fname, ctypes.c_void_p(slave.c), vrs, ctypes.c_size_t(nv), buf, view,
+                 idx, src)
                 for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops]
     gets_sets = flat(steps)
     # Jacobi: t_0 is propagated in feedthrough order, so that the values a connection
@@ -858,7 +860,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                 break
             tk = c_double(t)
             for slave, fn, c in do_steps:
-                st = fn(c, tk, hh, 1)
+                st = fn(c, tk, hh, one)
                 if st > 1:
                     slave.check("fmi2DoStep", st)
             if bar is not None:
@@ -875,6 +877,14 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
         return ("interrupted", logged, _time.perf_counter() - loop0,
                 f"interrupted by the user at t = {t:.6g} s")
     return ("completed", N, _time.perf_counter() - loop0, f"completed at t = {t0 + N * h:.6g} s")
+
+
+def _raw(fn):
+    """An FMI entry point without fmpy's argtypes (the loop passes ctypes objects, so
+    nothing needs converting): about 0.6 us less per call, 11 calls a step."""
+    raw = type(fn)(ctypes.cast(fn, ctypes.c_void_p).value)
+    raw.restype = ctypes.c_int
+    return raw
 
 
 def _apply_event(master, slaves, V, ev):

@@ -364,7 +364,8 @@ class DualArmObject:
             return self._pose_fixed, self._zero3, self._zero3
         q, v = self._q, self._v
         R = pin.Quaternion(q[15:19]).toRotationMatrix()   # coefficients [x, y, z, w]
-        return q[12:19], R.dot(v[12:15]), R.dot(v[15:18])   # .dot = @, less dispatch
+        w = R.dot(v[12:18].reshape(2, 3).T)               # both body-axes vectors in one product
+        return q[12:19], w[:, 0], w[:, 1]
 
     def outputs(self):
         """DualOutputs at the current time. constraint_drift: max over the grasps of
