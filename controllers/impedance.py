@@ -55,10 +55,11 @@ output); both run the same ``_law``, so the numbers are the same to the bit.
 ``ee_pose(q)`` gives share_ee_pose without an evaluation; ``set_params`` changes the
 tunable parameters (TUNABLE) between samples.
 
-Cost per sample on the development machine: dual-arm evaluate ~60 us during a motion
-(~85 us before the 6-vector algebra of eqs. 9, 11, 18 moved to Python floats). Pinocchio
-kinematics ~2 us and one LAPACK LU ~1 us; the rest is Python/numpy call overhead, about
-0.5-1 us per numpy call on a 6-vector, which is why the hot path keeps their number small.
+Cost per sample on the development machine: dual-arm evaluate ~35 us during a motion
+(~60 us with the inputs as arrays and eqs. 14-17 building arrays, ~85 us before the
+6-vector algebra of eqs. 9, 11, 18 moved to Python floats). Pinocchio kinematics ~3 us
+and one LAPACK LU ~1 us; the rest is Python/numpy call overhead, about 0.5-1 us per numpy
+call on a 6-vector, which is why the hot path keeps their number small.
 """
 
 import copy
