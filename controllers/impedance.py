@@ -512,7 +512,8 @@ class ArmController:
         checks them. Returns (tau (6 floats), diagnostics (41 floats) in the FMU's output
         order: internal_wrench, internal_wrench_desired, xi_measured, desired_pose,
         position_error, orientation_error, H_hat, force_error). Same numbers as evaluate(),
-        without the diagnostics the FMU does not output and without a dict.
+        without the diagnostics the FMU does not output and without a dict. The set-point
+        list is kept until commit() (not copied): pass fresh lists, as the FMU does.
         """
         q = _floats("q", q, 6)
         f = _float_list("wrench", wrench, 6)
