@@ -398,6 +398,26 @@ def test_singular_jacobian_raises():
         ctrl.evaluate(q, np.zeros(6))
 
 
+def test_singularity_test_is_the_hadamard_ratio_near_the_wrist_singularity():
+    """The cheap bound (det >= tol (|J|_F^2/6)^3) never changes the verdict of the exact
+    criterion |det J| / prod |J_col| >= SINGULAR_TOL, on either side of the threshold."""
+    from controllers.impedance import SINGULAR_TOL
+    ctrl = ArmController(params())
+    verdicts = []
+    for q5 in (1e-2, 1e-4, 3e-6, 1e-6, 3e-7, 1e-7, 1e-8, 0.0):
+        q = SURFACE_Q0.copy()
+        q[4] = q5
+        J = ctrl.arm.jacobian(q)
+        ratio = abs(np.linalg.det(J)) / np.prod(np.linalg.norm(J, axis=0))
+        if ratio >= SINGULAR_TOL:
+            ArmController(params()).evaluate(q, np.zeros(6))
+        else:
+            with pytest.raises(ControllerError, match="singular"):
+                ArmController(params()).evaluate(q, np.zeros(6))
+        verdicts.append(ratio >= SINGULAR_TOL)
+    assert verdicts[0] and not verdicts[-1]   # both sides of the threshold were probed
+
+
 @pytest.mark.parametrize("kw, match", [
     (dict(impedance_form="full", M_full=-np.eye(6)), "M_full"),
     (dict(impedance_form="full", M_full=np.ones((6, 6))), "M_full"),
