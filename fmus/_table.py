@@ -33,6 +33,7 @@ import glob
 import json
 import os
 import sys
+from operator import itemgetter
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
@@ -357,27 +358,28 @@ class TableSlave(Fmi2Slave):
             groups = tuple(g for g, trig in lay.group_triggers.items() if not trig.isdisjoint(vrs))
         a = vrs[0] if vrs else 0
         contiguous = vrs == list(range(a, a + len(vrs)))
-        where = slice(a, a + len(vrs)) if contiguous else None
+        # a slice for contiguous references, else an itemgetter (in C: ~3x faster than a list
+        # comprehension; non-contiguous means two references or more, so it returns a tuple)
+        where = slice(a, a + len(vrs)) if contiguous else itemgetter(*vrs)
         fixed = not lay.fixed.isdisjoint(vrs)
         params = fixed or not lay.tunable.isdisjoint(vrs)
-        return (where, tuple(vrs), groups, fixed, params)
+        return (where, tuple(vrs), groups, fixed, params, contiguous)
 
     # ---- getters (hot path: one call per fmi2GetXxx) -------------------------------------
     def get_real(self, vrs):
         try:
-            where, vrs_, groups, _f, _p = self._plan("getReal", vrs)
+            where, vrs_, groups, _f, _p, contiguous = self._plan("getReal", vrs)
             if self._stale:
                 self._refresh_groups(groups)
-            if where is not None:
+            if contiguous:
                 return self._rv[where]
-            rv = self._rv
-            return [rv[vr] for vr in vrs_]
+            return list(where(self._rv))    # pythonfmu reads the result as a list
         except BaseException as exc:
             self._escape("fmi2GetReal", exc)
 
     def _get(self, kind: str, vrs):
         try:
-            where, vrs_, groups, _f, _p = self._plan("get" + kind, vrs)
+            where, vrs_, groups, _f, _p, _c = self._plan("get" + kind, vrs)
             if self._stale:
                 self._refresh_groups(groups)
             rv = self._rv
@@ -414,10 +416,10 @@ class TableSlave(Fmi2Slave):
     # ---- setters (hot path) --------------------------------------------------------------
     def set_real(self, vrs, values):
         try:
-            where, vrs_, groups, fixed, params = self._plan("setReal", vrs)
+            where, vrs_, groups, fixed, params, contiguous = self._plan("setReal", vrs)
             if fixed and self._initialized:
                 raise self._fixed_error(vrs_)
-            if where is not None:
+            if contiguous:
                 self._rv[where] = values
             else:
                 rv = self._rv
@@ -432,7 +434,7 @@ class TableSlave(Fmi2Slave):
 
     def _set(self, kind: str, vrs, values):
         try:
-            where, vrs_, groups, fixed, params = self._plan("set" + kind, vrs)
+            where, vrs_, groups, fixed, params, _c = self._plan("set" + kind, vrs)
             if fixed and self._initialized:
                 raise self._fixed_error(vrs_)
             rv = self._rv
