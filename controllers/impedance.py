@@ -295,21 +295,6 @@ def _vec(name, v, n):
     return a
 
 
-def _floats(name, v, n):
-    """_vec for the FMU's inputs, which are lists of n floats: one conversion, one finite test.
-
-    Anything else (or a non-finite sum) goes through _vec, which converts or raises the same
-    error as evaluate().
-    """
-    if type(v) is list and len(v) == n:
-        try:
-            if math.isfinite(sum(v)):   # NaN or inf anywhere makes the sum non-finite
-                return np.array(v, dtype=float)
-        except TypeError:
-            pass
-    return _vec(name, v, n)
-
-
 def _float_list(name, v, n):
     """The FMU's input list of n floats as it is, after one finite test (else as _vec)."""
     if type(v) is list and len(v) == n:
@@ -319,6 +304,11 @@ def _float_list(name, v, n):
         except TypeError:
             pass
     return _vec(name, v, n).tolist()
+
+
+def _floats(name, v, n):
+    """:func:`_float_list` as a new float array (q: Pinocchio takes arrays only)."""
+    return np.array(_float_list(name, v, n), dtype=float)
 
 
 def _pose(M):

@@ -439,19 +439,17 @@ class _StepAppender:
             offset += n + 31
             counts[cid] += 1
         buf.write(b"".join(parts))
-        if chunk.num_messages == 0:
-            chunk.message_start_time = t
-        else:
-            chunk.message_start_time = min(chunk.message_start_time, t)
-        chunk.message_end_time = max(chunk.message_end_time, t)
-        chunk.num_messages += len(msgs)
-        if stats.message_count == 0:
-            stats.message_start_time = t
-        else:
-            stats.message_start_time = min(stats.message_start_time, t)
-        stats.message_end_time = max(stats.message_end_time, t)
-        stats.message_count += len(msgs)
+        chunk.num_messages = _extend_span(chunk, chunk.num_messages, t, len(msgs))
+        stats.message_count = _extend_span(stats, stats.message_count, t, len(msgs))
         self._maybe_finalize()
+
+
+def _extend_span(record, count, t, n):
+    """Widen record's message start/end times to t (as Writer.add_message does for the open
+    chunk and the statistics); returns the new message count."""
+    record.message_start_time = t if count == 0 else min(record.message_start_time, t)
+    record.message_end_time = max(record.message_end_time, t)
+    return count + n
 
 
 def _getter(idx):

@@ -141,24 +141,28 @@ def figure_cases(stop_time: float | None = None, motion_stop_time: float | None 
     """Figs. 7-22 and the motion runs with a one-sample CommsDelay between the controllers."""
     cases = []
     one, two = ("arm1",), ("arm1", "arm2")
-    for n, kappa in zip((7, 8, 9), (0.9, 1.0, 2.0)):
-        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: single-arm step response, M = {kappa:g} J^-T D_bar J^-1",
-                          "single_arm_step.toml", _both(one, {"impedance_form": "kappa", "kappa": kappa}),
-                          "step", "single, kappa", f"kappa = {kappa:g}", stop_time))
-    for n, (m1, m2) in zip((10, 11, 12), ((23.0, 0.8), (36.0, 1.3), (50.0, 1.8))):
-        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: single-arm step response, (m1, m2) = ({m1:g}, {m2:g})",
-                          "single_arm_step.toml",
-                          _both(one, {"impedance_form": "diagonal", "m_trans": m1, "m_rot": m2}),
-                          "step", "single, diagonal", f"(m1, m2) = ({m1:g}, {m2:g})", stop_time))
-    for n, kappa in zip((13, 14, 15), (0.9, 1.0, 2.0)):
-        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: dual-arm step response, M_i = {kappa:g} J_i^-T D_bar_i J_i^-1",
-                          "dual_arm_step.toml", _both(two, {"impedance_form": "kappa", "kappa": kappa}),
-                          "step", "dual, kappa", f"kappa = {kappa:g}", stop_time))
-    for n, (m1, m2) in zip((16, 17, 18), ((11.0, 0.4), (18.0, 0.6), (37.0, 1.3))):
-        cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: dual-arm step response, (m1, m2) = ({m1:g}, {m2:g})",
-                          "dual_arm_step.toml",
-                          _both(two, {"impedance_form": "diagonal", "m_trans": m1, "m_rot": m2}),
-                          "step", "dual, diagonal", f"(m1, m2) = ({m1:g}, {m2:g})", stop_time))
+    # (figures, arms, scenario, M text for kappa, form, values): Figs. 7-18, section V-A/B
+    steps = [((7, 8, 9), one, "single_arm_step.toml", "M = {:g} J^-T D_bar J^-1", "kappa",
+              (0.9, 1.0, 2.0)),
+             ((10, 11, 12), one, "single_arm_step.toml", None, "diagonal",
+              ((23.0, 0.8), (36.0, 1.3), (50.0, 1.8))),
+             ((13, 14, 15), two, "dual_arm_step.toml", "M_i = {:g} J_i^-T D_bar_i J_i^-1", "kappa",
+              (0.9, 1.0, 2.0)),
+             ((16, 17, 18), two, "dual_arm_step.toml", None, "diagonal",
+              ((11.0, 0.4), (18.0, 0.6), (37.0, 1.3)))]
+    for figs, arms, scenario, m_text, form, values in steps:
+        who = "single-arm" if arms == one else "dual-arm"
+        group = f"{'single' if arms == one else 'dual'}, {form}"
+        for n, v in zip(figs, values):
+            if form == "kappa":
+                what, label = m_text.format(v), f"kappa = {v:g}"
+                params = {"impedance_form": "kappa", "kappa": v}
+            else:
+                label = f"(m1, m2) = ({v[0]:g}, {v[1]:g})"
+                what = label
+                params = {"impedance_form": "diagonal", "m_trans": v[0], "m_rot": v[1]}
+            cases.append(Case(f"fig{n:02d}", n, f"Fig. {n}: {who} step response, {what}", scenario,
+                              _both(arms, params), "step", group, label, stop_time))
     motion = [(19, 8.0, 0.0), (20, 8.0, 20.0), (21, 30.0, 0.0), (22, 30.0, 20.0)]
     for delay in (False, True):
         for n, w, xi in motion:
