@@ -75,7 +75,7 @@ from scipy.linalg.lapack import dgesv   # LU solve + pivots: ~1 us, vs ~5 us for
 from controllers.errors import ControllerError, ControllerWarning
 from controllers.internal_force import dual_internal_floats
 from controllers.tde import TimeDelayEstimator
-from controllers.trajectory import ObjectTrajectory, RigidGrasp, rt_to_pose
+from controllers.trajectory import ObjectTrajectory, RigidGrasp, TrajectorySamples, rt_to_pose
 from plant.errors import PlantError
 from plant.puma560 import PAPER_D_BAR, TORQUE_LIMITS, Puma560, as_se3
 
@@ -353,6 +353,7 @@ class ArmController:
         self._set_impedance(params)
         self._k = 0
         self._traj = None
+        self._traj_samples = None   # TrajectorySamples of the trajectory in use (a cache)
         self._last_sp = None
         self._pending = None
 
@@ -473,22 +474,22 @@ class ArmController:
                 raise ControllerError("peer (PeerData) is required in mode='dual', got None")
             f_peer = _vec("peer.wrench", peer.wrench, 6).tolist()
             x_peer = _vec("peer.ee_pose", peer.ee_pose, 7).tolist()[:3]
-        (tau, tau_demand, f_I, f_Id, xi_meas, obj_d, des, pos_err, rot_err, H_hat, df, oMf,
+        (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, ee_pose, pos_err, rot_err, H_hat, df, oMf,
          t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
-        desired_pose = obj_d.pose()
+        desired_pose = np.array(obj_pose)
         diagnostics = {
             "ee_pose": _pose(oMf),
             "internal_wrench": np.array(f_I),
             "internal_wrench_desired": np.array(f_Id),
             "xi_measured": np.array(xi_meas),
             "desired_pose": desired_pose,
-            "position_error": pos_err,
+            "position_error": np.array(pos_err),
             "orientation_error": np.float64(math.sqrt(rot_err.dot(rot_err))),
             "H_hat": H_hat,
             "force_error": np.array(df),
             "tau_demand": tau_demand,
             "saturated": tau != tau_demand,
-            "desired_ee_pose": des.pose() if self._dual else desired_pose.copy(),
+            "desired_ee_pose": np.array(ee_pose),
             "sample": np.int64(self._k),
             "time": np.float64(t),
         }
@@ -513,10 +514,10 @@ class ArmController:
         if self._dual:
             f_peer = _float_list("peer.wrench", peer_wrench, 6)
             x_peer = _float_list("peer.ee_pose", peer_ee_pose, 7)[:3]
-        (tau, _demand, f_I, f_Id, xi_meas, obj_d, _des, pos_err, rot_err, H_hat, df, _oMf,
+        (tau, _demand, f_I, f_Id, xi_meas, obj_pose, _ee, pos_err, rot_err, H_hat, df, _oMf,
          _t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
         # one list of floats in table order (the FMU writes it with one slice assignment)
-        flat = f_I + f_Id + xi_meas + obj_d.pose().tolist() + pos_err.tolist()
+        flat = f_I + f_Id + xi_meas + obj_pose + pos_err
         flat.append(math.sqrt(rot_err.dot(rot_err)))
         flat += H_hat.tolist()
         flat += df
@@ -527,7 +528,8 @@ class ArmController:
         (f_peer, x_peer None in single mode).
 
         Stores the pending sample for commit(); returns (tau, tau_demand, f_I, f_Id, xi_meas,
-        obj_d, des, pos_err, rot_err, H_hat, df, oMf, t) with f_I, f_Id, xi_meas and df lists.
+        obj_pose, ee_pose, pos_err, rot_err, H_hat, df, oMf, t) with all but tau, tau_demand,
+        rot_err, H_hat and oMf lists of floats.
         The 6-vector algebra runs on Python floats (a numpy call on 6 numbers costs ~0.5 us,
         a float operation ~30 ns), in the order of the vector expressions in the comments.
         Products use ndarray.dot: the same BLAS call as @, with ~0.3 us less dispatch.
@@ -557,23 +559,22 @@ class ArmController:
             f_I, f_Id = (fI1, fI1d) if p.arm_index == 1 else (fI2, fI2d)
             measured = None if self._traj is not None else rt_to_pose(x_obj, R_obj)
             traj = self._trajectory(t, measured, setpoint)
-            obj_d = traj.evaluate(t)
-            des = self._grasp.ee_point(obj_d)                         # section V-C
-            pos_err = obj_d.position - x_obj
+            # the object's desired motion and the end effector's through the grasp (section V-C)
+            obj_pose, ee_pose, (xd0, xd1, xd2), R_d, twist_d, accel_d = self._samples(traj)
+            pos_err = [obj_pose[0] - o0, obj_pose[1] - o1, obj_pose[2] - o2]
         else:
             f_I, f_Id = f, xi                                         # eq. 24: total wrench
             xi_meas = list(f)
             measured = None if self._traj is not None else _pose(oMf)
             traj = self._trajectory(t, measured, setpoint)
-            des = obj_d = traj.evaluate(t)
-            pos_err = des.position - x
+            obj_pose, ee_pose, (xd0, xd1, xd2), R_d, twist_d, accel_d = self._samples(traj)
             x0, x1, x2 = x.tolist()
+            pos_err = [xd0 - x0, xd1 - x1, xd2 - x2]
 
         df = [a - b for a, b in zip(f_I, f_Id)]                      # eq. 13 / 24 force error
-        rot_err = pin.log3(des.rotation.dot(R.T))                     # axis-angle of R_d R^T
-        xd0, xd1, xd2 = des.position.tolist()
+        rot_err = pin.log3(R_d.dot(R.T))                              # axis-angle of R_d R^T
         dx = (xd0 - x0, xd1 - x1, xd2 - x2, *rot_err.tolist())      # dx = x_d - x
-        dxd = [a - b for a, b in zip(des.twist.tolist(), J.dot(qd).tolist())]   # dxd = xd_d - J qd (eq. 9)
+        dxd = [a - b for a, b in zip(twist_d, J.dot(qd).tolist())]  # dxd = xd_d - J qd (eq. 9)
 
         if self._form == "kappa":   # M^-1 = (1/kappa) J D_bar^-1 J^T
             Minv = (J * self._Dik if self._D_diag else J.dot(self._Dik)).dot(J.T)
@@ -583,19 +584,27 @@ class ArmController:
             b, k = p.b_ratio, p.k_ratio
             # nu = xdd_d + b dxd + k dx - M^-1 df (eq. 18); rhs = nu - Jdot qd (eq. 11)
             rhs = [a + b * v + k * e - m - j for a, v, e, m, j in
-                   zip(des.accel.tolist(), dxd, dx, Minv.dot(df).tolist(), Jdqd.tolist())]
+                   zip(accel_d, dxd, dx, Minv.dot(df).tolist(), Jdqd.tolist())]
         else:
             B = self._B if self._B is not None else p.b_ratio * np.linalg.inv(Minv)
             K = self._K if self._K is not None else p.k_ratio * np.linalg.inv(Minv)
-            nu = des.accel + Minv @ (B @ np.array(dxd) + K @ np.array(dx) - np.array(df))  # eq. 18
+            nu = np.array(accel_d) + Minv @ (B @ np.array(dxd) + K @ np.array(dx) - np.array(df))  # eq. 18
             rhs = nu - Jdqd
         u = self._solve(q, J, np.array(rhs))                                        # eq. 11
         tau_demand = (p.D_bar * u if self._D_diag else p.D_bar.dot(u)) + H_hat      # eq. 19 / 24
         tau = np.minimum(np.maximum(tau_demand, self._neg_tau_max), p.tau_max)     # saturation
 
         self._pending = (q, tau, traj, setpoint)
-        return (tau, tau_demand, f_I, f_Id, xi_meas, obj_d, des, pos_err, rot_err, H_hat, df, oMf,
-                t)
+        return (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, ee_pose, pos_err, rot_err, H_hat, df,
+                oMf, t)
+
+    def _samples(self, traj):
+        """The desired motion at this sample (TrajectorySamples.row), one block per trajectory."""
+        s = self._traj_samples
+        if s is None or s.trajectory is not traj:
+            s = self._traj_samples = TrajectorySamples(traj, self._params.sample_period,
+                                                       self._grasp if self._dual else None)
+        return s.row(self._k)
 
     def commit(self):
         """Advance one sample using the last evaluate(): q_k and tau_k become history."""

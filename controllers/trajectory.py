@@ -18,10 +18,16 @@ scipy Slerp call costs about 80 us); tests check it against scipy's Slerp.
 
 Each controller maps the object trajectory to its own end-effector trajectory through
 the rigid grasp (``ee_from_object``), as in section V-C.
+
+The law needs both only at its samples t_k = k h, and both are functions of t alone:
+:class:`TrajectorySamples` evaluates them for a block of samples at once with array
+operations (scipy's Rotation for the slerp), so that a sample costs a list look-up instead
+of ~12 us of scalar evaluation.  Tests check it against ``evaluate`` and ``ee_point``.
 """
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial.transform import Rotation
 
 from controllers.errors import ControllerError
 
@@ -31,6 +37,7 @@ __all__ = [
     "TrajectoryPoint",
     "ee_from_object",
     "RigidGrasp",
+    "TrajectorySamples",
     "quat_to_matrix",
     "matrix_to_quat",
     "pose_to_rt",
@@ -224,3 +231,104 @@ class RigidGrasp:
         out = TrajectoryPoint(point.position + c, Ro.dot(self.R_gT), twist, accel)
         self._last_in, self._last_out = point, out
         return out
+
+
+class TrajectorySamples:
+    """An ObjectTrajectory and the end effector's trajectory at the samples t_k = k h.
+
+    ``row(k)`` is (object pose (7), end-effector pose (7), end-effector position (3),
+    rotation ((3, 3) array), twist (6), acceleration (6)) at t_k = k h, lists of floats
+    but the rotation; treat them as read-only.  Without a grasp the end effector is the
+    trajectory's own frame (single mode).  The moving samples are computed BLOCK at a time
+    with array operations; the rests before and after the motion are computed once.
+    """
+
+    BLOCK = 256   # 1.28 s at 200 Hz: one block costs about as much as ten scalar samples
+
+    __slots__ = ("trajectory", "h", "grasp", "_k0", "_rows", "_rest0", "_rest1", "_q0", "_q_gT")
+
+    def __init__(self, trajectory, h, grasp=None):
+        self.trajectory = trajectory
+        self.h = float(h)
+        self.grasp = grasp
+        self._k0 = 0
+        self._rows = []
+        self._rest0 = self._row_of(trajectory._rest0)
+        self._rest1 = self._row_of(trajectory._rest1)
+        self._q0 = matrix_to_quat(trajectory.R0)
+        self._q_gT = None if grasp is None else matrix_to_quat(grasp.R_gT)
+
+    def _row_of(self, point):
+        ee = point if self.grasp is None else self.grasp.ee_point(point)
+        return (point.pose().tolist(), ee.pose().tolist(), ee.position.tolist(), ee.rotation,
+                ee.twist.tolist(), ee.accel.tolist())
+
+    def row(self, k):
+        """The samples at t_k = k h (the tests of ObjectTrajectory.evaluate on the same t)."""
+        tr = self.trajectory
+        t = k * self.h
+        if t < tr.t0 or (t == tr.t0 and tr.duration > 0.0):
+            return self._rest0
+        if t >= tr.t0 + tr.duration:
+            return self._rest1
+        j = k - self._k0
+        if not 0 <= j < len(self._rows):
+            self._fill(k)
+            j = 0
+        return self._rows[j]
+
+    def _fill(self, k):
+        """The moving samples k, k + 1, ... (at most BLOCK) as rows."""
+        tr = self.trajectory
+        t0, T = tr.t0, tr.duration
+        ts = (k + np.arange(self.BLOCK)) * self.h
+        ts = ts[ts < t0 + T]                       # row() serves the rest after the motion
+        tau = (ts - t0) / T                        # quintic(), elementwise in the same order
+        t2 = tau * tau
+        s = t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        sd = t2 * (30.0 + tau * (-60.0 + 30.0 * tau)) / T
+        sdd = tau * (60.0 + tau * (-180.0 + 120.0 * tau)) / (T * T)
+        p = tr.p0 + s[:, None] * tr._dp
+        spin = Rotation.from_rotvec(s[:, None] * tr._phi)   # exp(s phi): R = exp(s phi) R0
+        R = spin.as_matrix() @ tr.R0
+        q = _canonical(_quat_mul(spin.as_quat(), self._q0))
+        twist = sd[:, None] * tr._dir              # [v; omega] = s' [dp; phi]
+        accel = sdd[:, None] * tr._dir             # [a; alpha] = s'' [dp; phi]
+        obj_pose = np.hstack((p, q))
+        if self.grasp is None:
+            ee_pose, pe, Re = obj_pose, p, R
+        else:                                      # RigidGrasp.ee_point, vectorised
+            g = self.grasp
+            c = R @ g.r                            # object origin -> end effector, world
+            w, al = twist[:, 3:], accel[:, 3:]
+            wxc = _cross(w, c)
+            twist = np.hstack((twist[:, :3] + wxc, w))
+            accel = np.hstack((accel[:, :3] + _cross(al, c) + _cross(w, wxc), al))
+            pe = p + c
+            Re = R @ g.R_gT
+            ee_pose = np.hstack((pe, _canonical(_quat_mul(q, self._q_gT))))
+        self._k0 = k
+        self._rows = list(zip(obj_pose.tolist(), ee_pose.tolist(), pe.tolist(), Re,
+                              twist.tolist(), accel.tolist()))
+
+
+def _quat_mul(a, b):
+    """Hamilton products a b of [x, y, z, w] quaternions (rows of a, one b): R(a b) = R(a) R(b)."""
+    ax, ay, az, aw = a.T
+    bx, by, bz, bw = b
+    return np.stack((aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz), axis=1)
+
+
+def _canonical(q):
+    """Rows of q with w >= 0 (the sign of matrix_to_quat)."""
+    return np.where(q[:, 3:] < 0.0, -q, q)
+
+
+def _cross(a, b):
+    """Row-wise a x b of (n, 3) arrays (np.cross costs ~10x more on small blocks)."""
+    a0, a1, a2 = a.T
+    b0, b1, b2 = b.T
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=1)

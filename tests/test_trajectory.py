@@ -6,8 +6,9 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from controllers.errors import ControllerError
-from controllers.trajectory import (ObjectTrajectory, ee_from_object, matrix_to_quat,
-                                    orientation_error, quat_to_matrix, quintic)
+from controllers.trajectory import (ObjectTrajectory, RigidGrasp, TrajectorySamples,
+                                    ee_from_object, matrix_to_quat, orientation_error,
+                                    quat_to_matrix, quintic)
 from plant.layout import GRASP1, GRASP2, OBJECT_POSE_41, OBJECT_POSE_42
 
 T0, DUR = 0.3, 2.0
@@ -91,6 +92,32 @@ def test_ee_from_object(traj, grasp):
         w_fd = pin.log3(pts[2].rotation @ pts[0].rotation.T) / (2 * dt)
         np.testing.assert_allclose(pts[1].twist, np.r_[v_fd, w_fd], atol=1e-8)
         np.testing.assert_allclose(pts[1].accel, (pts[2].twist - pts[0].twist) / (2 * dt), atol=1e-6)
+
+
+# a goal whose slerp takes the quaternion through w = 0 (the sign flip of w >= 0)
+FLIP_GOAL = [0.6, 0.1, 0.5, 0.9, 0.2, 0.3, -0.1]
+
+
+@pytest.mark.parametrize("grasp", [None, GRASP1, GRASP2], ids=["single", "arm1", "arm2"])
+@pytest.mark.parametrize("goal", [OBJECT_POSE_42, FLIP_GOAL], ids=["eq42", "flip"])
+def test_samples_equal_the_scalar_evaluation(grasp, goal):
+    """TrajectorySamples (block-vectorised) gives the rows of evaluate() and ee_point() at
+    every sample: before, during and after the motion, across block boundaries."""
+    h = 0.005
+    traj = ObjectTrajectory(OBJECT_POSE_41, goal, T0, DUR)
+    g = None if grasp is None else RigidGrasp(grasp)
+    samples = TrajectorySamples(traj, h, g)
+    n_moving = 0
+    for k in range(int((T0 + DUR) / h) + 20):
+        o = traj.evaluate(k * h)
+        e = o if g is None else g.ee_point(o)
+        row = samples.row(k)
+        ref = (o.pose(), e.pose(), e.position, e.rotation, e.twist, e.accel)
+        for got, want in zip(row, ref):
+            np.testing.assert_allclose(np.asarray(got), want, rtol=0, atol=1e-15)
+        assert row[0][6] >= 0.0 and row[1][6] >= 0.0        # the sign of matrix_to_quat
+        n_moving += T0 < k * h < T0 + DUR
+    assert n_moving > TrajectorySamples.BLOCK                # more than one block was filled
 
 
 def test_step_and_hold():
