@@ -306,11 +306,6 @@ def _float_list(name, v, n):
     return _vec(name, v, n).tolist()
 
 
-def _floats(name, v, n):
-    """:func:`_float_list` as a new float array (q: Pinocchio takes arrays only)."""
-    return np.array(_float_list(name, v, n), dtype=float)
-
-
 def _pose(M):
     """7-vector [p, quat (qw >= 0)] of a pin.SE3 (the quaternion of trajectory.matrix_to_quat)."""
     pose = pin.SE3ToXYZQUAT(M)
@@ -354,6 +349,7 @@ class ArmController:
         self._k = 0
         self._traj = None
         self._traj_samples = None   # TrajectorySamples of the trajectory in use (a cache)
+        self._kin_cache = None      # (sample, q, ArmController._kin(q))
         self._last_sp = None
         self._pending = None
 
@@ -412,9 +408,20 @@ class ArmController:
 
     def ee_pose(self, q):
         """Tool pose in world (7-vector) from q with the nominal kinematics (share_ee_pose)."""
-        q = _floats("q", q, 6)   # the FMU passes a list, in-process callers an array
-        pin.forwardKinematics(self._model, self._data, q)
-        return _pose(pin.updateFramePlacement(self._model, self._data, self._fid))
+        return _pose(self._kin(_float_list("q", q, 6))[3])
+
+    def _kin(self, q):
+        """(q array, qd, H_hat, oMf, J, Jdot qd) at this sample for q (6 floats): eq. 8 and
+        the kinematics, once per sample and q.  The FMU reads share_ee_pose from the same q
+        just before the law: the second call is a look-up."""
+        c = self._kin_cache
+        if c is not None and c[0] == self._k and c[1] == q:
+            return c[2]
+        qa = np.array(q, dtype=float)
+        qd, H_hat = self._tde.velocity_and_estimate(qa)    # eq. 8
+        out = (qa, qd, H_hat, *self._kinematics(qa, qd))
+        self._kin_cache = (self._k, q[:], out)
+        return out
 
     @staticmethod
     def _solve(q, J, b):
@@ -464,7 +471,7 @@ class ArmController:
         diagnostics : dict of numpy arrays (see the contract; plus ``tau_demand``,
             ``saturated``, ``desired_ee_pose``, ``sample``, ``time``)
         """
-        q = _vec("q", q, 6)
+        q = _vec("q", q, 6).tolist()
         f = _vec("wrench", wrench, 6).tolist()
         setpoint = [0.0] * 7 if setpoint is None else _vec("setpoint", setpoint, 7).tolist()
         xi = [0.0] * 6 if xi is None else _vec("xi", xi, 6).tolist()
@@ -506,7 +513,7 @@ class ArmController:
         without the diagnostics the FMU does not output and without a dict. The set-point
         list is kept until commit() (not copied): pass fresh lists, as the FMU does.
         """
-        q = _floats("q", q, 6)
+        q = _float_list("q", q, 6)
         f = _float_list("wrench", wrench, 6)
         setpoint = _float_list("setpoint", setpoint, 7)
         xi = _float_list("xi", xi, 6)
@@ -524,8 +531,8 @@ class ArmController:
         return tau.tolist(), flat
 
     def _law(self, q, f, f_peer, x_peer, setpoint, xi):
-        """The law at sample k from checked inputs: q an array, the others lists of floats
-        (f_peer, x_peer None in single mode).
+        """The law at sample k from checked inputs, lists of floats (f_peer, x_peer None in
+        single mode).
 
         Stores the pending sample for commit(); returns (tau, tau_demand, f_I, f_Id, xi_meas,
         obj_pose, ee_pose, pos_err, rot_err, H_hat, df, oMf, t) with all but tau, tau_demand,
@@ -537,8 +544,7 @@ class ArmController:
         p = self._params
         t = self._k * p.sample_period                      # time from the sample count
 
-        qd, H_hat = self._tde.velocity_and_estimate(q)     # eq. 8
-        oMf, J, Jdqd = self._kinematics(q, qd)
+        q, qd, H_hat, oMf, J, Jdqd = self._kin(q)          # eq. 8 and the kinematics
         x, R = oMf.translation, oMf.rotation
         if self._k == 0 and p.tde_start == "static":       # H at rest: eq. 3 with qd = qdd = 0
             H_hat = self.arm.gravity(q) + J.T.dot(f)
@@ -636,6 +642,7 @@ class ArmController:
         self.set_params(state.params)
         self._k = int(state.sample)
         self._tde.set_state(state.tde)
+        self._kin_cache = None
         self._traj = copy.deepcopy(state.trajectory)
         self._last_sp = None if state.last_setpoint is None else np.asarray(
             state.last_setpoint, dtype=float).tolist()
