@@ -287,7 +287,10 @@ class ControllerState:
 
 def _vec(name, v, n):
     """v as a new (n,) float array (diagnostics never alias the caller's buffers), finite."""
-    a = np.array(v, dtype=float)
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ControllerError(f"{name} must be {n} numbers, got {v!r}") from None
     if a.shape != (n,):
         raise ControllerError(f"{name} must have shape ({n},), got {np.shape(v)}")
     if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():   # the sum: the cheap test
@@ -304,6 +307,28 @@ def _float_list(name, v, n):
         except TypeError:
             pass
     return _vec(name, v, n).tolist()
+
+
+_SINGLE_INPUTS = (("q", 6), ("wrench", 6), ("setpoint", 7), ("xi", 6))
+_DUAL_INPUTS = _SINGLE_INPUTS + (("peer.wrench", 6), ("peer.ee_pose", 7))
+
+
+def _input_lists(specs, values):
+    """:func:`_float_list` of each value ((name, n) in specs), with one finite test for all
+    in the usual case (FMU lists of finite floats); otherwise one by one, so that an error
+    names the input."""
+    total = 0.0
+    try:
+        for v, (_, n) in zip(values, specs):
+            if type(v) is not list or len(v) != n:
+                break
+            total += sum(v)   # NaN or inf anywhere makes the total non-finite
+        else:
+            if math.isfinite(total):
+                return values
+    except TypeError:
+        pass
+    return [_float_list(name, v, n) for v, (name, n) in zip(values, specs)]
 
 
 def _pose(M):
@@ -513,14 +538,13 @@ class ArmController:
         without the diagnostics the FMU does not output and without a dict. The set-point
         list is kept until commit() (not copied): pass fresh lists, as the FMU does.
         """
-        q = _float_list("q", q, 6)
-        f = _float_list("wrench", wrench, 6)
-        setpoint = _float_list("setpoint", setpoint, 7)
-        xi = _float_list("xi", xi, 6)
         f_peer = x_peer = None
         if self._dual:
-            f_peer = _float_list("peer.wrench", peer_wrench, 6)
-            x_peer = _float_list("peer.ee_pose", peer_ee_pose, 7)[:3]
+            q, f, setpoint, xi, f_peer, x_peer = _input_lists(
+                _DUAL_INPUTS, (q, wrench, setpoint, xi, peer_wrench, peer_ee_pose))
+            x_peer = x_peer[:3]
+        else:
+            q, f, setpoint, xi = _input_lists(_SINGLE_INPUTS, (q, wrench, setpoint, xi))
         (tau, _demand, f_I, f_Id, xi_meas, obj_pose, _ee, pos_err, rot_err, H_hat, df, _oMf,
          _t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
         # one list of floats in table order (the FMU writes it with one slice assignment)
@@ -580,7 +604,7 @@ class ArmController:
         df = [a - b for a, b in zip(f_I, f_Id)]                      # eq. 13 / 24 force error
         rot_err = pin.log3(R_d.dot(R.T))                              # axis-angle of R_d R^T
         dx = (xd0 - x0, xd1 - x1, xd2 - x2, *rot_err.tolist())      # dx = x_d - x
-        dxd = [a - b for a, b in zip(twist_d, J.dot(qd).tolist())]  # dxd = xd_d - J qd (eq. 9)
+        Jqd = J.dot(qd).tolist()                                      # dxd = xd_d - J qd (eq. 9)
 
         if self._form == "kappa":   # M^-1 = (1/kappa) J D_bar^-1 J^T
             Minv = (J * self._Dik if self._D_diag else J.dot(self._Dik)).dot(J.T)
@@ -589,12 +613,13 @@ class ArmController:
         if self._ratios:            # M^-1 B = b I, M^-1 K = k I
             b, k = p.b_ratio, p.k_ratio
             # nu = xdd_d + b dxd + k dx - M^-1 df (eq. 18); rhs = nu - Jdot qd (eq. 11)
-            rhs = [a + b * v + k * e - m - j for a, v, e, m, j in
-                   zip(accel_d, dxd, dx, Minv.dot(df).tolist(), Jdqd.tolist())]
+            rhs = [a + b * (v - w) + k * e - m - j for a, v, w, e, m, j in
+                   zip(accel_d, twist_d, Jqd, dx, Minv.dot(df).tolist(), Jdqd.tolist())]
         else:
             B = self._B if self._B is not None else p.b_ratio * np.linalg.inv(Minv)
             K = self._K if self._K is not None else p.k_ratio * np.linalg.inv(Minv)
-            nu = np.array(accel_d) + Minv @ (B @ np.array(dxd) + K @ np.array(dx) - np.array(df))  # eq. 18
+            dxd = np.array(twist_d) - Jqd
+            nu = np.array(accel_d) + Minv @ (B @ dxd + K @ np.array(dx) - np.array(df))  # eq. 18
             rhs = nu - Jdqd
         u = self._solve(q, J, np.array(rhs))                                        # eq. 11
         tau_demand = (p.D_bar * u if self._D_diag else p.D_bar.dot(u)) + H_hat      # eq. 19 / 24

@@ -267,6 +267,47 @@ def test_dual_trajectory_through_the_grasp(dual_setup):
             np.testing.assert_allclose(R, oMee.rotation, atol=1e-9)
 
 
+def test_evaluate_flat_is_evaluate(dual_setup):
+    """The FMU's flat-list path gives the numbers of evaluate() to the bit, sample by sample,
+    through a hold, a set-point change and the motion (two controllers per path)."""
+    ctrls, out = dual_setup
+    a = [ArmController(ctl.params) for ctl in ctrls]
+    b = [ArmController(ctl.params) for ctl in ctrls]
+    qs = [out.q1.copy(), out.q2.copy()]
+    keys = ("internal_wrench", "internal_wrench_desired", "xi_measured", "desired_pose",
+            "position_error", "orientation_error", "H_hat", "force_error")
+    xi = [20.0, 0, 0, 0, 0, 0]
+    for k in range(60):
+        sp = [0.0] * 7 if k < 5 else list(OBJECT_POSE_42)
+        f = (rng.normal(size=(2, 6)) * 5).tolist()
+        qs = [q + 1e-4 * rng.normal(size=6) for q in qs]
+        ee_a = [c.ee_pose(q.tolist()) for c, q in zip(a, qs)]
+        ee_b = [c.ee_pose(q) for c, q in zip(b, qs)]
+        np.testing.assert_array_equal(ee_a, ee_b)
+        for i in range(2):
+            tau, flat = a[i].evaluate_flat(qs[i].tolist(), f[i], f[1 - i], ee_a[1 - i].tolist(),
+                                           list(sp), list(xi))
+            tau_b, d = b[i].evaluate(qs[i], f[i], PeerData(f[1 - i], ee_b[1 - i]), sp, xi)
+            assert tau == tau_b.tolist()
+            assert flat == np.concatenate([np.ravel(d[n]) for n in keys]).tolist()
+        for c in a + b:
+            c.commit()
+
+
+def test_evaluate_flat_names_a_bad_input(dual_setup):
+    ctrl = ArmController(dual_setup[0][0].params)
+    good = dict(q=dual_setup[1].q1.tolist(), wrench=[0.0] * 6, peer_wrench=[0.0] * 6,
+                peer_ee_pose=[0.0] * 6 + [1.0], setpoint=[0.0] * 7, xi=[0.0] * 6)
+    for name, bad, match in (("q", [0.0] * 5, "q must have shape"),
+                             ("wrench", [np.nan] + [0.0] * 5, "wrench must be finite"),
+                             ("peer_wrench", [np.inf] + [0.0] * 5, "peer.wrench must be finite"),
+                             ("peer_ee_pose", ["x"] * 7, "peer.ee_pose must be 7 numbers"),
+                             ("setpoint", [0.0] * 6, "setpoint must have shape"),
+                             ("xi", [0.0] * 5 + [-np.inf], "xi must be finite")):
+        with pytest.raises(ControllerError, match=match):
+            ctrl.evaluate_flat(**dict(good, **{name: bad}))
+
+
 def test_dual_free_object_internal_force_and_motion():
     """Both controllers on the free rigid rod (8 N, friction on, the paper's D_bar and kappa 2):
     a 20 N internal force step, then the motion from eq. 41 to eq. 42 in 2 s (section V-C).
