@@ -701,6 +701,10 @@ def _run(master, out, *, progress, theory, log, callback):
             bar = progress(total=sc.n_steps)
         status, k_last, loop_time, message = _loop(master, sc, slaves, steps, V, H, logger,
                                                    callback, bar, events_done, stop_flag)
+        if logger is not None:     # the steps' messages still batched belong to the loop's time
+            t_flush = _time.perf_counter()
+            logger.flush()
+            loop_time += _time.perf_counter() - t_flush
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user (Ctrl-C)"
     except Exception as e:  # noqa: BLE001 - recorded as the run's status, file finished below

@@ -238,6 +238,9 @@ def required_signals(scenario):
 class McapLogger:
     """Writes one run to one MCAP file; always leaves a finished file (call finish())."""
 
+    BATCH = 100   # steps formatted and written together (0.5 s of a 200 Hz run)
+    CHUNK_SIZE = 1 << 20   # bytes of messages per MCAP chunk (mcap's default)
+
     def __init__(self, path, scenario, slots, compression=CompressionType.LZ4):
         """slots: dict 'instance.variable' -> list of indices into the master's V.
 
@@ -247,7 +250,7 @@ class McapLogger:
         self.path = str(path)
         self.scenario = scenario
         self._stream = open(self.path, "wb")
-        self.writer = Writer(self._stream, compression=compression)
+        self.writer = Writer(self._stream, compression=compression, chunk_size=self.CHUNK_SIZE)
         self.writer.start(profile="", library="rifi cosim")
         self.n_messages = 0
         self._finished = False
@@ -281,11 +284,11 @@ class McapLogger:
                     idx.append(tok(s_[0]))
                 elif f.kind == "bool":
                     parts.append(f'"{f.name}":%s')
-                    derived.append(("bool", len(idx), s_[0]))
+                    derived.append(("bool", len(idx), tok(s_[0])))
                     idx.append(tok(s_[0]))
                 elif f.kind == "norm":
                     parts.append(f'"{f.name}":%s')
-                    derived.append(("norm", len(idx), np.array(s_, dtype=np.intp)))
+                    derived.append(("norm", len(idx), [tok(j) for j in s_]))
                     idx.append(tok(s_[0]))
             fmt = ("{" + ",".join(parts) + "}").encode()
             self._plans.append((cid, fmt, _getter(idx), derived))
@@ -305,6 +308,9 @@ class McapLogger:
             # the timestamp token goes after the number tokens (index len(used), final here)
             self._tf = (cid, fmt, _getter([len(used) if i < 0 else i for i in idx]))
         self._used = np.array(used, dtype=np.intp)
+        # the used slots of the steps not yet written (see step()) and their log times
+        self._rows = np.empty((self.BATCH, len(used)))
+        self._times = []
         self._append = _StepAppender.of(self.writer)
         self._fallback_fmt = ",".join(["%.17g"] * len(used))
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
@@ -314,57 +320,87 @@ class McapLogger:
     # -- records -------------------------------------------------------------------------
     def metadata(self, name, data):
         """A metadata record; values are converted to str (JSON for non-strings)."""
+        self.flush()
         self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v)
                                         for k, v in data.items()})
 
     def attach(self, name, data, media_type="application/toml"):
         now = _time.time_ns()
+        self.flush()
         self.writer.add_attachment(now, 0, name, media_type, data)
 
     def step(self, t_ns, V, finite=True):
         """One message per topic for the communication point at t_ns (V: the master's values).
 
-        The used slots are formatted in one pass: with orjson (if installed: shortest
-        round-trip repr, NaN -> null, about 40 ns a number), else '%.17g' (exact round trip,
-        about 400 ns a number; non-finite -> null).  Then each message is a bytes template.
+        The used slots are copied; the messages of BATCH steps are then written in one pass
+        (:meth:`flush`), which runs about twice as fast as the same work done a step
+        at a time between the models' steps (the formatting code and data stay in cache).
+        Every writer call and finish() writes the pending steps first.  ``finite`` is
+        accepted for the master's call; non-finite values are written as null either way.
         """
-        vals = V[self._used]
-        if _orjson is not None:
-            tokens = _orjson.dumps(vals, option=_ORJSON_NUMPY)[1:-1].split(b",")
+        n = len(self._times)
+        V.take(self._used, out=self._rows[n])
+        self._times.append(t_ns)
+        if n + 1 == self.BATCH:
+            self.flush()
+
+    def flush(self):
+        """Write the messages of the pending steps.  The used slots of all of them are formatted in
+        one pass, with orjson (if installed: shortest round-trip repr, NaN -> null, about
+        40 ns a number), else '%.17g' (exact round trip, about 400 ns a number; non-finite
+        -> null); then each message is a bytes template."""
+        times = self._times
+        n = len(times)
+        if not n:
+            return
+        rows = self._rows[:n]
+        u = rows.shape[1]
+        if not u:
+            tokens = []
+        elif _orjson is not None:
+            tokens = _orjson.dumps(rows.ravel(), option=_ORJSON_NUMPY)[1:-1].split(b",")
         else:
-            tokens = (self._fallback_fmt % tuple(vals.tolist())).encode().split(b",")
-            if not finite:
+            tokens = (",".join([self._fallback_fmt] * n) % tuple(rows.ravel().tolist())
+                      ).encode().split(b",")
+            if not np.isfinite(rows).all():
                 tokens = [b"null" if _NONFINITE.fullmatch(x.decode()) else x for x in tokens]
-        msgs = []
-        for cid, fmt, get, derived in self._plans:
-            args = get(tokens)
-            if derived:
-                args = list(args)
-                for kind, p, s_ in derived:
-                    if kind == "bool":
-                        args[p] = b"true" if V[s_] else b"false"
-                    else:
-                        x = math.sqrt(sum([v * v for v in V.take(s_).tolist()]))
-                        args[p] = (b"%.17g" % x) if math.isfinite(x) else b"null"
-                args = tuple(args)
-            msgs.append((cid, fmt % args))
-        if self._tf is not None:
-            cid, fmt, get = self._tf
-            tokens.append(b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000))
-            msgs.append((cid, fmt % get(tokens)))
-        if self._append is not None:
-            self._append(t_ns, msgs)
-        else:
-            add = self.writer.add_message
-            for cid, data in msgs:
-                add(cid, t_ns, data, t_ns)
-        self.n_messages += len(msgs)
+        plans, tf = self._plans, self._tf
+        append, add = self._append, self.writer.add_message
+        for i, t_ns in enumerate(times):
+            tok = tokens[i * u:(i + 1) * u]
+            row = None
+            msgs = []
+            for cid, fmt, get, derived in plans:
+                args = get(tok)
+                if derived:
+                    row = rows[i].tolist() if row is None else row
+                    args = list(args)
+                    for kind, p, s_ in derived:
+                        if kind == "bool":
+                            args[p] = b"true" if row[s_] else b"false"
+                        else:
+                            x = math.sqrt(sum([row[j] * row[j] for j in s_]))
+                            args[p] = (b"%.17g" % x) if math.isfinite(x) else b"null"
+                    args = tuple(args)
+                msgs.append((cid, fmt % args))
+            if tf is not None:
+                cid, fmt, get = tf
+                tok.append(b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000))
+                msgs.append((cid, fmt % get(tok)))
+            if append is not None:
+                append(t_ns, msgs)
+            else:
+                for cid, data in msgs:
+                    add(cid, t_ns, data, t_ns)
+            self.n_messages += len(msgs)
+        times.clear()
 
     def event(self, t_ns, message, level="info", name="cosim"):
         """A foxglove.Log message on /events."""
         sec, nsec = divmod(max(int(t_ns), 0), 1_000_000_000)
         msg = {"timestamp": {"sec": sec, "nsec": nsec}, "level": LOG_LEVEL[level],
                "message": message, "name": name, "file": "", "line": 0}
+        self.flush()
         self.writer.add_message(self._events, int(t_ns), json.dumps(msg).encode(), int(t_ns))
         self.n_messages += 1
 
@@ -374,6 +410,7 @@ class McapLogger:
             return
         self._finished = True
         try:
+            self.flush()
             self.writer.finish()
         finally:
             self._stream.close()

@@ -44,9 +44,16 @@ def read(path):
 
 @pytest.fixture(scope="module")
 def single_run(tmp_path_factory):
+    """61 steps written in batches of 7 into chunks of 16 kB: the batches, the chunks that
+    close mid-run and the event at t = 0.1 s between batches are all in the file."""
+    from cosim.mcap_log import McapLogger
     out = tmp_path_factory.mktemp("mcap") / "single.mcap"
     sc = Scenario.load(SCEN / "single_arm_step.toml").with_values({"stop_time": 0.3})
-    return run(sc, out=out, theory={"kappa_bound": 0.5}), out
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(McapLogger, "BATCH", 7)
+        mp.setattr(McapLogger, "CHUNK_SIZE", 16 << 10)
+        r = run(sc, out=out, theory={"kappa_bound": 0.5})
+    return r, out
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +72,9 @@ def test_every_topic_at_every_step_single(single_run):
     assert schemas["/tf"][0] == "foxglove.FrameTransforms"
     assert schemas["/events"][0] == "foxglove.Log"
     assert summary.statistics.message_count == sum(len(v) for v in msgs.values())
+    assert summary.statistics.chunk_count > 3
+    assert summary.statistics.channel_message_counts == {
+        c.id: len(msgs[c.topic]) for c in summary.channels.values()}
 
 
 def test_values_equal_run_result_single(single_run):
