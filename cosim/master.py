@@ -884,11 +884,10 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
 
 
 def _raw(fn):
-    """An FMI entry point without fmpy's argtypes (the loop passes ctypes objects, so
-    nothing needs converting): about 0.6 us less per call, 11 calls a step."""
-    raw = type(fn)(ctypes.cast(fn, ctypes.c_void_p).value)
-    raw.restype = ctypes.c_int
-    return raw
+    """An FMI entry point for the loop: no argtypes (the loop passes ctypes objects, so
+    nothing needs converting; ~0.6 us less a call) and called with the GIL held
+    (PYFUNCTYPE: a pythonfmu FMU takes the GIL back at once; ~0.4 us less a call)."""
+    return ctypes.PYFUNCTYPE(ctypes.c_int)(ctypes.cast(fn, ctypes.c_void_p).value)
 
 
 def _apply_event(master, slaves, V, ev):
