@@ -5,11 +5,14 @@ it read or set at a communication point, and the logger writes one message per t
 step with log time = simulation time (ns).  Topic names and fields are a contract
 (DESIGN.md "Logs"): fields may be added, never renamed.
 
-Messages are built from prebuilt bytes %-templates (faster than json.dumps): the numbers
-of one step are formatted once, exactly (round trip of every float64: orjson when it is
-installed, else '%.17g'), then spliced into each topic's template.  The messages of one
-step go into the writer's open chunk in one pass (:class:`_StepAppender`): mcap 1.6.0's
-``Writer.add_message`` costs ~11 us a message in Python record plumbing, the pass ~1 us.
+Messages are built from prebuilt bytes %-templates (faster than json.dumps).  The logger
+keeps the values of BATCH steps and then writes them in one pass: their numbers formatted
+at once, exactly (round trip of every float64: orjson when it is installed, else '%.17g'),
+spliced into each topic's template, and the records appended to the writer's open chunk
+in one write (:class:`_ChunkAppender`; mcap 1.6.0's ``Writer.add_message`` costs ~11 us
+a message in Python record plumbing).  Done a batch at a time, this runs about twice as
+fast as a step at a time between the models' steps, where it finds its code and data
+evicted from the caches.
 """
 
 from __future__ import annotations
@@ -311,7 +314,8 @@ class McapLogger:
         # the used slots of the steps not yet written (see step()) and their log times
         self._rows = np.empty((self.BATCH, len(used)))
         self._times = []
-        self._append = _StepAppender.of(self.writer)
+        self._append = _ChunkAppender.of(self.writer)
+        self._channels = [cid for cid, *_ in self._plans] + ([self._tf[0]] if self._tf else [])
         self._fallback_fmt = ",".join(["%.17g"] * len(used))
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
                                           json.dumps(LOG_SCHEMA).encode())
@@ -365,11 +369,15 @@ class McapLogger:
             if not np.isfinite(rows).all():
                 tokens = [b"null" if _NONFINITE.fullmatch(x.decode()) else x for x in tokens]
         plans, tf = self._plans, self._tf
-        append, add = self._append, self.writer.add_message
+        # the batch's MESSAGE records in one buffer: header (opcode, record length, channel,
+        # sequence 0, log and publish time) and data, as Writer.add_message writes them
+        chunk = self._append
+        offset = chunk.offset() if chunk is not None else 0
+        parts, offsets = [], []
+        pack, op = _HEADER.pack, _OPCODE_MESSAGE
         for i, t_ns in enumerate(times):
             tok = tokens[i * u:(i + 1) * u]
             row = None
-            msgs = []
             for cid, fmt, get, derived in plans:
                 args = get(tok)
                 if derived:
@@ -382,17 +390,26 @@ class McapLogger:
                             x = math.sqrt(sum([row[j] * row[j] for j in s_]))
                             args[p] = (b"%.17g" % x) if math.isfinite(x) else b"null"
                     args = tuple(args)
-                msgs.append((cid, fmt % args))
+                data = fmt % args
+                parts += (pack(op, len(data) + 22, cid, 0, t_ns, t_ns), data)
+                offsets.append(offset)
+                offset += len(data) + 31
             if tf is not None:
                 cid, fmt, get = tf
                 tok.append(b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000))
-                msgs.append((cid, fmt % get(tok)))
-            if append is not None:
-                append(t_ns, msgs)
-            else:
-                for cid, data in msgs:
-                    add(cid, t_ns, data, t_ns)
-            self.n_messages += len(msgs)
+                data = fmt % get(tok)
+                parts += (pack(op, len(data) + 22, cid, 0, t_ns, t_ns), data)
+                offsets.append(offset)
+                offset += len(data) + 31
+        if chunk is not None:
+            chunk.write(b"".join(parts), times, self._channels, offsets)
+        else:
+            add = self.writer.add_message
+            m = len(self._channels)
+            for j in range(0, len(parts), 2):
+                t_ns = times[j // (2 * m)]
+                add(self._channels[(j // 2) % m], t_ns, parts[j + 1], t_ns)
+        self.n_messages += len(offsets)
         times.clear()
 
     def event(self, t_ns, message, level="info", name="cosim"):
@@ -428,18 +445,19 @@ class _MessageIndex(MessageIndex):
         stream.finish_record()
 
 
-class _StepAppender:
-    """Appends the messages of one step (one log time) to mcap 1.6.0's open chunk in one pass.
+_HEADER = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log, publish
+_OPCODE_MESSAGE = 0x05
 
-    Writes exactly the records ``Writer.add_message`` writes (MESSAGE opcode, length,
-    channel id, sequence 0, log and publish time, data), the same message index entries
-    and statistics, then lets the writer close the chunk when it is full (checked once a
-    step instead of once a message).  :meth:`of` returns None when the writer's internals
-    are not the ones this was written against: the caller then uses ``add_message``.
+
+class _ChunkAppender:
+    """Appends MESSAGE records to mcap 1.6.0's open chunk, a batch of steps at a time.
+
+    The records are exactly those ``Writer.add_message`` writes; the message index entries
+    and statistics are added in bulk, then the writer closes the chunk if it is full
+    (checked once a batch: a chunk may exceed the writer's chunk size by one batch).
+    :meth:`of` returns None when the writer's internals are not the ones this was written
+    against: the caller then uses ``add_message``.
     """
-
-    _HEADER = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log, publish
-    _OPCODE_MESSAGE = 0x05
 
     def __init__(self, writer):
         self._chunk = writer._Writer__chunk_builder
@@ -456,36 +474,35 @@ class _StepAppender:
         except AttributeError:
             return None
 
-    def __call__(self, t, msgs):
+    def offset(self):
+        """Where the next record goes in the open chunk."""
+        return self._chunk.record_writer._buffer.tell()   # a new BytesIO once a chunk closes
+
+    def write(self, records, times, channels, offsets):
+        """records: the MESSAGE records of len(times) steps, one per channel of ``channels``
+        a step in that order, starting at offset(); offsets: where each record starts."""
         chunk, stats = self._chunk, self._stats
-        buf = chunk.record_writer._buffer   # replaced by a new BytesIO when a chunk closes
-        offset = buf.tell()
-        parts = []
-        pack = self._HEADER.pack
-        op = self._OPCODE_MESSAGE
+        chunk.record_writer._buffer.write(records)
         indices = chunk.message_indices
         counts = stats.channel_message_counts
-        for cid, data in msgs:
+        m, n = len(channels), len(times)
+        for j, cid in enumerate(channels):
             index = indices.get(cid)
             if index is None:
                 index = indices[cid] = _MessageIndex(channel_id=cid, records=[])
-            index.records.append((t, offset))
-            n = len(data)
-            parts.append(pack(op, n + 22, cid, 0, t, t))
-            parts.append(data)
-            offset += n + 31
-            counts[cid] += 1
-        buf.write(b"".join(parts))
-        chunk.num_messages = _extend_span(chunk, chunk.num_messages, t, len(msgs))
-        stats.message_count = _extend_span(stats, stats.message_count, t, len(msgs))
+            index.records += zip(times, offsets[j::m])
+            counts[cid] += n
+        lo, hi = min(times), max(times)
+        chunk.num_messages = _extend_span(chunk, chunk.num_messages, lo, hi, n * m)
+        stats.message_count = _extend_span(stats, stats.message_count, lo, hi, n * m)
         self._maybe_finalize()
 
 
-def _extend_span(record, count, t, n):
-    """Widen record's message start/end times to t (as Writer.add_message does for the open
-    chunk and the statistics); returns the new message count."""
-    record.message_start_time = t if count == 0 else min(record.message_start_time, t)
-    record.message_end_time = max(record.message_end_time, t)
+def _extend_span(record, count, lo, hi, n):
+    """Widen record's message start/end times to [lo, hi] (as Writer.add_message does for
+    the open chunk and the statistics); returns the new message count."""
+    record.message_start_time = lo if count == 0 else min(record.message_start_time, lo)
+    record.message_end_time = max(record.message_end_time, hi)
     return count + n
 
 

@@ -110,6 +110,18 @@ def test_values_equal_run_result_single(single_run):
     assert tf[5][1]["transforms"][0]["timestamp"] == {"sec": 0, "nsec": 25_000_000}
 
 
+def test_writer_fallback_writes_the_same_messages(single_run, tmp_path, monkeypatch):
+    """Without the chunk appender (other mcap internals) every message goes through
+    Writer.add_message: the same messages at the same log times."""
+    import cosim.mcap_log as ml
+    monkeypatch.setattr(ml._ChunkAppender, "of", classmethod(lambda cls, writer: None))
+    r, out = single_run
+    run(r.scenario, out=tmp_path / "fallback.mcap", theory={"kappa_bound": 0.5})
+    fast, *_ = read(out)
+    slow, *_ = read(tmp_path / "fallback.mcap")
+    assert slow == fast
+
+
 def test_metadata_events_and_attachment(single_run):
     r, out = single_run
     msgs, schemas, meta, atts, _ = read(out)
