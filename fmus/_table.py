@@ -274,7 +274,8 @@ class TableSlave(Fmi2Slave):
         self._initialized = False   # True after exit_initialization_mode
         self._stale = set(lay.group_vrs)   # lazy output groups to recompute before they are read
         self._retune_pending = False   # tunable parameters set, not yet given to the library
-        self._plans: dict = {}      # (kind, len, first vr, last vr) -> [(vrs, plan), ...]
+        self._plans: dict = {}      # (kind, len, first vr, last vr) -> (vrs, plan)
+        self._more_plans: dict = {}   # the same key, other lists -> [(vrs, plan), ...]
         # pythonfmu only needs the declarations: get_real / set_real ... below read and write
         # the flat list directly (no per-variable getter or setter closures)
         for vr, (name, row) in enumerate(zip(lay.names, lay.rows)):
@@ -338,11 +339,17 @@ class TableSlave(Fmi2Slave):
     def _plan(self, kind: str, vrs):
         n = len(vrs)
         key = (kind, n, vrs[0], vrs[-1]) if n else (kind, 0, 0, 0)
-        for cand, plan in self._plans.get(key, ()):
+        hit = self._plans.get(key)
+        if hit is not None and hit[0] == vrs:   # the usual case: one list per key
+            return hit[1]
+        for cand, plan in self._more_plans.get(key, ()):
             if cand == vrs:
                 return plan
         plan = self._make_plan(kind, list(vrs))
-        self._plans.setdefault(key, []).append((list(vrs), plan))
+        if hit is None:
+            self._plans[key] = (list(vrs), plan)
+        else:
+            self._more_plans.setdefault(key, []).append((list(vrs), plan))
         return plan
 
     def _make_plan(self, kind: str, vrs: list):
@@ -401,7 +408,8 @@ class TableSlave(Fmi2Slave):
         for group in groups:
             if group in stale:
                 try:
-                    self._sync_tunables()
+                    if self._retune_pending:
+                        self._sync_tunables()
                     self._refresh(group)
                 except Exception as exc:
                     self._fail(f"computing {group} outputs", exc)
@@ -539,7 +547,8 @@ class TableSlave(Fmi2Slave):
         try:
             if not self._initialized:
                 raise FmuError("fmi2DoStep called before fmi2ExitInitializationMode")
-            self._sync_tunables()
+            if self._retune_pending:
+                self._sync_tunables()
             return self._step(current_time, step_size)
         except BaseException as exc:
             self._escape(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)

@@ -367,3 +367,18 @@ def test_per_call_cost_is_small(dist):
     per_cycle = (time.perf_counter() - t0) / n
     link.free()
     assert per_cycle < 200e-6, per_cycle
+
+
+def test_reads_of_different_lists_with_the_same_ends(dist):
+    """Value-reference lists of the same length, first and last reference (one cache key of
+    the variable table's plans) are told apart, in any order of first use."""
+    arms, plant, _ = _dual_scene(dist)
+    q1, w1 = plant.vrs("q1")[0], plant.vrs("wrench1")[0]
+    a, b = [q1[0], q1[1], q1[5]], [q1[0], w1[0], q1[5]]
+    want_a = plant.get("q1")[[0, 1, 5]].tolist()
+    want_b = [plant.get("q1")[0], plant.get("wrench1")[0], plant.get("q1")[5]]
+    for _ in range(2):
+        assert plant.s.getReal(a) == want_a
+        assert plant.s.getReal(b) == want_b
+    for f in (*arms.values(), plant):
+        f.free()
