@@ -506,8 +506,8 @@ class ArmController:
                 raise ControllerError("peer (PeerData) is required in mode='dual', got None")
             f_peer = _vec("peer.wrench", peer.wrench, 6).tolist()
             x_peer = _vec("peer.ee_pose", peer.ee_pose, 7).tolist()[:3]
-        (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, ee_pose, pos_err, rot_err, H_hat, df, oMf,
-         t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
+        (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, (ee_pos, R_d), pos_err, rot_err, H_hat,
+         df, oMf, t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
         desired_pose = np.array(obj_pose)
         diagnostics = {
             "ee_pose": _pose(oMf),
@@ -521,7 +521,7 @@ class ArmController:
             "force_error": np.array(df),
             "tau_demand": tau_demand,
             "saturated": tau != tau_demand,
-            "desired_ee_pose": np.array(ee_pose),
+            "desired_ee_pose": rt_to_pose(np.array(ee_pos), R_d) if self._dual else desired_pose.copy(),
             "sample": np.int64(self._k),
             "time": np.float64(t),
         }
@@ -559,8 +559,9 @@ class ArmController:
         single mode).
 
         Stores the pending sample for commit(); returns (tau, tau_demand, f_I, f_Id, xi_meas,
-        obj_pose, ee_pose, pos_err, rot_err, H_hat, df, oMf, t) with all but tau, tau_demand,
-        rot_err, H_hat and oMf lists of floats.
+        obj_pose, (ee_pos, R_d), pos_err, rot_err, H_hat, df, oMf, t): f_I, f_Id, xi_meas,
+        obj_pose, pos_err, df and ee_pos (the desired end-effector position; R_d its rotation)
+        lists of floats.
         The 6-vector algebra runs on Python floats (a numpy call on 6 numbers costs ~0.5 us,
         a float operation ~30 ns), in the order of the vector expressions in the comments.
         Products use ndarray.dot: the same BLAS call as @, with ~0.3 us less dispatch.
@@ -590,18 +591,19 @@ class ArmController:
             measured = None if self._traj is not None else rt_to_pose(x_obj, R_obj)
             traj = self._trajectory(t, measured, setpoint)
             # the object's desired motion and the end effector's through the grasp (section V-C)
-            obj_pose, ee_pose, (xd0, xd1, xd2), R_d, twist_d, accel_d = self._samples(traj)
+            obj_pose, ee_pos, R_d, twist_d, accel_d = self._samples(traj)
             pos_err = [obj_pose[0] - o0, obj_pose[1] - o1, obj_pose[2] - o2]
         else:
             f_I, f_Id = f, xi                                         # eq. 24: total wrench
             xi_meas = list(f)
             measured = None if self._traj is not None else _pose(oMf)
             traj = self._trajectory(t, measured, setpoint)
-            obj_pose, ee_pose, (xd0, xd1, xd2), R_d, twist_d, accel_d = self._samples(traj)
+            obj_pose, ee_pos, R_d, twist_d, accel_d = self._samples(traj)
             x0, x1, x2 = x.tolist()
-            pos_err = [xd0 - x0, xd1 - x1, xd2 - x2]
+            pos_err = [ee_pos[0] - x0, ee_pos[1] - x1, ee_pos[2] - x2]
 
         df = [a - b for a, b in zip(f_I, f_Id)]                      # eq. 13 / 24 force error
+        xd0, xd1, xd2 = ee_pos
         rot_err = pin.log3(R_d.dot(R.T))                              # axis-angle of R_d R^T
         dx = (xd0 - x0, xd1 - x1, xd2 - x2, *rot_err.tolist())      # dx = x_d - x
         Jqd = J.dot(qd).tolist()                                      # dxd = xd_d - J qd (eq. 9)
@@ -626,8 +628,8 @@ class ArmController:
         tau = np.minimum(np.maximum(tau_demand, self._neg_tau_max), p.tau_max)     # saturation
 
         self._pending = (q, tau, traj, setpoint)
-        return (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, ee_pose, pos_err, rot_err, H_hat, df,
-                oMf, t)
+        return (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, (ee_pos, R_d), pos_err, rot_err,
+                H_hat, df, oMf, t)
 
     def _samples(self, traj):
         """The desired motion at this sample (TrajectorySamples.row), one block per trajectory."""

@@ -21,13 +21,12 @@ the rigid grasp (``ee_from_object``), as in section V-C.
 
 The law needs both only at its samples t_k = k h, and both are functions of t alone:
 :class:`TrajectorySamples` evaluates them for a block of samples at once with array
-operations (scipy's Rotation for the slerp), so that a sample costs a list look-up instead
+operations, so that a sample costs a list look-up instead
 of ~12 us of scalar evaluation.  Tests check it against ``evaluate`` and ``ee_point``.
 """
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from controllers.errors import ControllerError
 
@@ -236,32 +235,58 @@ class RigidGrasp:
 class TrajectorySamples:
     """An ObjectTrajectory and the end effector's trajectory at the samples t_k = k h.
 
-    ``row(k)`` is (object pose (7), end-effector pose (7), end-effector position (3),
-    rotation ((3, 3) array), twist (6), acceleration (6)) at t_k = k h, lists of floats
-    but the rotation; treat them as read-only.  Without a grasp the end effector is the
-    trajectory's own frame (single mode).  The moving samples are computed BLOCK at a time
-    with array operations; the rests before and after the motion are computed once.
+    ``row(k)`` is (object pose (7), end-effector position (3), rotation ((3, 3) array),
+    twist (6), acceleration (6)) at t_k = k h, lists of floats but the rotation; treat them
+    as read-only.  Without a grasp the end effector is the trajectory's own frame (single
+    mode).  The moving samples are computed BLOCK at a time with array operations; the
+    rests before and after the motion are computed once.
+
+    The slerp turns about one fixed axis n = phi / |phi| by theta = s |phi|, so with
+    K = [n]x, Rodrigues' formula makes everything a sum of constants weighted by
+    sin(theta), 1 - cos(theta) and the quintic's s, s', s'':
+
+        R(s) = R0 + sin(theta) K R0 + (1 - cos(theta)) K^2 R0
+        q(s) = cos(theta / 2) q0 + sin(theta / 2) [n, 0] q0
+        c(s) = R(s) r,  omega x c = s' (phi x c),  omega x (omega x c) = s'^2 phi x (phi x c)
+
+    with c the vector from the object origin to the end effector (RigidGrasp.ee_point).
     """
 
-    BLOCK = 256   # 1.28 s at 200 Hz: one block costs about as much as ten scalar samples
+    BLOCK = 256   # 1.28 s at 200 Hz
 
-    __slots__ = ("trajectory", "h", "grasp", "_k0", "_rows", "_rest0", "_rest1", "_q0", "_q_gT")
+    __slots__ = ("trajectory", "h", "grasp", "_k0", "_lists", "_Re", "_rest0", "_rest1",
+                 "_theta", "_q0", "_u", "_R", "_c", "_pxc", "_ppxc")
 
     def __init__(self, trajectory, h, grasp=None):
-        self.trajectory = trajectory
+        tr = trajectory
+        self.trajectory = tr
         self.h = float(h)
         self.grasp = grasp
         self._k0 = 0
-        self._rows = []
-        self._rest0 = self._row_of(trajectory._rest0)
-        self._rest1 = self._row_of(trajectory._rest1)
-        self._q0 = matrix_to_quat(trajectory.R0)
-        self._q_gT = None if grasp is None else matrix_to_quat(grasp.R_gT)
+        self._lists = ()
+        self._Re = None
+        self._rest0 = self._row_of(tr._rest0)
+        self._rest1 = self._row_of(tr._rest1)
+        self._theta = float(np.sqrt(tr._phi.dot(tr._phi)))
+        n = tr._phi / self._theta if self._theta > 0.0 else np.zeros(3)
+        K = pin.skew(n)
+        KR0 = K.dot(tr.R0)
+        R = (tr.R0, KR0, K.dot(KR0))               # R(s) = R[0] + sin R[1] + (1 - cos) R[2]
+        self._q0 = matrix_to_quat(tr.R0)
+        self._u = _quat_mul(np.r_[n, 0.0][None, :], self._q0)[0]   # [n, 0] q0
+        if grasp is None:
+            self._R = R
+            self._c = self._pxc = self._ppxc = None
+        else:
+            self._R = tuple(Ri.dot(grasp.R_gT) for Ri in R)
+            self._c = tuple(Ri.dot(grasp.r) for Ri in R)
+            self._pxc = tuple(np.cross(tr._phi, c) for c in self._c)
+            self._ppxc = tuple(np.cross(tr._phi, c) for c in self._pxc)
 
     def _row_of(self, point):
         ee = point if self.grasp is None else self.grasp.ee_point(point)
-        return (point.pose().tolist(), ee.pose().tolist(), ee.position.tolist(), ee.rotation,
-                ee.twist.tolist(), ee.accel.tolist())
+        return (point.pose().tolist(), ee.position.tolist(), ee.rotation, ee.twist.tolist(),
+                ee.accel.tolist())
 
     def row(self, k):
         """The samples at t_k = k h (the tests of ObjectTrajectory.evaluate on the same t)."""
@@ -272,13 +297,14 @@ class TrajectorySamples:
         if t >= tr.t0 + tr.duration:
             return self._rest1
         j = k - self._k0
-        if not 0 <= j < len(self._rows):
+        if not 0 <= j < len(self._lists):
             self._fill(k)
             j = 0
-        return self._rows[j]
+        r = self._lists[j]   # [pose 7, ee position 3, twist 6, accel 6]
+        return r[:7], r[7:10], self._Re[j], r[10:16], r[16:]
 
     def _fill(self, k):
-        """The moving samples k, k + 1, ... (at most BLOCK) as rows."""
+        """The moving samples k, k + 1, ... (at most BLOCK)."""
         tr = self.trajectory
         t0, T = tr.t0, tr.duration
         ts = (k + np.arange(self.BLOCK)) * self.h
@@ -288,28 +314,27 @@ class TrajectorySamples:
         s = t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
         sd = t2 * (30.0 + tau * (-60.0 + 30.0 * tau)) / T
         sdd = tau * (60.0 + tau * (-180.0 + 120.0 * tau)) / (T * T)
+        th = s * self._theta
+        sn, cs1 = np.sin(th)[:, None], (1.0 - np.cos(th))[:, None]
+
+        def combo(x):   # x[0] + sin(theta) x[1] + (1 - cos(theta)) x[2], per sample
+            return x[0] + sn * x[1] + cs1 * x[2]
+
         p = tr.p0 + s[:, None] * tr._dp
-        spin = Rotation.from_rotvec(s[:, None] * tr._phi)   # exp(s phi): R = exp(s phi) R0
-        R = spin.as_matrix() @ tr.R0
-        q = _canonical(_quat_mul(spin.as_quat(), self._q0))
+        q = np.cos(0.5 * th)[:, None] * self._q0 + np.sin(0.5 * th)[:, None] * self._u
+        q = np.where(q[:, 3:] < 0.0, -q, q)         # the sign of matrix_to_quat: w >= 0
         twist = sd[:, None] * tr._dir              # [v; omega] = s' [dp; phi]
         accel = sdd[:, None] * tr._dir             # [a; alpha] = s'' [dp; phi]
-        obj_pose = np.hstack((p, q))
-        if self.grasp is None:
-            ee_pose, pe, Re = obj_pose, p, R
-        else:                                      # RigidGrasp.ee_point, vectorised
-            g = self.grasp
-            c = R @ g.r                            # object origin -> end effector, world
-            w, al = twist[:, 3:], accel[:, 3:]
-            wxc = _cross(w, c)
-            twist = np.hstack((twist[:, :3] + wxc, w))
-            accel = np.hstack((accel[:, :3] + _cross(al, c) + _cross(w, wxc), al))
-            pe = p + c
-            Re = R @ g.R_gT
-            ee_pose = np.hstack((pe, _canonical(_quat_mul(q, self._q_gT))))
+        Re = (self._R[0] + sn[:, :, None] * self._R[1] + cs1[:, :, None] * self._R[2])
+        pe = p
+        if self.grasp is not None:                 # RigidGrasp.ee_point
+            pe = p + combo(self._c)
+            pxc = combo(self._pxc)
+            twist[:, :3] += sd[:, None] * pxc                                   # v + omega x c
+            accel[:, :3] += sdd[:, None] * pxc + (sd * sd)[:, None] * combo(self._ppxc)
         self._k0 = k
-        self._rows = list(zip(obj_pose.tolist(), ee_pose.tolist(), pe.tolist(), Re,
-                              twist.tolist(), accel.tolist()))
+        self._lists = np.hstack((p, q, pe, twist, accel)).tolist()   # one conversion a block
+        self._Re = Re
 
 
 def _quat_mul(a, b):
@@ -320,15 +345,3 @@ def _quat_mul(a, b):
                      aw * by - ax * bz + ay * bw + az * bx,
                      aw * bz + ax * by - ay * bx + az * bw,
                      aw * bw - ax * bx - ay * by - az * bz), axis=1)
-
-
-def _canonical(q):
-    """Rows of q with w >= 0 (the sign of matrix_to_quat)."""
-    return np.where(q[:, 3:] < 0.0, -q, q)
-
-
-def _cross(a, b):
-    """Row-wise a x b of (n, 3) arrays (np.cross costs ~10x more on small blocks)."""
-    a0, a1, a2 = a.T
-    b0, b1, b2 = b.T
-    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=1)

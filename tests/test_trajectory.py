@@ -112,10 +112,11 @@ def test_samples_equal_the_scalar_evaluation(grasp, goal):
         o = traj.evaluate(k * h)
         e = o if g is None else g.ee_point(o)
         row = samples.row(k)
-        ref = (o.pose(), e.pose(), e.position, e.rotation, e.twist, e.accel)
+        ref = (o.pose(), e.position, e.rotation, e.twist, e.accel)
+        assert len(row) == len(ref)
         for got, want in zip(row, ref):
             np.testing.assert_allclose(np.asarray(got), want, rtol=0, atol=1e-15)
-        assert row[0][6] >= 0.0 and row[1][6] >= 0.0        # the sign of matrix_to_quat
+        assert row[0][6] >= 0.0                              # the sign of matrix_to_quat
         n_moving += T0 < k * h < T0 + DUR
     assert n_moving > TrajectorySamples.BLOCK                # more than one block was filled
 
