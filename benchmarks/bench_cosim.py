@@ -5,10 +5,13 @@
 Two figures, each the median of >= 5 runs, both paths timed side by side in one process:
 
 * real-time factor of the scenario through the FMUs with MCAP logging on
-  (simulated time / wall time of the stepping loop, and of the whole run with set-up);
+  (simulated time / wall time of the stepping loop, and of the whole run with set-up),
+  with the scenario's compression (LZ4 by default) and uncompressed (log.compression);
 * FMI overhead ratio: the same run through the FMUs (no MCAP) divided by the same models
   (controllers/, plant/) stepped in-process without FMI, computing the same outputs
-  (diagnostics, link poses) the master reads.
+  (diagnostics, link poses) the master reads.  Also printed: the same ratio with the MCAP
+  log's cost on both paths, (FMUs + MCAP) / (in-process + MCAP cost per step measured
+  through the FMUs), the share of a logged run that FMI costs.
 
 The in-process reference path (:func:`run_inprocess`) is the one place outside fmus/ that
 steps the library classes like the master steps the FMUs: it is also the reference of the
@@ -206,10 +209,11 @@ def main(argv=None):
     sc = Scenario.load(args.scenario)
     sim = sc.stop_time - sc.start_time
     master = Master(sc)
+    master_raw = Master(sc.with_values({"log.compression": "none"}))
     master.run(None)                           # warm-up: extraction, imports
     run_inprocess(sc)
-    rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_nolog_loop", "inproc",
-                            "cpu_fmu_mcap", "cpu_fmu_nolog", "cpu_inproc", "reference")}
+    rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_raw_loop", "fmu_nolog_loop",
+                            "inproc", "cpu_fmu_mcap", "cpu_fmu_nolog", "cpu_inproc", "reference")}
     cpu = time.process_time
     for _ in range(max(args.repeat, 5)):
         # both paths side by side in each round; wall time and this process's CPU time
@@ -220,6 +224,9 @@ def main(argv=None):
         assert r.ok, r.message
         rows["fmu_mcap_loop"].append(r.loop_time)
         rows["fmu_mcap_total"].append(r.wall_time)
+        r = master_raw.run(args.out)
+        assert r.ok, r.message
+        rows["fmu_raw_loop"].append(r.loop_time)
         c0 = cpu()
         r = master.run(None)
         rows["cpu_fmu_nolog"].append(cpu() - c0)
@@ -238,11 +245,16 @@ def main(argv=None):
           f" -> {sim / med['fmu_mcap_total']:.2f})")
     rtf = sorted(sim / x for x in rows["fmu_mcap_loop"])
     print(f"                real-time factor over the rounds: {rtf[0]:.2f} to {rtf[-1]:.2f}")
+    print(f"  FMUs + MCAP, uncompressed chunks: loop {med['fmu_raw_loop']:.3f} s -> "
+          f"real-time factor {sim / med['fmu_raw_loop']:.2f}")
     print(f"  FMUs, no MCAP loop {med['fmu_nolog_loop']:.3f} s  -> {sim / med['fmu_nolog_loop']:.2f}x")
     print(f"  in-process         {med['inproc']:.3f} s  -> {sim / med['inproc']:.2f}x")
     print(f"  FMI overhead ratio (FMUs no MCAP / in-process): "
           f"{med['fmu_nolog_loop'] / med['inproc']:.3f}")
-    print(f"  MCAP cost per step: {(med['fmu_mcap_loop'] - med['fmu_nolog_loop']) / n * 1e6:.0f} us; "
+    log_cost = med["fmu_mcap_loop"] - med["fmu_nolog_loop"]
+    print(f"  the same ratio with the MCAP log on both paths, (FMUs + MCAP) / (in-process + "
+          f"MCAP cost): {med['fmu_mcap_loop'] / (med['inproc'] + log_cost):.3f}")
+    print(f"  MCAP cost per step: {log_cost / n * 1e6:.0f} us; "
           f"FMI cost per step: {(med['fmu_nolog_loop'] - med['inproc']) / n * 1e6:.0f} us; "
           f"models per step: {med['inproc'] / n * 1e6:.0f} us")
     print(f"  CPU time (whole runs): FMUs + MCAP {med['cpu_fmu_mcap']:.3f} s -> "

@@ -692,7 +692,7 @@ def _run(master, out, *, progress, theory, log, callback):
         theory_data = theory(sc) if callable(theory) else theory
         if log and out is not None:
             from .mcap_log import McapLogger
-            logger = McapLogger(out, sc, master.groups)
+            logger = McapLogger(out, sc, master.groups, compression=sc.log_compression)
             logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
             logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
             if sc.text:

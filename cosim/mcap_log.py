@@ -44,6 +44,9 @@ TOPIC_NAMES = ["/armN/joints", "/armN/wrench", "/armN/tracking", "/object/pose",
                "/object/setpoint", "/object/internal_wrench", "/object/tracking",
                "/surface/contact", "/tf", "/events"]
 
+_COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
+                "none": CompressionType.NONE}
+
 LOG_LEVEL = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 
@@ -244,16 +247,19 @@ class McapLogger:
     BATCH = 100   # steps formatted and written together (0.5 s of a 200 Hz run)
     CHUNK_SIZE = 1 << 20   # bytes of messages per MCAP chunk (mcap's default)
 
-    def __init__(self, path, scenario, slots, compression=CompressionType.LZ4):
+    def __init__(self, path, scenario, slots, compression="lz4"):
         """slots: dict 'instance.variable' -> list of indices into the master's V.
 
-        LZ4 chunks by default: about 20 us a step cheaper than zstd for 1.7x the size
-        (dual_arm_motion: 1.7 MB against 1.0 MB); Foxglove and the mcap reader read both.
+        compression of the chunks (the scenario's log.compression): "lz4" by default,
+        about 15 us a step cheaper than "zstd" for 1.6x the size (dual_arm_motion: 1.7 MB
+        against 1.0 MB); "none" saves another ~15 us a step for 2.2x the size (3.7 MB), as
+        ros2 bag records by default.  Foxglove and the mcap reader read all three.
         """
         self.path = str(path)
         self.scenario = scenario
         self._stream = open(self.path, "wb")
-        self.writer = Writer(self._stream, compression=compression, chunk_size=self.CHUNK_SIZE)
+        self.writer = Writer(self._stream, compression=_COMPRESSION[compression],
+                             chunk_size=self.CHUNK_SIZE)
         self.writer.start(profile="", library="rifi cosim")
         self.n_messages = 0
         self._finished = False

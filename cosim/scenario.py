@@ -31,7 +31,8 @@ _INSTANCE_KEYS = {"fmu", "parameters", "inputs"}
 _CONNECTION_KEYS = {"from", "to"}
 _EVENT_KEYS = {"t", "set", "message"}
 _STOP_KEYS = {"signal", "abs_max", "norm_max"}
-_LOG_KEYS = {"mcap", "topics", "signals"}
+_LOG_KEYS = {"mcap", "topics", "signals", "compression"}
+LOG_COMPRESSIONS = ("lz4", "zstd", "none")
 _INDEXED = re.compile(r"^(?P<base>.+)\[(?P<i>\d+)\]$")
 _REF = re.compile(r"^(?P<base>[^\[\]]+)(\[(?P<a>\d+)(:(?P<b>\d+))?\])?$")
 
@@ -240,13 +241,19 @@ class Scenario:
 
         'INSTANCE.VARIABLE' goes to the instance's parameters or inputs according to the
         variable's causality; top-level keys (step_size, stop_time, start_time, algorithm)
-        replace the scenario's own.
+        and 'log.compression' replace the scenario's own.
         """
         raw = copy.deepcopy(self.raw)
         overrides = dict(self.overrides)
         for key, value in values.items():
             if key in ("step_size", "stop_time", "start_time", "algorithm", "description"):
                 raw[key] = value
+                overrides[key] = key
+                continue
+            if key == "log.compression":
+                if not isinstance(raw.setdefault("log", {}), dict):
+                    raise ScenarioError(self.path, "log", "a table", raw["log"])
+                raw["log"]["compression"] = value
                 overrides[key] = key
                 continue
             inst, _, var = key.partition(".")
@@ -514,6 +521,10 @@ class Scenario:
         self.log_mcap = log.get("mcap", True)
         if not isinstance(self.log_mcap, bool):
             raise self._err("log.mcap", "true or false", self.log_mcap)
+        self.log_compression = log.get("compression", "lz4")
+        if self.log_compression not in LOG_COMPRESSIONS:
+            raise self._err("log.compression", f"one of {', '.join(LOG_COMPRESSIONS)}",
+                            self.log_compression)
         self.log_topics = log.get("topics")
         if self.log_topics is not None:
             from .mcap_log import TOPIC_NAMES, topic_known

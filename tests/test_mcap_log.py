@@ -122,6 +122,16 @@ def test_writer_fallback_writes_the_same_messages(single_run, tmp_path, monkeypa
     assert slow == fast
 
 
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_other_compressions_write_the_same_messages(single_run, tmp_path, compression):
+    r, out = single_run
+    sc = r.scenario.with_values({"log.compression": compression})
+    run(sc, out=tmp_path / "c.mcap", theory={"kappa_bound": 0.5})
+    msgs, _, meta, _, summary = read(tmp_path / "c.mcap")
+    assert msgs == read(out)[0]
+    assert {c.compression for c in summary.chunk_indexes} == {"" if compression == "none" else compression}
+
+
 def test_metadata_events_and_attachment(single_run):
     r, out = single_run
     msgs, schemas, meta, atts, _ = read(out)

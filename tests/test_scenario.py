@@ -214,6 +214,16 @@ def test_bad_algorithm_and_time_grid(tmp_path):
          "integer number of step_size")
 
 
+def test_log_compression(tmp_path):
+    assert Scenario.load(_write(tmp_path, BASE)).log_compression == "lz4"
+    sc = Scenario.load(_write(tmp_path, BASE + '[log]\ncompression = "none"\n'))
+    assert sc.log_compression == "none"
+    assert sc.with_values({"log.compression": "zstd"}).log_compression == "zstd"
+    _bad(tmp_path, BASE + '[log]\ncompression = "gzip"\n', "log.compression", "lz4, zstd, none")
+    with pytest.raises(ScenarioError, match="log.compression"):
+        sc.with_values({"log.compression": "fast"})
+
+
 def test_bad_toml(tmp_path):
     _bad(tmp_path, "step_size = \n", "<file>", "valid TOML")
 
