@@ -96,6 +96,11 @@ def quintic(t, t0, duration):
     tau = (t - t0) / duration
     if tau <= 0.0:
         return 0.0, 0.0, 0.0
+    return _quintic_inside(tau, duration)
+
+
+def _quintic_inside(tau, duration):
+    """(s, s', s'') at tau = (t - t0) / duration in (0, 1): floats or arrays alike."""
     t2 = tau * tau
     s = t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
     sd = t2 * (30.0 + tau * (-60.0 + 30.0 * tau)) / duration
@@ -309,11 +314,7 @@ class TrajectorySamples:
         t0, T = tr.t0, tr.duration
         ts = (k + np.arange(self.BLOCK)) * self.h
         ts = ts[ts < t0 + T]                       # row() serves the rest after the motion
-        tau = (ts - t0) / T                        # quintic(), elementwise in the same order
-        t2 = tau * tau
-        s = t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
-        sd = t2 * (30.0 + tau * (-60.0 + 30.0 * tau)) / T
-        sdd = tau * (60.0 + tau * (-180.0 + 120.0 * tau)) / (T * T)
+        s, sd, sdd = _quintic_inside((ts - t0) / T, T)   # quintic(), elementwise
         th = s * self._theta
         sn, cs1 = np.sin(th)[:, None], (1.0 - np.cos(th))[:, None]
 
