@@ -786,11 +786,16 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     for ev in sc.events:
         events[ev.k].append(ev)
     slot = master.slot
-    # stop conditions as slot index arrays
+    # stop conditions: a view of V where the slots are contiguous (the usual case), else
+    # index arrays; a cheap test first (norms squared, against a threshold a little below
+    # limit^2), then the exact one
     stops = []
     for s in sc.stops:
-        idx = np.array([slot[s.instance, n] for n in s.names], dtype=np.intp)
-        stops.append((s, idx))
+        idx = [slot[s.instance, n] for n in s.names]
+        a = idx[0]
+        where = slice(a, a + len(idx)) if idx == list(range(a, a + len(idx))) else np.array(idx)
+        abs_max = s.kind == "abs_max"
+        stops.append((s, where, abs_max, s.limit if abs_max else s.limit ** 2 * (1.0 - 1e-9)))
     one = ctypes.c_int(1)   # noSetFMUStatePriorToCurrentPoint = fmi2True
     do_steps = [(s, _raw(s.fn["fmi2DoStep"]), ctypes.c_void_p(s.c)) for s in slaves.values()]
     # flatten the schedule into closures-free tuples for speed
@@ -852,11 +857,13 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                 bad = [f"{i}.{n}" for (i, n), s in slot.items() if not math.isfinite(V[s])]
                 return ("diverged", k, _time.perf_counter() - loop0,
                         f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}")
-            for s, idx in stops:
-                x = V[idx]
-                val = float(np.abs(x).max()) if s.kind == "abs_max" else float(np.sqrt(x @ x))
+            for s, where, abs_max, limit in stops:
+                x = V[where]
+                if not (max(map(abs, x.tolist())) if abs_max else x.dot(x)) > limit:
+                    continue
+                val = float(np.abs(x).max()) if abs_max else math.sqrt(x.dot(x))
                 if val > s.limit:
-                    what = "|x|max" if s.kind == "abs_max" else "norm"
+                    what = "|x|max" if abs_max else "norm"
                     return ("diverged", k, _time.perf_counter() - loop0,
                             f"diverged at t = {t:.6g} s: {what} of {s.signal} = {val:.6g} "
                             f"> {s.limit:g} ({s.key})")

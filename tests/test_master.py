@@ -128,6 +128,22 @@ def test_diverged_status_names_time_and_signal():
     assert np.linalg.norm(r["plant.wrench"][-1, :3]) > 300.0
 
 
+@pytest.mark.parametrize("kind", ["norm_max", "abs_max"])
+def test_stop_condition_fires_at_the_first_step_over_its_limit(kind):
+    """A limit between two logged values of a reference run: the run stops at exactly the
+    first step whose |x|max or norm exceeds it (the loop's cheap pre-test misses none)."""
+    ref = run(single(stop_time=0.3, **{"arm1.kappa": 0.3}))
+    w = ref["plant.wrench"][:, :3]
+    val = np.abs(w).max(axis=1) if kind == "abs_max" else np.linalg.norm(w, axis=1)
+    k = int(np.argmax(val > 0.5 * val.max()))
+    limit = float(val[k]) * (1.0 - 1e-12)          # just below the value at step k
+    assert (val[:k] < limit * (1.0 - 1e-9)).all()
+    raw = dict(ref.scenario.raw, stop=[{"signal": "plant.wrench[1:3]", kind: limit}])
+    r = run(Scenario(raw, ref.scenario.path, ref.scenario.text))
+    assert r.status == "diverged" and r.time[-1] == pytest.approx(ref.time[k], abs=1e-12)
+    assert ("norm" if kind == "norm_max" else "|x|max") in r.message
+
+
 def test_fmu_error_mid_run_fails_with_instance_name_and_frees_all():
     sc = single(stop_time=0.3)
     raw_events = [{"t": 0.05, "set": {"arm1.kappa": -1.0}, "message": "bad kappa"}]
