@@ -22,7 +22,8 @@ import math
 import re
 import struct
 import time as _time
-from itertools import chain
+from itertools import accumulate, chain, repeat
+from operator import add
 from dataclasses import dataclass
 from operator import itemgetter
 
@@ -264,10 +265,10 @@ class McapLogger:
         self.n_messages = 0
         self._finished = False
         topics, tf = layout(scenario)
-        # Every slot a topic uses is formatted once per step into a JSON number token; each
-        # message is then a bytes %-template filled with tokens (see step()).
-        used = []
-        pos = {}
+        # Every slot a topic uses is formatted once per step into a JSON number token; the
+        # messages of a step are one bytes %-template of tokens: the used slots, then the
+        # /tf time stamp, then the fields derived from the slots (norms, bools).
+        used, pos = [], {}
 
         def tok(slot):
             if slot not in pos:
@@ -275,12 +276,12 @@ class McapLogger:
                 used.append(slot)
             return pos[slot]
 
-        self._plans = []
+        messages, derived = [], []   # (channel, template, tokens); (kind, used positions)
         for t in topics:
             sid = self.writer.register_schema(t.schema_name, "jsonschema",
                                               json.dumps(_schema(t)).encode())
             cid = self.writer.register_channel(t.name, "json", sid)
-            parts, idx, derived = [], [], []
+            parts, idx = [], []
             for f in t.fields:
                 s_ = slots[f.signal]
                 if f.part:
@@ -288,20 +289,14 @@ class McapLogger:
                 if f.kind == "vec":
                     parts.append(f'"{f.name}":[' + ",".join(["%s"] * len(s_)) + "]")
                     idx += [tok(j) for j in s_]
-                elif f.kind == "num":
+                else:
                     parts.append(f'"{f.name}":%s')
-                    idx.append(tok(s_[0]))
-                elif f.kind == "bool":
-                    parts.append(f'"{f.name}":%s')
-                    derived.append(("bool", len(idx), tok(s_[0])))
-                    idx.append(tok(s_[0]))
-                elif f.kind == "norm":
-                    parts.append(f'"{f.name}":%s')
-                    derived.append(("norm", len(idx), [tok(j) for j in s_]))
-                    idx.append(tok(s_[0]))
-            fmt = ("{" + ",".join(parts) + "}").encode()
-            self._plans.append((cid, fmt, _getter(idx), derived))
-        self._tf = None
+                    if f.kind == "num":
+                        idx.append(tok(s_[0]))
+                    else:   # 'bool' of one slot, 'norm' of a vector
+                        derived.append((f.kind, [tok(j) for j in s_]))
+                        idx.append(("derived", len(derived) - 1))
+            messages.append((cid, "{" + ",".join(parts) + "}", idx))
         if tf:
             sid = self.writer.register_schema("foxglove.FrameTransforms", "jsonschema",
                                               json.dumps(FRAME_TRANSFORMS_SCHEMA).encode())
@@ -312,17 +307,20 @@ class McapLogger:
             items, idx = [], []
             for frame, sig, off in tf:
                 items.append(one.replace("FRAME", frame))
-                idx += [-1] + [tok(j) for j in slots[sig][off:off + 7]]   # -1: the timestamp
-            fmt = ('{"transforms":[' + ",".join(items) + "]}").encode()
-            # the timestamp token goes after the number tokens (index len(used), final here)
-            self._tf = (cid, fmt, _getter([len(used) if i < 0 else i for i in idx]))
+                idx += [("stamp",)] + [tok(j) for j in slots[sig][off:off + 7]]
+            messages.append((cid, '{"transforms":[' + ",".join(items) + "]}", idx))
+        u = len(used)
+        where = (lambda x: x if isinstance(x, int) else u if x[0] == "stamp" else u + 1 + x[1])
         self._used = np.array(used, dtype=np.intp)
+        self._derived = [(kind, np.array(ps, dtype=np.intp)) for kind, ps in derived]
+        self._channels = [cid for cid, _, _ in messages]
+        # newlines between the messages: JSON text here never holds one
+        self._template = "\n".join(fmt for _, fmt, _ in messages).encode()
+        self._args = _getter([where(x) for _, _, idx in messages for x in idx])
         # the used slots of the steps not yet written (see step()) and their log times
-        self._rows = np.empty((self.BATCH, len(used)))
+        self._rows = np.empty((self.BATCH, u))
         self._times = []
         self._append = _ChunkAppender.of(self.writer)
-        self._channels = [cid for cid, *_ in self._plans] + ([self._tf[0]] if self._tf else [])
-        self._fallback_fmt = ",".join(["%.17g"] * len(used))
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
                                           json.dumps(LOG_SCHEMA).encode())
         self._events = self.writer.register_channel("/events", "json", sid)
@@ -355,67 +353,48 @@ class McapLogger:
             self.flush()
 
     def flush(self):
-        """Write the messages of the pending steps.  The used slots of all of them are formatted in
-        one pass, with orjson (if installed: shortest round-trip repr, NaN -> null, about
-        40 ns a number), else '%.17g' (exact round trip, about 400 ns a number; non-finite
-        -> null); then each message is a bytes template."""
+        """Write the messages of the pending steps.  The numbers of all of them are
+        formatted in one pass (orjson if installed: shortest round-trip repr, NaN -> null,
+        about 40 ns a number; else '%.17g', exact round trip, non-finite -> null); then the
+        messages of each step are one template, filled and split in C."""
         times = self._times
         n = len(times)
-        if not n:
+        if not n or not self._channels:
+            times.clear()
             return
         rows = self._rows[:n]
         u = rows.shape[1]
-        if not u:
-            tokens = []
-        elif _orjson is not None:
-            tokens = _orjson.dumps(rows.ravel(), option=_ORJSON_NUMPY)[1:-1].split(b",")
-        else:
-            tokens = (",".join([self._fallback_fmt] * n) % tuple(rows.ravel().tolist())
-                      ).encode().split(b",")
-            if not np.isfinite(rows).all():
-                tokens = [b"null" if _NONFINITE.fullmatch(x.decode()) else x for x in tokens]
-        plans, tf = self._plans, self._tf
-        # the batch's MESSAGE records in one buffer: header (opcode, record length, channel,
-        # sequence 0, log and publish time) and data, as Writer.add_message writes them
-        chunk = self._append
-        offset = chunk.offset() if chunk is not None else 0
-        parts, offsets = [], []
-        pack, op = _HEADER.pack, _OPCODE_MESSAGE
-        for i, t_ns in enumerate(times):
+        tokens = _tokens(rows.ravel())
+        extra = [[b'{"sec":%d,"nsec":%d}' % divmod(t, 1_000_000_000) for t in times]]
+        for kind, ps in self._derived:
+            if kind == "bool":
+                extra.append([b"true" if v else b"false" for v in rows[:, ps[0]].tolist()])
+            else:
+                extra.append(_tokens(np.sqrt(np.square(rows[:, ps]).sum(axis=1))))
+        template, args = self._template, self._args
+        datas = []
+        for i, ext in enumerate(zip(*extra)):
             tok = tokens[i * u:(i + 1) * u]
-            row = None
-            for cid, fmt, get, derived in plans:
-                args = get(tok)
-                if derived:
-                    row = rows[i].tolist() if row is None else row
-                    args = list(args)
-                    for kind, p, s_ in derived:
-                        if kind == "bool":
-                            args[p] = b"true" if row[s_] else b"false"
-                        else:
-                            x = math.sqrt(sum([row[j] * row[j] for j in s_]))
-                            args[p] = (b"%.17g" % x) if math.isfinite(x) else b"null"
-                    args = tuple(args)
-                data = fmt % args
-                parts += (pack(op, len(data) + 22, cid, 0, t_ns, t_ns), data)
-                offsets.append(offset)
-                offset += len(data) + 31
-            if tf is not None:
-                cid, fmt, get = tf
-                tok.append(b'{"sec":%d,"nsec":%d}' % divmod(t_ns, 1_000_000_000))
-                data = fmt % get(tok)
-                parts += (pack(op, len(data) + 22, cid, 0, t_ns, t_ns), data)
-                offsets.append(offset)
-                offset += len(data) + 31
-        if chunk is not None:
-            chunk.write(b"".join(parts), times, self._channels, offsets)
+            tok += ext
+            datas += (template % args(tok)).split(b"\n")
+        m = len(self._channels)
+        cids = self._channels * n
+        tt = [t for t in times for _ in range(m)]
+        if self._append is None:
+            add_message = self.writer.add_message
+            for cid, t, data in zip(cids, tt, datas):
+                add_message(cid, t, data, t)
         else:
-            add = self.writer.add_message
-            m = len(self._channels)
-            for j in range(0, len(parts), 2):
-                t_ns = times[j // (2 * m)]
-                add(self._channels[(j // 2) % m], t_ns, parts[j + 1], t_ns)
-        self.n_messages += len(offsets)
+            # MESSAGE records as Writer.add_message writes them: opcode, record length,
+            # channel, sequence 0, log and publish time, then the data
+            lens = list(map(len, datas))
+            records = [None] * (2 * n * m)
+            records[0::2] = map(_HEADER.pack, repeat(_OPCODE_MESSAGE),
+                                map(add, lens, repeat(22)), cids, repeat(0), tt, tt)
+            records[1::2] = datas
+            offsets = list(accumulate(map(add, lens, repeat(31)), initial=self._append.offset()))
+            self._append.write(b"".join(records), times, self._channels, offsets[:-1])
+        self.n_messages += n * m
         times.clear()
 
     def event(self, t_ns, message, level="info", name="cosim"):
@@ -512,9 +491,19 @@ def _extend_span(record, count, lo, hi, n):
     return count + n
 
 
+def _tokens(values):
+    """JSON number tokens (bytes) of a float array: shortest round trip with orjson, else
+    '%.17g'; NaN and inf -> null."""
+    if not len(values):
+        return []
+    if _orjson is not None:
+        return _orjson.dumps(values, option=_ORJSON_NUMPY)[1:-1].split(b",")
+    out = (",".join(["%.17g"] * len(values)) % tuple(values.tolist())).encode().split(b",")
+    return [b"null" if _NONFINITE.fullmatch(x.decode()) else x for x in out]
+
+
 def _getter(idx):
     """A callable list -> tuple of list[idx...] (itemgetter returns a scalar for one index)."""
-    if len(idx) == 1:
-        i = idx[0]
-        return lambda v: (v[i],)
+    if len(idx) < 2:
+        return (lambda v: ()) if not idx else (lambda v, i=idx[0]: (v[i],))
     return itemgetter(*idx)
