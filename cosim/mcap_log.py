@@ -8,11 +8,10 @@ step with log time = simulation time (ns).  Topic names and fields are a contrac
 Messages are built from prebuilt bytes %-templates (faster than json.dumps).  The logger
 keeps the values of BATCH steps and then writes them in one pass: their numbers formatted
 at once, exactly (round trip of every float64: orjson when it is installed, else '%.17g'),
-spliced into each topic's template, and the records appended to the writer's open chunk
-in one write (:class:`_ChunkAppender`; mcap 1.6.0's ``Writer.add_message`` costs ~11 us
-a message in Python record plumbing).  Done a batch at a time, this runs about twice as
-fast as a step at a time between the models' steps, where it finds its code and data
-evicted from the caches.
+the messages of each step filled in one template, and the records appended to the writer's
+open chunk in one write (:class:`_ChunkAppender`; mcap 1.6.0's ``Writer.add_message`` costs
+~11 us a message in Python record plumbing).  In the dual-arm benchmark this costs about
+50 us a step timed alone and 60-80 us inside the co-simulation loop.
 """
 
 from __future__ import annotations
@@ -341,10 +340,9 @@ class McapLogger:
         """One message per topic for the communication point at t_ns (V: the master's values).
 
         The used slots are copied; the messages of BATCH steps are then written in one pass
-        (:meth:`flush`), which runs about twice as fast as the same work done a step
-        at a time between the models' steps (the formatting code and data stay in cache).
-        Every writer call and finish() writes the pending steps first.  ``finite`` is
-        accepted for the master's call; non-finite values are written as null either way.
+        (:meth:`flush`: the per-call costs are paid once a batch).  Every writer call and
+        finish() writes the pending steps first.  ``finite`` is accepted for the master's
+        call; non-finite values are written as null either way.
         """
         n = len(self._times)
         V.take(self._used, out=self._rows[n])
