@@ -59,7 +59,7 @@ def load_scenario(path, sets=()):
 def _add_set(p):
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
                    help="override a parameter or input start value (TOML value), repeatable; "
-                        "also step_size=, stop_time=, algorithm=")
+                        "also step_size=, stop_time=, algorithm=, log.compression=(lz4|zstd|none)")
 
 
 def _cmd_build(args):
