@@ -517,7 +517,7 @@ class ArmController:
             "desired_pose": desired_pose,
             "position_error": np.array(pos_err),
             "orientation_error": np.float64(math.sqrt(rot_err.dot(rot_err))),
-            "H_hat": H_hat,
+            "H_hat": H_hat.copy(),   # the array is cached for this sample (_kin)
             "force_error": np.array(df),
             "tau_demand": tau_demand,
             "saturated": tau != tau_demand,

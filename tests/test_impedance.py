@@ -104,9 +104,12 @@ def test_evaluate_is_side_effect_free_and_commit_advances():
     q0 = SURFACE_Q0
     t1, d1 = ctrl.evaluate(q0, np.ones(6))
     ctrl.evaluate(q0 + 0.1, -np.ones(6), None, OBJECT_POSE_42, np.ones(6))   # other inputs
+    for v in d1.values():                          # diagnostics are the caller's own arrays
+        if isinstance(v, np.ndarray) and v.ndim:
+            v[:] = 12345.0
     t2, d2 = ctrl.evaluate(q0, np.ones(6))
     np.testing.assert_array_equal(t1, t2)
-    np.testing.assert_array_equal(d1["desired_pose"], d2["desired_pose"])
+    assert not any((np.asarray(v) == 12345.0).any() for v in d2.values())
     assert ctrl.sample == 0
     ctrl.commit()
     assert ctrl.sample == 1
