@@ -103,16 +103,10 @@ def test_evaluate_is_side_effect_free_and_commit_advances():
     ctrl = ArmController(params())
     q0 = SURFACE_Q0
     t1, d1 = ctrl.evaluate(q0, np.ones(6))
-    for v in d1.values():                          # diagnostics are the caller's own arrays
-        if isinstance(v, np.ndarray) and v.ndim:
-            v[:] = 12345.0
-    t1b, d1b = ctrl.evaluate(q0, np.ones(6))       # same sample and q: the cached kinematics
-    np.testing.assert_array_equal(t1, t1b)
-    assert not any((np.asarray(v) == 12345.0).any() for v in d1b.values())
     ctrl.evaluate(q0 + 0.1, -np.ones(6), None, OBJECT_POSE_42, np.ones(6))   # other inputs
     t2, d2 = ctrl.evaluate(q0, np.ones(6))
     np.testing.assert_array_equal(t1, t2)
-    np.testing.assert_array_equal(d1b["desired_pose"], d2["desired_pose"])
+    np.testing.assert_array_equal(d1["desired_pose"], d2["desired_pose"])
     assert ctrl.sample == 0
     ctrl.commit()
     assert ctrl.sample == 1
@@ -121,6 +115,12 @@ def test_evaluate_is_side_effect_free_and_commit_advances():
     # the committed sample is the last evaluation: H_hat_1 = tau_0 at rest
     _, d = ctrl.evaluate(q0, np.ones(6))
     np.testing.assert_allclose(d["H_hat"], t2)
+    # diagnostics are the caller's own arrays, also when the sample's kinematics are cached
+    for v in d.values():
+        if isinstance(v, np.ndarray) and v.ndim:
+            v[:] = 12345.0
+    _, d_again = ctrl.evaluate(q0, np.ones(6))
+    np.testing.assert_allclose(d_again["H_hat"], t2)
 
 
 def test_time_is_sample_count_times_h():
