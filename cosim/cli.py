@@ -97,7 +97,8 @@ def _theory_fn():
     try:
         from .theory import predict
     except ImportError as e:
-        return lambda sc: {"available": False, "reason": f"cosim.theory: {e}"}
+        reason = f"cosim.theory: {e}"   # e is unbound once the except block ends
+        return lambda sc: {"available": False, "reason": reason}
 
     def safe(sc):
         try:

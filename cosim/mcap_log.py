@@ -17,7 +17,6 @@ open chunk in one write (:class:`_ChunkAppender`; mcap 1.6.0's ``Writer.add_mess
 from __future__ import annotations
 
 import json
-import math
 import re
 import struct
 import time as _time

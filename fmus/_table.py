@@ -269,7 +269,7 @@ class TableSlave(Fmi2Slave):
         _guard_pystate(self.resources)
         lay = layout_of(type(self))
         self._lay = lay
-        self._rv = rv = list(lay.starts)
+        self._rv = list(lay.starts)
         self._core = None           # the controllers/ or plant/ object, built from the parameters
         self._initialized = False   # True after exit_initialization_mode
         self._stale = set(lay.group_vrs)   # lazy output groups to recompute before they are read

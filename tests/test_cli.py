@@ -139,3 +139,12 @@ def test_ctrl_c_leaves_finished_file_with_status(tmp_path):
     _, err = p.communicate(timeout=60)
     assert p.returncode == 1, err
     assert _status(out) == "interrupted"
+
+
+def test_theory_unavailable_is_recorded_not_raised(monkeypatch):
+    """Without cosim.theory (controllers/ missing), runs record why in the theory record."""
+    import cosim.cli as cli
+    monkeypatch.setitem(sys.modules, "cosim.theory", None)   # the import then fails
+    theory = cli._theory_fn()
+    got = theory(None)
+    assert got["available"] is False and got["reason"].startswith("cosim.theory: ")

@@ -321,8 +321,6 @@ def test_dual_free_object_internal_force_and_motion():
     the trajectory to about a millimetre; both settle to zero error."""
     plant = DualArmObject(DualArmObjectParams(object_constraint="free"))
     out = plant.outputs()
-    arms = [Puma560(base=BASE1, tool=GRASP_TOOL), Puma560(base=BASE2, tool=GRASP_TOOL)]
-    qs, ws = (out.q1, out.q2), (out.wrench1, out.wrench2)
     ctrls = [ArmController(ControllerParams(
         mode="dual", arm_index=i + 1, base=(BASE1, BASE2)[i], tool=GRASP_TOOL, grasp=(GRASP1, GRASP2)[i],
         tde_start="static")) for i in range(2)]
