@@ -250,8 +250,8 @@ class McapLogger:
         """slots: dict 'instance.variable' -> list of indices into the master's V.
 
         compression of the chunks (the scenario's log.compression): "lz4" by default,
-        about 15 us a step cheaper than "zstd" for 1.6x the size (dual_arm_motion: 1.7 MB
-        against 1.0 MB); "none" saves another ~15 us a step for 2.2x the size (3.7 MB), as
+        about 10-15 us a step cheaper than "zstd" for 1.6x the size (dual_arm_motion: 1.7 MB
+        against 1.0 MB); "none" saves another ~10-15 us a step for 2.2x the size (3.7 MB), as
         ros2 bag records by default.  Foxglove and the mcap reader read all three.
         """
         self.path = str(path)
