@@ -132,6 +132,15 @@ def test_other_compressions_write_the_same_messages(single_run, tmp_path, compre
     assert {c.compression for c in summary.chunk_indexes} == {"" if compression == "none" else compression}
 
 
+def test_without_orjson_the_same_values(single_run, tmp_path, monkeypatch):
+    """The '%.17g' fallback (orjson not installed) writes the same values: exact round trip."""
+    import cosim.mcap_log as ml
+    monkeypatch.setattr(ml, "_orjson", None)
+    r, out = single_run
+    run(r.scenario, out=tmp_path / "g17.mcap", theory={"kappa_bound": 0.5})
+    assert read(tmp_path / "g17.mcap")[0] == read(out)[0]
+
+
 def test_metadata_events_and_attachment(single_run):
     r, out = single_run
     msgs, schemas, meta, atts, _ = read(out)
@@ -194,14 +203,20 @@ def test_interrupted_run_leaves_readable_file_with_status(tmp_path):
     assert len(msgs["/arm1/joints"]) == 8 == len(r.time)
 
 
-def test_non_finite_values_are_written_as_null(tmp_path):
+@pytest.mark.parametrize("orjson", [True, False], ids=["orjson", "g17"])
+def test_non_finite_values_are_written_as_null(tmp_path, monkeypatch, orjson):
+    import cosim.mcap_log as ml
     from cosim.mcap_log import McapLogger
     from cosim.master import Master
+    if not orjson:
+        monkeypatch.setattr(ml, "_orjson", None)
     sc = Scenario.load(SCEN / "single_arm_step.toml").with_values({"stop_time": 0.05})
     m = Master(sc)
     lg = McapLogger(tmp_path / "nan.mcap", sc, m.groups)
     V = np.full(m.n_slots, np.nan)
+    V[::2] = -np.inf
     lg.step(0, V, finite=False)
     lg.finish()
     msgs, *_ = read(tmp_path / "nan.mcap")
     assert msgs["/arm1/joints"][0][1]["q"] == [None] * 6
+    assert msgs["/arm1/tracking"][0][1]["position_error_norm"] is None
