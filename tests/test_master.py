@@ -120,6 +120,19 @@ def test_time_grid_from_step_count():
     np.testing.assert_array_equal(r.time, np.arange(121) * 0.005)
 
 
+def test_repeated_runs_reuse_the_loaded_fmus_and_repeat_exactly():
+    """A second run instantiates the FMUs again on the FMU2Slave objects of the first (no
+    new library bindings) and gives the same numbers: nothing of a run leaks into the next."""
+    import cosim.master as cm
+    m = Master(single(stop_time=0.1))
+    r1 = m.run(None)
+    n_loaded = len(cm._LOADED)
+    r2 = m.run(None)
+    assert len(cm._LOADED) == n_loaded
+    for name in r1.signals:
+        np.testing.assert_array_equal(r1[name], r2[name])
+
+
 def test_diverged_status_names_time_and_signal():
     r = run(single(stop_time=1.0, **{"arm1.kappa": 0.3}))
     assert r.status == "diverged"
