@@ -308,7 +308,10 @@ class McapLogger:
                 idx += [("stamp",)] + [tok(j) for j in slots[sig][off:off + 7]]
             messages.append((cid, '{"transforms":[' + ",".join(items) + "]}", idx))
         u = len(used)
-        where = (lambda x: x if isinstance(x, int) else u if x[0] == "stamp" else u + 1 + x[1])
+
+        def where(x):   # a token's index in a step's list [used slots..., stamp, derived...]
+            return x if isinstance(x, int) else u if x[0] == "stamp" else u + 1 + x[1]
+
         self._used = np.array(used, dtype=np.intp)
         self._derived = [(kind, np.array(ps, dtype=np.intp)) for kind, ps in derived]
         self._channels = [cid for cid, _, _ in messages]
