@@ -290,6 +290,7 @@ class _Slave:
             guid=m.guid, unzipDirectory=self._key[0], modelIdentifier=m.model_identifier,
             instanceName=inst.name)
         self.fn = self.fmu._functions
+        self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see _raw
         self.callbacks = callbacks
         self.instantiated = False
         self.initialized = False
@@ -806,12 +807,14 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
         abs_max = s.kind == "abs_max"
         stops.append((s, where, abs_max, s.limit if abs_max else s.limit ** 2 * (1.0 - 1e-9)))
     one = ctypes.c_int(1)   # noSetFMUStatePriorToCurrentPoint = fmi2True
-    do_steps = [(s, _raw(s.fn["fmi2DoStep"]), ctypes.c_void_p(s.c)) for s in slaves.values()]
+    do_steps = [(s, _raw(s.fn["fmi2DoStep"], s.pythonfmu), ctypes.c_void_p(s.c))
+                for s in slaves.values()]
     # flatten the schedule into closures-free tuples for speed
     def flat(ops):
         # mode 0: direct (V's memory), 1: Real via a buffer, 2: Integer / Boolean
         return [(kind == "get", 0 if direct else 1 if view.dtype == np.float64 else 2, slave,
-                 _raw(fn), fname, ctypes.c_void_p(slave.c), vrs, ctypes.c_size_t(nv), buf, view,
+                 _raw(fn, slave.pythonfmu), fname, ctypes.c_void_p(slave.c), vrs,
+                 ctypes.c_size_t(nv), buf, view,
                  idx, src)
                 for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops]
     gets_sets = flat(steps)
@@ -899,11 +902,18 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     return ("completed", N, _time.perf_counter() - loop0, f"completed at t = {t0 + N * h:.6g} s")
 
 
-def _raw(fn):
-    """An FMI entry point for the loop: no argtypes (the loop passes ctypes objects, so
-    nothing needs converting; ~0.6 us less a call) and called with the GIL held
-    (PYFUNCTYPE: a pythonfmu FMU takes the GIL back at once; ~0.4 us less a call)."""
-    return ctypes.PYFUNCTYPE(ctypes.c_int)(ctypes.cast(fn, ctypes.c_void_p).value)
+def _raw(fn, hold_gil=False):
+    """An FMI entry point for the loop, without argtypes (the loop passes ctypes objects, so
+    nothing needs converting; ~0.6 us less a call).  hold_gil: call it with the GIL held
+    (PYFUNCTYPE; ~0.4 us less a call), for a pythonfmu FMU, which takes the GIL back at
+    once.  Other FMUs are called with it released: one that logs from a worker thread
+    while its doStep waits would otherwise deadlock."""
+    addr = ctypes.cast(fn, ctypes.c_void_p).value
+    if hold_gil:
+        return ctypes.PYFUNCTYPE(ctypes.c_int)(addr)
+    raw = type(fn)(addr)
+    raw.restype = ctypes.c_int
+    return raw
 
 
 def _apply_event(master, slaves, V, ev):

@@ -133,6 +133,24 @@ def test_repeated_runs_reuse_the_loaded_fmus_and_repeat_exactly():
         np.testing.assert_array_equal(r1[name], r2[name])
 
 
+def test_the_gil_is_held_only_in_calls_into_pythonfmu_fmus():
+    """pythonfmu FMUs are called with the GIL held (they take it back at once); any other
+    FMU with it released, so that one logging from a worker thread cannot deadlock."""
+    import ctypes
+    import ctypes.util
+    import cosim.master as cm
+    libc = ctypes.CDLL(ctypes.util.find_library("c"))
+    released, held = cm._raw(libc.abs), cm._raw(libc.abs, hold_gil=True)
+    assert not released._flags_ & ctypes._FUNCFLAG_PYTHONAPI
+    assert held._flags_ & ctypes._FUNCFLAG_PYTHONAPI
+    assert released(ctypes.c_int(-3)) == held(ctypes.c_int(-3)) == 3
+    sc = single(stop_time=0.01)
+    slaves = {n: cm._Slave(i, None, []) for n, i in sc.instances.items()}
+    assert all(s.pythonfmu for s in slaves.values())
+    for s in slaves.values():
+        s.close()
+
+
 def test_diverged_status_names_time_and_signal():
     r = run(single(stop_time=1.0, **{"arm1.kappa": 0.3}))
     assert r.status == "diverged"
