@@ -241,7 +241,7 @@ class Scenario:
 
         'INSTANCE.VARIABLE' goes to the instance's parameters or inputs according to the
         variable's causality; top-level keys (step_size, stop_time, start_time, algorithm)
-        and 'log.compression' replace the scenario's own.
+        and the [log] keys ('log.compression', 'log.topics', ...) replace the scenario's own.
         """
         raw = copy.deepcopy(self.raw)
         overrides = dict(self.overrides)
@@ -250,10 +250,10 @@ class Scenario:
                 raw[key] = value
                 overrides[key] = key
                 continue
-            if key == "log.compression":
+            if key.startswith("log.") and key[4:] in _LOG_KEYS:
                 if not isinstance(raw.setdefault("log", {}), dict):
                     raise ScenarioError(self.path, "log", "a table", raw["log"])
-                raw["log"]["compression"] = value
+                raw["log"][key[4:]] = value
                 overrides[key] = key
                 continue
             inst, _, var = key.partition(".")

@@ -222,6 +222,9 @@ def test_log_compression(tmp_path):
     _bad(tmp_path, BASE + '[log]\ncompression = "gzip"\n', "log.compression", "lz4, zstd, none")
     with pytest.raises(ScenarioError, match="log.compression"):
         sc.with_values({"log.compression": "fast"})
+    assert sc.with_values({"log.topics": ["/arm1/joints"]}).log_topics == ["/arm1/joints"]
+    with pytest.raises(ScenarioError, match="log.topics"):
+        sc.with_values({"log.topics": ["/nope"]})
 
 
 def test_bad_toml(tmp_path):
