@@ -521,7 +521,8 @@ class ArmController:
             "force_error": np.array(df),
             "tau_demand": tau_demand,
             "saturated": tau != tau_demand,
-            "desired_ee_pose": rt_to_pose(np.array(ee_pos), R_d) if self._dual else desired_pose.copy(),
+            "desired_ee_pose": (rt_to_pose(np.array(ee_pos), R_d) if self._dual
+                                else desired_pose.copy()),
             "sample": np.int64(self._k),
             "time": np.float64(t),
         }

@@ -21,8 +21,8 @@ the rigid grasp (``ee_from_object``), as in section V-C.
 
 The law needs both only at its samples t_k = k h, and both are functions of t alone:
 :class:`TrajectorySamples` evaluates them for a block of samples at once with array
-operations, so that a sample costs a list look-up instead
-of ~12 us of scalar evaluation.  Tests check it against ``evaluate`` and ``ee_point``.
+operations, so that a sample costs a list look-up instead of ~12 us of scalar evaluation.
+Tests check it against ``evaluate`` and ``ee_point``.
 """
 
 import numpy as np
@@ -278,7 +278,9 @@ class TrajectorySamples:
         KR0 = K.dot(tr.R0)
         R = (tr.R0, KR0, K.dot(KR0))               # R(s) = R[0] + sin R[1] + (1 - cos) R[2]
         self._q0 = matrix_to_quat(tr.R0)
-        self._u = _quat_mul(np.r_[n, 0.0][None, :], self._q0)[0]   # [n, 0] q0
+        x, y, z, w = self._q0
+        # [n, 0] q0 (pin.Quaternion takes w first, coeffs() gives [x, y, z, w])
+        self._u = (pin.Quaternion(0.0, *n) * pin.Quaternion(w, x, y, z)).coeffs().copy()
         if grasp is None:
             self._R = R
             self._c = self._pxc = self._ppxc = None
@@ -337,12 +339,3 @@ class TrajectorySamples:
         self._lists = np.hstack((p, q, pe, twist, accel)).tolist()   # one conversion a block
         self._Re = Re
 
-
-def _quat_mul(a, b):
-    """Hamilton products a b of [x, y, z, w] quaternions (rows of a, one b): R(a b) = R(a) R(b)."""
-    ax, ay, az, aw = a.T
-    bx, by, bz, bw = b
-    return np.stack((aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz), axis=1)
