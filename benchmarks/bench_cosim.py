@@ -6,7 +6,8 @@ Two figures, each the median of >= 5 runs, both paths timed side by side in one 
 
 * real-time factor of the scenario through the FMUs with MCAP logging on
   (simulated time / wall time of the stepping loop, and of the whole run with set-up),
-  with the scenario's compression (LZ4 by default) and uncompressed (log.compression);
+  with the scenario's compression (LZ4 by default), uncompressed (log.compression), and
+  with every topic but /tf (log.topics);
 * FMI overhead ratio: the same run through the FMUs (no MCAP) divided by the same models
   (controllers/, plant/) stepped in-process without FMI, computing the same outputs
   (diagnostics, link poses) the master reads.  Also printed: the same ratio with the MCAP
@@ -210,10 +211,14 @@ def main(argv=None):
     sim = sc.stop_time - sc.start_time
     master = Master(sc)
     master_raw = Master(sc.with_values({"log.compression": "none"}))
+    from cosim.mcap_log import layout
+    no_tf = [t.name for t in layout(sc)[0]] + ["/events"]     # every topic of the scenario but /tf
+    master_no_tf = Master(sc.with_values({"log.topics": no_tf}))
     master.run(None)                           # warm-up: extraction, imports
     run_inprocess(sc)
-    rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_raw_loop", "fmu_nolog_loop",
-                            "inproc", "cpu_fmu_mcap", "cpu_fmu_nolog", "cpu_inproc", "reference")}
+    rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_raw_loop", "fmu_no_tf_loop",
+                            "fmu_nolog_loop", "inproc", "cpu_fmu_mcap", "cpu_fmu_nolog",
+                            "cpu_inproc", "reference")}
     cpu = time.process_time
     for _ in range(max(args.repeat, 5)):
         # both paths side by side in each round; wall time and this process's CPU time
@@ -227,6 +232,9 @@ def main(argv=None):
         r = master_raw.run(args.out)
         assert r.ok, r.message
         rows["fmu_raw_loop"].append(r.loop_time)
+        r = master_no_tf.run(args.out)
+        assert r.ok, r.message
+        rows["fmu_no_tf_loop"].append(r.loop_time)
         c0 = cpu()
         r = master.run(None)
         rows["cpu_fmu_nolog"].append(cpu() - c0)
@@ -247,6 +255,8 @@ def main(argv=None):
     print(f"                real-time factor over the rounds: {rtf[0]:.2f} to {rtf[-1]:.2f}")
     print(f"  FMUs + MCAP, uncompressed chunks: loop {med['fmu_raw_loop']:.3f} s -> "
           f"real-time factor {sim / med['fmu_raw_loop']:.2f}")
+    print(f"  FMUs + MCAP, every topic but /tf: loop {med['fmu_no_tf_loop']:.3f} s -> "
+          f"real-time factor {sim / med['fmu_no_tf_loop']:.2f}")
     print(f"  FMUs, no MCAP loop {med['fmu_nolog_loop']:.3f} s  -> {sim / med['fmu_nolog_loop']:.2f}x")
     print(f"  in-process         {med['inproc']:.3f} s  -> {sim / med['inproc']:.2f}x")
     print(f"  FMI overhead ratio (FMUs no MCAP / in-process): "
