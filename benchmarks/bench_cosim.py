@@ -44,6 +44,7 @@ import fmus.surface_contact_plant  # noqa: E402,F401
 import plant.dual_arm_object  # noqa: E402,F401
 import plant.surface_contact  # noqa: E402,F401
 from cosim.master import Master  # noqa: E402
+from cosim.mcap_log import layout  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 __all__ = ["run_inprocess", "main"]
@@ -211,7 +212,6 @@ def main(argv=None):
     sim = sc.stop_time - sc.start_time
     master = Master(sc)
     master_raw = Master(sc.with_values({"log.compression": "none"}))
-    from cosim.mcap_log import layout
     no_tf = [t.name for t in layout(sc)[0]] + ["/events"]     # every topic of the scenario but /tf
     master_no_tf = Master(sc.with_values({"log.topics": no_tf}))
     master.run(None)                           # warm-up: extraction, imports
