@@ -358,10 +358,14 @@ class McapLogger:
         about 40 ns a number; else '%.17g', exact round trip, non-finite -> null); then the
         messages of each step are one template, filled and split in C."""
         times = self._times
+        try:
+            if times and self._channels:
+                self._write(times)
+        finally:
+            times.clear()   # written or not (an error): never twice, and finish() still runs
+
+    def _write(self, times):
         n = len(times)
-        if not n or not self._channels:
-            times.clear()
-            return
         rows = self._rows[:n]
         u = rows.shape[1]
         tokens = _tokens(rows.ravel())
@@ -395,7 +399,6 @@ class McapLogger:
             offsets = list(accumulate(map(add, lens, repeat(31)), initial=self._append.offset()))
             self._append.write(b"".join(records), times, self._channels, offsets[:-1])
         self.n_messages += n * m
-        times.clear()
 
     def event(self, t_ns, message, level="info", name="cosim"):
         """A foxglove.Log message on /events."""

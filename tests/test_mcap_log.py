@@ -188,6 +188,28 @@ def test_diverged_run_leaves_readable_file_with_status(tmp_path):
     assert msgs["/events"][-1][1]["level"] == 4
 
 
+def test_a_logging_error_fails_the_run_and_still_finishes_the_file(tmp_path, monkeypatch):
+    """Writing a batch fails (say, the disk is full) in the middle of a run: the run ends
+    'failed' with the error, and the file is still finished and readable, with the status."""
+    from cosim.mcap_log import McapLogger
+    monkeypatch.setattr(McapLogger, "BATCH", 5)
+    write, calls = McapLogger._write, []
+
+    def failing(self, times):
+        calls.append(len(times))
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        return write(self, times)
+
+    monkeypatch.setattr(McapLogger, "_write", failing)
+    out = tmp_path / "full.mcap"
+    r = run(Scenario.load(SCEN / "single_arm_step.toml").with_values({"stop_time": 0.1}), out=out)
+    assert r.status == "failed" and "No space left on device" in r.message
+    msgs, _, meta, _, _ = read(out)
+    assert meta["run"]["status"] == "failed"
+    assert len(msgs["/arm1/joints"]) == 10               # the two batches written before
+
+
 def test_interrupted_run_leaves_readable_file_with_status(tmp_path):
     out = tmp_path / "int.mcap"
 
