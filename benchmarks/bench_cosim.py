@@ -274,6 +274,10 @@ def main(argv=None):
     print(f"  machine reference workload: median {med['reference'] * 1e3:.1f} ms "
           f"(rounds {ref[0] * 1e3:.1f} to {ref[-1] * 1e3:.1f} ms; the same work on a quiet "
           f"machine sets the scale: a slower reference means a loaded host)")
+    rtf_med, ratio = sim / med["fmu_mcap_loop"], med["fmu_nolog_loop"] / med["inproc"]
+    verdict = {True: "met", False: "NOT met"}
+    print(f"  issue 5's targets: real-time factor with MCAP >= 20: {verdict[rtf_med >= 20]} "
+          f"({rtf_med:.2f}); FMI overhead ratio <= 1.25: {verdict[ratio <= 1.25]} ({ratio:.3f})")
     if args.profile:
         import cProfile
         import pstats
