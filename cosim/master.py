@@ -55,7 +55,7 @@ _SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetB
 
 # -- FMU files are extracted once per process ---------------------------------------------
 _EXTRACTED = {}
-_LOADED = []          # FMU2Slave objects whose libraries stay loaded (see _Slave.close)
+_LOADED = []          # every FMU2Slave made: their libraries stay loaded (see _Slave.close)
 _FREE = defaultdict(list)   # (unzip dir, model identifier, guid, instance) -> idle FMU2Slave
 _CALLBACKS = []       # fmi2CallbackFunctions kept alive (see _make_callbacks)
 
@@ -286,9 +286,12 @@ class _Slave:
         # inspect.signature when it builds one (~2.5 ms an FMU, a fifth of a run's set-up)
         self._key = (_unzip(m.path), m.model_identifier, m.guid, inst.name)
         free = _FREE[self._key]
-        self.fmu = free.pop() if free else FMU2Slave(
-            guid=m.guid, unzipDirectory=self._key[0], modelIdentifier=m.model_identifier,
-            instanceName=inst.name)
+        if free:
+            self.fmu = free.pop()
+        else:
+            self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=self._key[0],
+                                 modelIdentifier=m.model_identifier, instanceName=inst.name)
+            _LOADED.append(self.fmu)
         self.fn = self.fmu._functions
         self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see _raw
         self.callbacks = callbacks
@@ -354,8 +357,6 @@ class _Slave:
         # (pythonfmu's binary defines STB_GNU_UNIQUE symbols, which make it NODELETE), so its
         # static destructors run at process exit whatever we do; see _drop_pythonfmu_state.
         # A reloaded FMU reuses the handle.
-        if self.fmu not in _LOADED:
-            _LOADED.append(self.fmu)
         if self.fmu not in _FREE[self._key]:
             _FREE[self._key].append(self.fmu)
         return errors

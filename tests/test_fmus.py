@@ -377,6 +377,7 @@ def test_reads_of_different_lists_with_the_same_ends(dist):
     a, b = [q1[0], q1[1], q1[5]], [q1[0], w1[0], q1[5]]
     want_a = plant.get("q1")[[0, 1, 5]].tolist()
     want_b = [plant.get("q1")[0], plant.get("wrench1")[0], plant.get("q1")[5]]
+    assert want_a != want_b                          # else a mix-up would go unseen
     for _ in range(2):
         assert plant.s.getReal(a) == want_a
         assert plant.s.getReal(b) == want_b
