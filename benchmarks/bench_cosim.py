@@ -195,6 +195,184 @@ def machine_reference():
     return time.perf_counter() - t
 
 
+def _adapters(master):
+    """The scenario's adapter objects (fmus/), given its start values and initialised, and
+    the master's per-step calls on them: [(is_get, name, vrs, slots, source slots)]."""
+    from fmus.arm_controller import ArmController
+    from fmus.dual_arm_object_plant import DualArmObjectPlant
+    from fmus.surface_contact_plant import SurfaceContactPlant
+
+    sc = master.scenario
+    classes = {"ArmController": ArmController, "DualArmObjectPlant": DualArmObjectPlant,
+               "SurfaceContactPlant": SurfaceContactPlant}
+    adapters = {}
+    for name, inst in sc.instances.items():
+        a = adapters[name] = classes[inst.model.model_name](instance_name=name)
+        a.setup_experiment(sc.start_time)
+        a.enter_initialization_mode()
+        for n, v in list(inst.parameters.items()) + list(inst.inputs.items()):
+            var = inst.model.vars[n]
+            setter, cast = {"Real": (a.set_real, float), "Integer": (a.set_integer, int),
+                            "Boolean": (a.set_boolean, bool),
+                            "String": (a.set_string, str)}[var.type]
+            setter([var.vr], [cast(v)])
+        a.exit_initialization_mode()
+    src_of = {(di, dv): master.slot[si, sv] for si, sv, di, dv in sc.connections}
+    calls = []
+    for kind, name, _type, names in master.calls:
+        vrs = [sc.instances[name].model.vars[n].vr for n in names]
+        slots = np.array([master.slot[name, n] for n in names])
+        src = None if kind == "get" else np.array([src_of[name, n] for n in names])
+        calls.append((kind == "get", name, vrs, slots, src))
+    return adapters, calls
+
+
+def run_adapters_direct(master):
+    """The master's per-step calls made straight on the adapter objects, from Python.
+
+    The same TableSlave subclasses the FMUs run, stepped with the master's gets, sets and
+    doSteps in its order, with fresh lists as pythonfmu hands them over, but no pythonfmu
+    C++ and no ctypes.  This path minus :func:`run_inprocess` is the adapters' own share of
+    the FMI cost.  Returns (loop time in seconds, the values of every slot at every step:
+    the master's RunResult columns)."""
+    adapters, calls = _adapters(master)
+    ops = [(is_get, (adapters[name].get_real if is_get else adapters[name].set_real), vrs,
+            idx, src) for is_get, name, vrs, idx, src in calls]
+    steps = [a.do_step for a in adapters.values()]
+    from cosim.master import _start_vector
+
+    sc = master.scenario
+    h, N = sc.step_size, sc.n_steps
+    V = _start_vector(master)
+    H = np.full((N + 1, master.n_slots), np.nan)
+    t0 = time.perf_counter()
+    for k in range(N + 1):
+        for is_get, fn, vrs, idx, src in ops:
+            if is_get:
+                V[idx] = fn(list(vrs))
+            else:                    # the inputs' slots hold what was set, as in the master
+                V[idx] = u = V.take(src)
+                fn(list(vrs), u.tolist())
+        H[k] = V
+        if k == N:
+            break
+        for step in steps:
+            step(sc.start_time + k * h, h)
+    return time.perf_counter() - t0, H
+
+
+class PythonfmuFloor:
+    """Do-nothing pythonfmu FMUs (floor_fmu.py), one per scenario instance, stepped with the
+    master's per-step calls through the loop's raw entry points (cosim.master._raw).
+
+    :meth:`time_per_step`: the calls alone, pythonfmu's floor.  :meth:`run_relayed`: the
+    calls relayed to fresh adapter objects, the direct path with pythonfmu in between.
+    Built once into a temporary directory (pythonfmu, ~1 s)."""
+
+    def __init__(self, master):
+        import ctypes
+        import gc
+        import tempfile
+
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        from pythonfmu import FmuBuilder
+
+        from benchmarks.floor_fmu import N_VALUES
+        from cosim.master import _raw
+
+        self._master = master
+        self._tmp = tempfile.TemporaryDirectory(prefix="rifi_floor_")
+        fmu = FmuBuilder.build_FMU(Path(__file__).with_name("floor_fmu.py"), dest=self._tmp.name)
+        md = read_model_description(fmu)
+        where = extract(fmu, unzipdir=Path(self._tmp.name) / "x")
+        self._fmus = {}
+        for name in master.scenario.instances:
+            f = FMU2Slave(guid=md.guid, unzipDirectory=where, instanceName=name,
+                          modelIdentifier=md.coSimulation.modelIdentifier)
+            f.instantiate()
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+            f.exitInitializationMode()
+            self._fmus[name] = f
+        # the Python objects behind the FMUs (same interpreter): where a relay is set
+        self._slaves = {o.instance_name: o for o in gc.get_objects()
+                        if type(o).__name__ == "FloorFMU" and o.instance_name in self._fmus}
+        self._calls = []
+        for is_get, name, _type, names in ((k == "get", i, t, ns) for k, i, t, ns in master.calls):
+            n = len(names)
+            f = self._fmus[name]
+            fn = _raw(f._functions["fmi2GetReal" if is_get else "fmi2SetReal"], True)
+            self._calls.append((is_get, name, fn, ctypes.c_void_p(f.component),
+                                (ctypes.c_uint * n)(*range(0 if is_get else N_VALUES,
+                                                           n + (0 if is_get else N_VALUES))),
+                                ctypes.c_size_t(n), (ctypes.c_double * n)()))
+        self._steps = [(_raw(f._functions["fmi2DoStep"], True), ctypes.c_void_p(f.component))
+                       for f in self._fmus.values()]
+
+    def time_per_step(self, n_steps):
+        """Seconds per step of the master's FMI calls on do-nothing FMUs."""
+        import ctypes
+        h = self._master.scenario.step_size
+        one, hh = ctypes.c_int(1), ctypes.c_double(h)
+        ops = [(fn, c, vrs, n, buf) for _g, _name, fn, c, vrs, n, buf in self._calls]
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            for fn, c, vrs, n, buf in ops:
+                fn(c, vrs, n, buf)
+            tk = ctypes.c_double(k * h)
+            for fn, c in self._steps:
+                fn(c, tk, hh, one)
+        return (time.perf_counter() - t0) / n_steps
+
+    def run_relayed(self):
+        """The loop of :func:`run_adapters_direct`, each call made through these FMUs to a
+        fresh adapter object.  Returns what it returns."""
+        import ctypes
+        adapters, calls = _adapters(self._master)
+        for name, a in adapters.items():
+            self._slaves[name].relay = a
+        ops = []
+        for (is_get, name, fn, c, _vrs, n, buf), (_g, _n, vrs, idx, src) in zip(self._calls,
+                                                                                 calls):
+            ops.append((is_get, fn, c, (ctypes.c_uint * len(vrs))(*vrs), n, buf,
+                        np.frombuffer(buf, dtype=np.float64), idx, src))
+        sc = self._master.scenario
+        h, N = sc.step_size, sc.n_steps
+        one, hh = ctypes.c_int(1), ctypes.c_double(h)
+        from cosim.master import _start_vector
+
+        V = _start_vector(self._master)
+        H = np.full((N + 1, self._master.n_slots), np.nan)
+        try:
+            t0 = time.perf_counter()
+            for k in range(N + 1):
+                for is_get, fn, c, vrs, n, buf, view, idx, src in ops:
+                    if is_get:
+                        fn(c, vrs, n, buf)
+                        V[idx] = view
+                    else:
+                        V.take(src, out=view)
+                        V[idx] = view
+                        fn(c, vrs, n, buf)
+                H[k] = V
+                if k == N:
+                    break
+                tk = ctypes.c_double(sc.start_time + k * h)
+                for fn, c in self._steps:
+                    fn(c, tk, hh, one)
+            return time.perf_counter() - t0, H
+        finally:
+            for s in self._slaves.values():
+                s.relay = None
+
+    def close(self):
+        for f in self._fmus.values():
+            f.terminate()
+            f.freeInstance()
+        self._fmus.clear()
+
+
 def _timed(fn):
     t = time.perf_counter()
     res = fn()
@@ -216,9 +394,10 @@ def main(argv=None):
     master_no_tf = Master(sc.with_values({"log.topics": no_tf}))
     master.run(None)                           # warm-up: extraction, imports
     run_inprocess(sc)
+    floor = PythonfmuFloor(master)
     rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_raw_loop", "fmu_no_tf_loop",
                             "fmu_nolog_loop", "inproc", "cpu_fmu_mcap", "cpu_fmu_nolog",
-                            "cpu_inproc", "reference")}
+                            "cpu_inproc", "reference", "floor", "direct", "relayed")}
     cpu = time.process_time
     for _ in range(max(args.repeat, 5)):
         # both paths side by side in each round; wall time and this process's CPU time
@@ -244,6 +423,10 @@ def main(argv=None):
         rows["cpu_inproc"].append(cpu() - c0)
         rows["inproc"].append(dt)
         rows["reference"].append(machine_reference())
+        rows["floor"].append(floor.time_per_step(sc.n_steps + 1))
+        rows["direct"].append(run_adapters_direct(master)[0])
+        rows["relayed"].append(floor.run_relayed()[0])
+    floor.close()
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = sc.n_steps + 1
     print(f"scenario {Path(args.scenario).name}: {sim:g} s simulated, {n} points, "
@@ -267,6 +450,24 @@ def main(argv=None):
     print(f"  MCAP cost per step: {log_cost / n * 1e6:.0f} us; "
           f"FMI cost per step: {(med['fmu_nolog_loop'] - med['inproc']) / n * 1e6:.0f} us; "
           f"models per step: {med['inproc'] / n * 1e6:.0f} us")
+    F, L, M = ((med["fmu_nolog_loop"] - med["inproc"]) / n, log_cost / n, med["inproc"] / n)
+    F0 = med["floor"]
+    h = sc.step_size
+    F_ad = (med["direct"] - med["inproc"]) / n
+    F_py = (med["relayed"] - med["direct"]) / n
+    print(f"  where the FMI cost goes, per step: the adapters' own code {F_ad * 1e6:.0f} us "
+          f"(adapter objects called from Python, minus in-process); pythonfmu "
+          f"{F_py * 1e6:.0f} us (the same calls relayed through do-nothing pythonfmu FMUs, "
+          f"minus that), of which {F0 * 1e6:.0f} us is its floor (the calls alone) and the "
+          f"rest the same Python work running slower when pythonfmu's C++ calls it; the "
+          f"master's loop and the rest {(F - F_ad - F_py) * 1e6:.0f} us")
+    # both targets, as bounds on the model time M, with pythonfmu's share as the least FMI
+    # cost no project code can remove
+    lo, lo_py, hi, hi_py = 4 * F, 4 * F_py, h / 20 - F - L, h / 20 - F_py - L
+    print(f"  what the targets need of the models M (now {M * 1e6:.0f} us): a ratio <= 1.25 "
+          f"needs M >= 4 F = {lo * 1e6:.0f} us, 20x needs M <= h/20 - F - L = {hi * 1e6:.0f} us; "
+          f"with nothing but pythonfmu's share left of F: M >= {lo_py * 1e6:.0f} us and "
+          f"M <= {hi_py * 1e6:.0f} us ({'possible' if lo_py <= hi_py else 'impossible'})")
     print(f"  CPU time (whole runs): FMUs + MCAP {med['cpu_fmu_mcap']:.3f} s -> "
           f"{sim / med['cpu_fmu_mcap']:.2f}x real time; FMUs {med['cpu_fmu_nolog']:.3f} s; "
           f"in-process {med['cpu_inproc']:.3f} s; ratio {med['cpu_fmu_nolog'] / med['cpu_inproc']:.3f}")

@@ -57,6 +57,27 @@ def test_reproduces_in_process_closed_loop_dual():
         np.testing.assert_allclose(r[name], ref[key], rtol=0, atol=1e-12, err_msg=name)
 
 
+def test_benchmark_paths_do_the_masters_work():
+    """The benchmark splits the FMI cost by timing the master's calls made straight on the
+    adapter objects, and relayed to them through do-nothing pythonfmu FMUs: both must
+    compute the master's closed loop, value for value, or the split measures other work."""
+    sc = Scenario.load(SCEN / "dual_arm_motion.toml").with_values({"stop_time": 0.05})
+    master = Master(sc)
+    r = master.run(None)
+    assert r.ok, r.message
+    _t, direct = bench.run_adapters_direct(master)
+    floor = bench.PythonfmuFloor(master)
+    try:
+        _t, relayed = floor.run_relayed()
+        assert floor.time_per_step(3) > 0
+    finally:
+        floor.close()
+    for name, slots in master.groups.items():
+        want = r[name] if r[name].ndim == 2 else r[name][:, None]
+        np.testing.assert_array_equal(direct[:, slots], want, err_msg=name)
+        np.testing.assert_array_equal(relayed[:, slots], want, err_msg=name)
+
+
 def test_force_step_follows_eq_28_one_sample_late():
     """Weld contact, kappa form: f_k+1 = (1 - 1/kappa) f_k + (1/kappa) f_d (eq. 28)."""
     kappa = 2.0
