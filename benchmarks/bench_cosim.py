@@ -235,12 +235,12 @@ def run_adapters_direct(master):
     C++ and no ctypes.  This path minus :func:`run_inprocess` is the adapters' own share of
     the FMI cost.  Returns (loop time in seconds, the values of every slot at every step:
     the master's RunResult columns)."""
+    from cosim.master import _start_vector
+
     adapters, calls = _adapters(master)
     ops = [(is_get, (adapters[name].get_real if is_get else adapters[name].set_real), vrs,
             idx, src) for is_get, name, vrs, idx, src in calls]
     steps = [a.do_step for a in adapters.values()]
-    from cosim.master import _start_vector
-
     sc = master.scenario
     h, N = sc.step_size, sc.n_steps
     V = _start_vector(master)
@@ -299,13 +299,13 @@ class PythonfmuFloor:
         self._slaves = {o.instance_name: o for o in gc.get_objects()
                         if type(o).__name__ == "FloorFMU" and o.instance_name in self._fmus}
         self._calls = []
-        for is_get, name, _type, names in ((k == "get", i, t, ns) for k, i, t, ns in master.calls):
-            n = len(names)
+        for kind, name, _type, names in master.calls:
+            is_get, n = kind == "get", len(names)
+            first = 0 if is_get else N_VALUES        # outputs first, then inputs
             f = self._fmus[name]
             fn = _raw(f._functions["fmi2GetReal" if is_get else "fmi2SetReal"], True)
             self._calls.append((is_get, name, fn, ctypes.c_void_p(f.component),
-                                (ctypes.c_uint * n)(*range(0 if is_get else N_VALUES,
-                                                           n + (0 if is_get else N_VALUES))),
+                                (ctypes.c_uint * n)(*range(first, first + n)),
                                 ctypes.c_size_t(n), (ctypes.c_double * n)()))
         self._steps = [(_raw(f._functions["fmi2DoStep"], True), ctypes.c_void_p(f.component))
                        for f in self._fmus.values()]
@@ -329,6 +329,9 @@ class PythonfmuFloor:
         """The loop of :func:`run_adapters_direct`, each call made through these FMUs to a
         fresh adapter object.  Returns what it returns."""
         import ctypes
+
+        from cosim.master import _start_vector
+
         adapters, calls = _adapters(self._master)
         for name, a in adapters.items():
             self._slaves[name].relay = a
@@ -340,8 +343,6 @@ class PythonfmuFloor:
         sc = self._master.scenario
         h, N = sc.step_size, sc.n_steps
         one, hh = ctypes.c_int(1), ctypes.c_double(h)
-        from cosim.master import _start_vector
-
         V = _start_vector(self._master)
         H = np.full((N + 1, self._master.n_slots), np.nan)
         try:
@@ -367,10 +368,15 @@ class PythonfmuFloor:
                 s.relay = None
 
     def close(self):
+        from cosim.master import _drop_pythonfmu_state
         for f in self._fmus.values():
+            # before freeInstance, which closes the library: else pythonfmu 0.7.0 corrupts
+            # the heap at exit (the instance keeps its own reference to the state until freed)
+            _drop_pythonfmu_state(f)
             f.terminate()
             f.freeInstance()
         self._fmus.clear()
+        self._tmp.cleanup()
 
 
 def _timed(fn):
@@ -387,7 +393,6 @@ def main(argv=None):
     ap.add_argument("--profile", action="store_true", help="cProfile one MCAP run")
     args = ap.parse_args(argv)
     sc = Scenario.load(args.scenario)
-    sim = sc.stop_time - sc.start_time
     master = Master(sc)
     master_raw = Master(sc.with_values({"log.compression": "none"}))
     no_tf = [t.name for t in layout(sc)[0]] + ["/events"]     # every topic of the scenario but /tf
@@ -395,6 +400,16 @@ def main(argv=None):
     master.run(None)                           # warm-up: extraction, imports
     run_inprocess(sc)
     floor = PythonfmuFloor(master)
+    try:
+        rows = _rounds(args, sc, master, master_raw, master_no_tf, floor)
+    finally:
+        floor.close()
+    _report(args, sc, master, rows)
+    return 0
+
+
+def _rounds(args, sc, master, master_raw, master_no_tf, floor):
+    """Every path of the benchmark, side by side in each round: {figure: [seconds, ...]}."""
     rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_raw_loop", "fmu_no_tf_loop",
                             "fmu_nolog_loop", "inproc", "cpu_fmu_mcap", "cpu_fmu_nolog",
                             "cpu_inproc", "reference", "floor", "direct", "relayed")}
@@ -426,7 +441,11 @@ def main(argv=None):
         rows["floor"].append(floor.time_per_step(sc.n_steps + 1))
         rows["direct"].append(run_adapters_direct(master)[0])
         rows["relayed"].append(floor.run_relayed()[0])
-    floor.close()
+    return rows
+
+
+def _report(args, sc, master, rows):
+    sim = sc.stop_time - sc.start_time
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = sc.n_steps + 1
     print(f"scenario {Path(args.scenario).name}: {sim:g} s simulated, {n} points, "
@@ -487,7 +506,6 @@ def main(argv=None):
         master.run(args.out)
         pr.disable()
         pstats.Stats(pr).sort_stats("tottime").print_stats(20)
-    return 0
 
 
 if __name__ == "__main__":

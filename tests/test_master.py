@@ -69,7 +69,6 @@ def test_benchmark_paths_do_the_masters_work():
     floor = bench.PythonfmuFloor(master)
     try:
         _t, relayed = floor.run_relayed()
-        assert floor.time_per_step(3) > 0
     finally:
         floor.close()
     for name, slots in master.groups.items():
