@@ -6,14 +6,17 @@ __all__ = ["ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError"]
 class ScenarioError(ValueError):
     """A scenario is invalid: names the file, the key path and what was expected."""
 
-    def __init__(self, file, key, expected, got=None):
+    def __init__(self, file, key, expected, got=None, hint=None):
         self.file = str(file)
         self.key = key
         self.expected = expected
         self.got = got
+        self.hint = hint
         msg = f"{self.file}: {key}: expected {expected}"
         if got is not None:
             msg += f", got {got!r}"
+        if hint:
+            msg += f" (did you mean {hint!r}?)"
         super().__init__(msg)
 
 

@@ -10,6 +10,7 @@ README (format spec) and :func:`Scenario.load`.
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 import os
 import re
@@ -112,6 +113,12 @@ class ModelInfo:
         v = values.get(par, _start(var))
         return str(v).strip().lower() == when.strip().lower()
 
+    def closest(self, ref):
+        """The variable name nearest to an unknown ``ref`` (for 'did you mean'), or None."""
+        base = _REF.match(ref)["base"] if _REF.match(ref) else ref
+        names = [n for n in self.vars if "[" not in n] + list(self.vectors)
+        return _closest(base, names)
+
     def expand(self, ref):
         """Scalar names for 'x', 'x[3]' or the inclusive 1-based slice 'x[2:4]'; None if unknown."""
         if ref in self.vars:
@@ -130,6 +137,12 @@ class ModelInfo:
         if not 1 <= a <= b <= len(els):
             return None
         return els[a - 1:b]
+
+
+def _closest(word, candidates):
+    """The candidate nearest to a misspelt word (difflib's ratio >= 0.6), or None."""
+    match = difflib.get_close_matches(str(word), [str(c) for c in candidates], n=1)
+    return match[0] if match else None
 
 
 def _feedthrough_annotation(path):
@@ -262,12 +275,13 @@ class Scenario:
             spec = raw.get("instances", {}).get(inst)
             if not isinstance(spec, dict):
                 raise ScenarioError(self.path, f"--set {key}",
-                                    f"an instance among {sorted(raw.get('instances', {}))}", inst)
+                                    f"an instance among {sorted(raw.get('instances', {}))}", inst,
+                                    _closest(inst, raw.get("instances", {})))
             model = self._model_for(raw, inst, f"instances.{inst}.fmu")
             names = model.expand(var)
             if names is None:
                 raise ScenarioError(self.path, f"--set {key}",
-                                    f"a variable of {model.model_name}", var)
+                                    f"a variable of {model.model_name}", var, model.closest(var))
             caus = model.vars[names[0]].causality
             table = "inputs" if caus == "input" else "parameters"
             spec.setdefault(table, {})[var] = value
@@ -275,17 +289,18 @@ class Scenario:
         return Scenario(raw, self.path, self.text, overrides)
 
     # -- validation --------------------------------------------------------------------
-    def _err(self, key, expected, got=None):
+    def _err(self, key, expected, got=None, hint=None):
         ref = self.overrides.get(key)
         if ref is not None:
             key = f"{key} (override {ref})"
-        return ScenarioError(self.path, key, expected, got)
+        return ScenarioError(self.path, key, expected, got, hint)
 
     def _check_keys(self, table, allowed, where):
         for k in table:
             if k not in allowed:
                 raise self._err(f"{where}.{k}" if where else k,
-                                f"one of the keys {sorted(allowed)}", "unknown key")
+                                f"one of the keys {sorted(allowed)}", "unknown key",
+                                _closest(k, allowed))
 
     def _number(self, table, key, where, required=True, default=None, positive=False):
         if key not in table:
@@ -346,7 +361,7 @@ class Scenario:
         """Expand 'name' = value (array for a vector) into [(scalar name, value), ...]."""
         names = model.expand(ref)
         if names is None:
-            raise self._err(key, f"a variable of {model.model_name}", ref)
+            raise self._err(key, f"a variable of {model.model_name}", ref, model.closest(ref))
         if len(names) == 1 and not isinstance(value, list):
             return [(names[0], self._typed(model.vars[names[0]], value, key))]
         if not isinstance(value, list) or len(value) != len(names):
@@ -550,7 +565,8 @@ class Scenario:
         if not var:
             raise self._err(key, "INSTANCE.VARIABLE", ref)
         if iname not in self.instances:
-            raise self._err(key, f"an instance among {sorted(self.instances)}", iname)
+            raise self._err(key, f"an instance among {sorted(self.instances)}", iname,
+                            _closest(iname, self.instances))
         return iname, var
 
     def _endpoints(self, c, side, where, causality):
@@ -567,7 +583,8 @@ class Scenario:
             names = model.expand(var)
             if names is None:
                 raise self._err(key, f"a variable of {model.model_name} "
-                                "(name, name[i] or inclusive slice name[a:b])", ref)
+                                "(name, name[i] or inclusive slice name[a:b])", ref,
+                                model.closest(var))
             for n in names:
                 vi = model.vars[n]
                 if vi.causality != causality:

@@ -116,6 +116,10 @@ def test_with_values_overrides_without_editing():
     assert sc2.stop_time == 0.5 and sc2.n_steps == 100 and sc2.algorithm == "jacobi"
     with pytest.raises(ScenarioError, match="arm1.nope"):
         sc.with_values({"arm1.nope": 1})
+    with pytest.raises(ScenarioError, match=r"got 'D_bra' \(did you mean 'D_bar'\?\)"):
+        sc.with_values({"arm1.D_bra": 1})
+    with pytest.raises(ScenarioError, match=r"got 'plnt' \(did you mean 'plant'\?\)"):
+        sc.with_values({"plnt.object_weight": 30})
     with pytest.raises(ScenarioError, match=r"parameters\.kappa \(override arm1\.kappa\)"):
         sc.with_values({"arm1.kappa": "big"})
 
@@ -130,6 +134,8 @@ def test_parse_value():
 
 def test_bad_unknown_top_key(tmp_path):
     _bad(tmp_path, "step = 1\n" + BASE, "step", "one of the keys")
+    e = _bad(tmp_path, BASE.replace("stop_time", "stop_tme"), "stop_tme", "one of the keys")
+    assert e.hint == "stop_time" and "did you mean 'stop_time'?" in str(e)
 
 
 def test_bad_unknown_instance_key(tmp_path):
@@ -154,10 +160,21 @@ def test_bad_missing_fmu(tmp_path):
 
 
 def test_bad_unknown_variable(tmp_path):
-    _bad(tmp_path, BASE.replace('mode = "single"', 'mode = "single"\nkapa = 2.0'),
-         "instances.arm1.parameters.kapa", "variable of ArmController")
-    _bad(tmp_path, BASE.replace('from = "plant.q"', 'from = "plant.qq"'),
-         "connections[0].from", "variable of SurfaceContactPlant")
+    e = _bad(tmp_path, BASE.replace('mode = "single"', 'mode = "single"\nkapa = 2.0'),
+             "instances.arm1.parameters.kapa", "variable of ArmController")
+    assert e.hint == "kappa"
+    e = _bad(tmp_path, BASE.replace('from = "plant.q"', 'from = "plant.qq"'),
+             "connections[0].from", "variable of SurfaceContactPlant")
+    assert e.hint == "q"
+    e = _bad(tmp_path, BASE.replace('from = "plant.q"', 'from = "plant.wrnch[2:4]"'),
+             "connections[0].from", "variable of SurfaceContactPlant")
+    assert e.hint == "wrench"                    # a vector's name, without the slice
+    e = _bad(tmp_path, BASE.replace('from = "plant.q"', 'from = "plnt.q"'),
+             "connections[0].from", "an instance among")
+    assert e.hint == "plant"
+    e = _bad(tmp_path, BASE.replace('mode = "single"', 'mode = "single"\nxyzzy = 2.0'),
+             "instances.arm1.parameters.xyzzy", "variable of ArmController")
+    assert e.hint is None and "did you mean" not in str(e)   # nothing close: no guess
 
 
 def test_bad_parameter_is_not_an_input(tmp_path):
