@@ -41,6 +41,9 @@ import numpy as np
 from .errors import BoundError
 from .metrics import StabilityCriterion, StabilityVerdict, assess_stability
 
+#: one line for `rifi --help`
+HELP = "stability bounds by bisection on the built FMUs (kappa*, s* along a ray)"
+
 __all__ = ["Probe", "BisectionResult", "bisect", "BoundError", "BoundSpec", "find_bound",
            "probe_run", "force_error", "step_time", "toml_value", "add_arguments", "configure", "command", "main"]
 

@@ -180,7 +180,8 @@ def _parser():
             except ImportError as e:       # a broken extension must not break `rifi run`
                 mod, why = None, f"{module}: {e}"
         if mod is not None:
-            e = sub.add_parser(name, help=(mod.__doc__ or name).strip().splitlines()[0])
+            e = sub.add_parser(name, help=getattr(mod, "HELP", None)
+                               or (mod.__doc__ or name).strip().splitlines()[0])
             mod.configure(e)
             e.set_defaults(func=mod.main)
         else:

@@ -35,6 +35,9 @@ from .bound import (DEFAULT_HORIZON, BoundError, BoundSpec, contact_flag, find_b
                     jsonable, step_time, toml_value)
 from .metrics import StabilityCriterion, assess_stability, step_metrics, tracking_metrics
 
+#: one line for `rifi --help`
+HELP = "every experiment of the paper's section V: figures, bounds, report.md"
+
 __all__ = ["PAPER", "Case", "BoundCase", "figure_cases", "bound_cases", "run_case", "run_bound",
            "reproduce", "render_report", "configure", "main"]
 
