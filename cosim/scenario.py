@@ -115,7 +115,8 @@ class ModelInfo:
 
     def closest(self, ref):
         """The variable name nearest to an unknown ``ref`` (for 'did you mean'), or None."""
-        base = _REF.match(ref)["base"] if _REF.match(ref) else ref
+        m = _REF.match(ref)
+        base = m["base"] if m else ref
         names = [n for n in self.vars if "[" not in n] + list(self.vectors)
         return _closest(base, names)
 
@@ -258,12 +259,17 @@ class Scenario:
         """
         raw = copy.deepcopy(self.raw)
         overrides = dict(self.overrides)
+        top = ("step_size", "stop_time", "start_time", "algorithm", "description")
         for key, value in values.items():
-            if key in ("step_size", "stop_time", "start_time", "algorithm", "description"):
+            if key in top:
                 raw[key] = value
                 overrides[key] = key
                 continue
-            if key.startswith("log.") and key[4:] in _LOG_KEYS:
+            if key.startswith("log."):
+                if key[4:] not in _LOG_KEYS:
+                    raise ScenarioError(self.path, f"--set {key}",
+                                        f"one of the [log] keys {sorted(_LOG_KEYS)}", key[4:],
+                                        _closest(key[4:], _LOG_KEYS))
                 if not isinstance(raw.setdefault("log", {}), dict):
                     raise ScenarioError(self.path, "log", "a table", raw["log"])
                 raw["log"][key[4:]] = value
@@ -271,7 +277,9 @@ class Scenario:
                 continue
             inst, _, var = key.partition(".")
             if not var:
-                raise ScenarioError(self.path, f"--set {key}", "INSTANCE.VARIABLE=VALUE or a top-level key")
+                raise ScenarioError(self.path, f"--set {key}",
+                                    f"INSTANCE.VARIABLE=VALUE or a top-level key {list(top)}",
+                                    key, _closest(key, top))
             spec = raw.get("instances", {}).get(inst)
             if not isinstance(spec, dict):
                 raise ScenarioError(self.path, f"--set {key}",

@@ -120,6 +120,10 @@ def test_with_values_overrides_without_editing():
         sc.with_values({"arm1.D_bra": 1})
     with pytest.raises(ScenarioError, match=r"got 'plnt' \(did you mean 'plant'\?\)"):
         sc.with_values({"plnt.object_weight": 30})
+    with pytest.raises(ScenarioError, match=r"\[log\] keys .* got 'compresion' \(did you mean 'compression'"):
+        sc.with_values({"log.compresion": "none"})
+    with pytest.raises(ScenarioError, match=r"top-level key .* got 'stop_tim' \(did you mean 'stop_time'"):
+        sc.with_values({"stop_tim": 1.0})
     with pytest.raises(ScenarioError, match=r"parameters\.kappa \(override arm1\.kappa\)"):
         sc.with_values({"arm1.kappa": "big"})
 
