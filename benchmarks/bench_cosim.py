@@ -198,16 +198,16 @@ def machine_reference():
 def _adapters(master):
     """The scenario's adapter objects (fmus/), given its start values and initialised, and
     the master's per-step calls on them: [(is_get, name, vrs, slots, source slots)]."""
-    from fmus.arm_controller import ArmController
-    from fmus.dual_arm_object_plant import DualArmObjectPlant
-    from fmus.surface_contact_plant import SurfaceContactPlant
+    import importlib
+
+    from fmus import MODELS
 
     sc = master.scenario
-    classes = {"ArmController": ArmController, "DualArmObjectPlant": DualArmObjectPlant,
-               "SurfaceContactPlant": SurfaceContactPlant}
     adapters = {}
     for name, inst in sc.instances.items():
-        a = adapters[name] = classes[inst.model.model_name](instance_name=name)
+        model = inst.model.model_name          # each adapter's class is named as its model
+        cls = getattr(importlib.import_module(MODELS[model][0]), model)
+        a = adapters[name] = cls(instance_name=name)
         a.setup_experiment(sc.start_time)
         a.enter_initialization_mode()
         for n, v in list(inst.parameters.items()) + list(inst.inputs.items()):
