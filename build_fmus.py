@@ -2,23 +2,30 @@
 
 Each FMU is built with pythonfmu 0.7.0 from a staging folder that holds:
 
-* the adapter under its own script module name (``rifi_arm_controller.py`` ...): pythonfmu
-  imports the script by name into one module cache per process, so two FMUs must never
-  share a script name;
-* the shared adapter machinery (package ``fmus``: ``__init__``, ``errors``, ``_table``);
-* the project packages the FMU needs (``controllers``, ``plant``), so a copied FMU runs
-  anywhere that has numpy/scipy/pin (``resources/requirements.txt``, for
-  ``pythonfmu deploy``);
-* ``rifi_build.json``: model, source hash, GUID (uuid5 of the hash: same sources, same GUID).
+* the adapter under a script module name of its own build (``rifi_arm_controller_<hash>.py``):
+  pythonfmu imports the script by name into one module cache per process;
+* the shared adapter machinery (package ``fmus``: ``__init__``, ``errors``, ``_table``) and
+  the project packages the FMU needs (``controllers``, ``plant``), all inside one private
+  package ``rifi_<Model>_<hash>`` with their imports rewritten to it: two rifi FMUs in one
+  process never share the project's code through ``sys.modules`` (FMUs of one build with the
+  same sources share the same name, i.e. the same code).  pythonfmu's own package is shared
+  by every FMU of a process; an FMU refuses to start beside another pythonfmu version;
+* ``resources/requirements.txt`` (the third-party packages the bundled code imports) and
+  ``rifi_build.json``: model, source hash, GUID (uuid5 of the hash: same sources, same GUID).
 
-The bundled packages keep their names.  pythonfmu puts each FMU's ``resources`` first on
-``sys.path`` and Python caches a package once per process, so in one process every FMU
-uses the first ``controllers`` / ``plant`` / ``fmus`` imported (from the first FMU loaded,
-or from the source tree if the process imported it before).  FMUs of one build carry
-identical copies, so this is harmless; do not mix FMUs of different builds in one process.
+pythonfmu's zip is then completed (``_finish``):
+
+* ``binaries/linux64/<Model>.so`` is rifi's loader (``fmus/native/rifi_loader.c``, compiled
+  here for the target interpreter's Python version) and pythonfmu's binary moves to
+  ``<Model>_pythonfmu.so`` beside it: the loader starts the right Python in any FMI host
+  (see the C file for why pythonfmu's binary cannot do this alone);
+* ``resources/rifi_python.txt``: the interpreter the FMU was built for (``--python``, default
+  this one), its libpython and the modules to check at start-up;
+* ``documentation/index.html``: every variable, the timing and how to load the FMU.
 
 Idempotent and fast: a model is rebuilt only if the hash of its inputs (its sources,
-this file, the pythonfmu version, pyproject's dependency pins) differs from the one stored
+this file, the loader's C source, the target Python, the pythonfmu version, pyproject's
+dependency pins) differs from the one stored
 in ``fmus/dist/manifest.json`` or its FMU is missing.  The builds run in one subprocess
 (pythonfmu's builder imports the scripts and leaves them in ``sys.modules`` / ``sys.path``;
 the caller's process stays clean).  Each new FMU must pass ``fmpy.validation.validate_fmu``.
@@ -38,6 +45,7 @@ import tempfile
 import time
 import tomllib
 import uuid
+import zipfile
 from pathlib import Path
 
 try:
@@ -48,11 +56,25 @@ except ImportError:          # Windows: no lock, builds must not run concurrentl
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "fmus" / "dist"
 MACHINERY = ("fmus/__init__.py", "fmus/errors.py", "fmus/_table.py")
+LOADER = ROOT / "fmus" / "native" / "rifi_loader.c"
 #: import name -> distribution name, for resources/requirements.txt
 DISTRIBUTIONS = {"numpy": "numpy", "scipy": "scipy", "pinocchio": "pin"}
 _NAMESPACE = uuid.UUID("6f1c0a52-8d7e-4a3b-9f55-2f0c1d4e7a10")
+#: what the loader needs to know of the target interpreter (run by that interpreter)
+_PY_INFO = r"""
+import json, os, sys, sysconfig
+v = sysconfig.get_config_var
+lib = ""
+if v("Py_ENABLE_SHARED"):
+    for name in (v("INSTSONAME"), v("LDLIBRARY")):
+        if name and os.path.exists(os.path.join(v("LIBDIR") or "", name)):
+            lib = os.path.join(v("LIBDIR"), name)
+            break
+print(json.dumps({"executable": sys.executable, "version": "%d.%d" % sys.version_info[:2],
+                  "include": sysconfig.get_paths()["include"], "libpython": lib}))
+"""
 
-__all__ = ["build_all", "BuildError", "DIST"]
+__all__ = ["build_all", "BuildError", "DIST", "python_info"]
 
 
 class BuildError(RuntimeError):
@@ -75,33 +97,61 @@ def _py_files(package: str) -> list[Path]:
 def _inputs(model: str) -> list[Path]:
     """Every file whose content goes into the FMU of ``model``."""
     module, _script, packages = _models()[model]
-    files = [ROOT / (module.replace(".", "/") + ".py"), Path(__file__).resolve(), ROOT / "pyproject.toml"]
+    files = [ROOT / (module.replace(".", "/") + ".py"), Path(__file__).resolve(), ROOT / "pyproject.toml",
+             LOADER]
     files += [ROOT / m for m in MACHINERY]
     for pkg in packages:
         files += _py_files(pkg)
     return files
 
 
-def source_hash(model: str) -> str:
+def python_info(python: str | os.PathLike | None = None) -> dict:
+    """executable, version, include folder and libpython of ``python`` (default: this one)."""
+    exe = str(python or sys.executable)
+    try:
+        run = subprocess.run([exe, "-c", _PY_INFO], capture_output=True, text=True, timeout=60)
+    except OSError as e:
+        raise BuildError(f"--python {exe}: cannot run it ({e.strerror})") from None
+    if run.returncode != 0:
+        raise BuildError(f"--python {exe}: not a working Python: {run.stderr.strip()[-300:]}")
+    info = json.loads(run.stdout)
+    if not info["libpython"]:
+        print(f"warning: {exe} has no shared libpython (built without --enable-shared): its "
+              "FMUs run only inside a Python process", file=sys.stderr)
+    return info
+
+
+def source_hash(model: str, python: dict | None = None) -> str:
     import pythonfmu
+    python = python or python_info()
     h = hashlib.sha256(f"{model}\0pythonfmu {pythonfmu.__version__}\0".encode())
+    h.update(json.dumps(python, sort_keys=True).encode() + b"\0")
     for f in _inputs(model):
         h.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 
 
-def requirements(packages) -> str:
-    """requirements.txt lines for the third-party imports of the bundled packages."""
+def private_package(model: str, digest: str) -> str:
+    """The top-level package that holds the bundled code of one build of ``model``."""
+    return f"rifi_{model}_{digest[:12]}"
+
+
+def _imports(model: str) -> list[str]:
+    """The third-party modules (DISTRIBUTIONS) that the code bundled into ``model`` imports."""
+    needed = set()
+    for f in _inputs(model):
+        if f.suffix == ".py" and f != Path(__file__).resolve():
+            needed.update(n for n in re.findall(r"^\s*(?:import|from)\s+(\w+)", f.read_text(), re.M)
+                          if n in DISTRIBUTIONS)
+    return sorted(needed)
+
+
+def requirements(model: str) -> str:
+    """requirements.txt lines for the third-party imports of the code bundled into ``model``."""
     deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     spec = {re.split(r"[<>=!~ \[]", d, 1)[0]: d for d in deps}
-    needed = set()
-    for pkg in packages:
-        for f in _py_files(pkg):
-            for name in re.findall(r"^\s*(?:import|from)\s+(\w+)", f.read_text(), re.M):
-                if name in DISTRIBUTIONS:
-                    needed.add(DISTRIBUTIONS[name])
     head = "# third-party packages imported by the bundled code (pythonfmu itself is bundled)\n"
-    return head + "".join(f"{spec.get(d, d)}\n" for d in sorted(needed))
+    return head + "".join(f"{spec.get(DISTRIBUTIONS[n], DISTRIBUTIONS[n])}\n" for n in _imports(model))
 
 
 def _read_manifest(dest: Path) -> dict:
@@ -112,10 +162,11 @@ def _read_manifest(dest: Path) -> dict:
 
 
 def build_all(dest: str | os.PathLike = DIST, force: bool = False, validate: bool = True,
-              log=print, models=None) -> dict[str, Path]:
+              log=print, models=None, python: str | os.PathLike | None = None) -> dict[str, Path]:
     """Build the stale FMUs into ``dest`` (all of them if ``force``); return model -> path.
 
-    ``models`` limits the build to some model names (default: all of fmus.MODELS).
+    ``models`` limits the build to some model names (default: all of fmus.MODELS);
+    ``python`` is the interpreter the FMUs will start in a non-Python host (default: this one).
     Raises BuildError if a build fails or an FMU does not validate.
     """
     dest = Path(dest).resolve()
@@ -123,13 +174,13 @@ def build_all(dest: str | os.PathLike = DIST, force: bool = False, validate: boo
     with open(dest / ".build.lock", "w") as lock:
         if fcntl is not None:      # concurrent builders (parallel test sessions) take turns
             fcntl.flock(lock, fcntl.LOCK_EX)
-        return _build_locked(dest, force, validate, log, models)
+        return _build_locked(dest, force, validate, log, models, python_info(python))
 
 
-def _build_locked(dest: Path, force, validate, log, models) -> dict[str, Path]:
+def _build_locked(dest: Path, force, validate, log, models, python) -> dict[str, Path]:
     manifest = _read_manifest(dest)
     models = list(_models()) if models is None else list(models)
-    hashes = {m: source_hash(m) for m in models}
+    hashes = {m: source_hash(m, python) for m in models}
     stale = [m for m in models
              if force or manifest.get(m, {}).get("hash") != hashes[m] or not (dest / f"{m}.fmu").exists()]
     paths = {m: dest / f"{m}.fmu" for m in models}
@@ -137,7 +188,9 @@ def _build_locked(dest: Path, force, validate, log, models) -> dict[str, Path]:
         log(f"FMUs up to date in {dest}")
         return paths
     t0 = time.perf_counter()
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--dest", str(dest), *stale]
+    loader = compile_loader(python, dest / ".native")
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--dest", str(dest),
+           "--python-info", json.dumps(python), "--loader", str(loader), *stale]
     run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if run.returncode != 0:
         raise BuildError(f"building {', '.join(stale)} failed:\n{run.stdout}{run.stderr}")
@@ -150,42 +203,120 @@ def _build_locked(dest: Path, force, validate, log, models) -> dict[str, Path]:
                 raise BuildError(f"{m}.fmu does not validate: " + "; ".join(problems))
     for m in stale:
         manifest[m] = {"hash": hashes[m], "guid": str(uuid.uuid5(_NAMESPACE, hashes[m])),
+                       "python": python["executable"],
                        "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     tmp = dest / f".manifest.{os.getpid()}.json"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     os.replace(tmp, dest / "manifest.json")
     log(f"built {', '.join(stale)} in {built:.1f} s"
-        f"{' (validated)' if validate else ''} -> {dest}")
+        f"{' (validated)' if validate else ''} for {python['executable']} -> {dest}")
     return paths
 
 
-def _stage(model: str, where: Path) -> Path:
-    """Lay out the script, machinery and bundled packages of ``model`` in ``where``."""
+def compile_loader(python: dict, where: Path) -> Path:
+    """fmus/native/rifi_loader.c compiled for ``python``'s version (cached by content)."""
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"          # the FMI 2.0 headers
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise BuildError("no C compiler: the FMUs' loader (fmus/native/rifi_loader.c) needs one; "
+                         "install gcc (Debian: apt-get install gcc) or set CC")
+    flags = ["-shared", "-fPIC", "-O2", "-std=gnu11", "-Wall", "-Wextra", "-Werror",
+             "-Wno-unused-parameter", "-Wno-format-truncation",
+             f"-I{python['include']}", f"-I{headers}",
+             "-Wl,-z,defs", "-Wl,-Bsymbolic", "-ldl", "-lpthread"]
+    key = hashlib.sha256(LOADER.read_bytes() + json.dumps([cc, flags]).encode()).hexdigest()[:16]
+    out = where / f"rifi_loader-py{python['version']}-{key}.so"
+    if out.exists():
+        return out
+    where.mkdir(parents=True, exist_ok=True)
+    tmp = where / f".{out.name}.{os.getpid()}"
+    run = subprocess.run([cc, str(LOADER), "-o", str(tmp), *flags], capture_output=True, text=True)
+    if run.returncode != 0:
+        raise BuildError(f"compiling {LOADER.relative_to(ROOT)} with {cc} failed:\n{run.stderr}")
+    os.replace(tmp, out)
+    return out
+
+
+_BUNDLED_IMPORT = re.compile(r"^([ \t]*)(from|import)[ \t]+(controllers|plant|fmus)\b", re.M)
+
+
+def _privatise(path: Path, private: str) -> None:
+    """Rewrite the absolute imports of the bundled packages to the private package."""
+    def move(m):
+        if m.group(2) == "import":
+            raise BuildError(f"{path.name}: write 'from {m.group(3)} import ...' (bundled code "
+                             f"is moved to a private package; 'import {m.group(3)}' would miss it)")
+        return f"{m.group(1)}from {private}.{m.group(3)}"
+    path.write_text(_BUNDLED_IMPORT.sub(move, path.read_text()))
+
+
+def _stage(model: str, where: Path, python: dict) -> tuple[Path, Path]:
+    """Lay out the script and the private package of ``model`` in ``where``."""
     module, script, packages = _models()[model]
-    shutil.copy2(ROOT / (module.replace(".", "/") + ".py"), where / f"{script}.py")
-    (where / "fmus").mkdir()
+    digest = source_hash(model, python)
+    private = where / private_package(model, digest)
+    (private / "fmus").mkdir(parents=True)
+    (private / "__init__.py").write_text(
+        f'"""rifi code bundled into the {model} FMU, build {digest[:12]}."""\n')
     for m in MACHINERY:
-        shutil.copy2(ROOT / m, where / m)
+        shutil.copy2(ROOT / m, private / m)
     for pkg in packages:
-        shutil.copytree(ROOT / pkg, where / pkg,
+        shutil.copytree(ROOT / pkg, private / pkg,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "tests"))
-    (where / "requirements.txt").write_text(requirements(packages))
-    digest = source_hash(model)
+    script_file = where / f"{script}_{digest[:12]}.py"
+    shutil.copy2(ROOT / (module.replace(".", "/") + ".py"), script_file)
+    for f in [script_file, *private.rglob("*.py")]:
+        _privatise(f, private.name)
+    import pythonfmu
+    (where / "requirements.txt").write_text(requirements(model))
     (where / "rifi_build.json").write_text(json.dumps(
-        {"model": model, "source_hash": digest, "guid": str(uuid.uuid5(_NAMESPACE, digest))}) + "\n")
-    return where / f"{script}.py"
+        {"model": model, "source_hash": digest, "guid": str(uuid.uuid5(_NAMESPACE, digest)),
+         "package": private.name, "pythonfmu": pythonfmu.__version__}) + "\n")
+    return script_file, private
 
 
-def _worker(dest: Path, models: list[str]) -> None:
+def _python_record(model: str, python: dict) -> str:
+    """resources/rifi_python.txt: what the loader reads (key=value lines)."""
+    imports = _imports(model)
+    return "".join(f"{k}={v}\n" for k, v in (
+        ("model", model), ("executable", python["executable"]), ("version", python["version"]),
+        ("libpython", python["libpython"]), ("imports", " ".join(imports)),
+        ("packages", ", ".join(DISTRIBUTIONS[n] for n in imports) or "nothing beyond the standard library")))
+
+
+def _finish(partial: Path, out: Path, model: str, loader: Path, python: dict) -> None:
+    """pythonfmu's zip + the loader in front of its binary + the Python record + the docs."""
+    from fmus._docs import index_html
+    pythonfmu_so = f"binaries/linux64/{model}.so"
+    tmp = out.with_suffix(".finishing")
+    with zipfile.ZipFile(partial) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            name = f"binaries/linux64/{model}_pythonfmu.so" if item.filename == pythonfmu_so \
+                else item.filename
+            zout.writestr(zipfile.ZipInfo(name, item.date_time), zin.read(item),
+                          zipfile.ZIP_DEFLATED)
+        zout.write(loader, pythonfmu_so)
+        record = _python_record(model, python)
+        zout.writestr("resources/rifi_python.txt", record)
+        stamp = json.loads(zin.read("resources/rifi_build.json"))
+        packages = dict(line.split("=", 1) for line in record.splitlines())["packages"]
+        zout.writestr("documentation/index.html", index_html(
+            model, zin.read("modelDescription.xml"), _models()[model][0], python["version"],
+            packages, stamp["package"]))
+    os.replace(tmp, out)
+    partial.unlink()
+
+
+def _worker(dest: Path, models: list[str], python: dict, loader: Path) -> None:
     """Build ``models`` with pythonfmu (runs in the subprocess started by build_all)."""
     from pythonfmu.builder import FmuBuilder
+    sys.path.insert(0, str(ROOT))      # fmus._docs
     for model in models:
-        _m, script, packages = _models()[model]
         with tempfile.TemporaryDirectory(prefix=f"rifi_{model}_") as tmp:
             stage = Path(tmp)
-            script_file = _stage(model, stage)
-            project = [stage / "fmus", stage / "requirements.txt", stage / "rifi_build.json"]
-            project += [stage / p for p in packages]
+            script_file, private = _stage(model, stage, python)
+            project = [private, stage / "requirements.txt", stage / "rifi_build.json"]
             out = dest / f".{model}.{os.getpid()}.partial.fmu"
             try:
                 FmuBuilder.build_FMU(script_file, dest=out, project_files=project)
@@ -194,9 +325,9 @@ def _worker(dest: Path, models: list[str]) -> None:
                 # forget them, or the next model imports packages from a deleted folder
                 sys.path[:] = [p for p in sys.path if p != str(stage)]
                 for name in list(sys.modules):
-                    if name.split(".")[0] in (script, *packages):
+                    if name.split(".")[0] in (script_file.stem, private.name):
                         del sys.modules[name]
-            os.replace(out, dest / f"{model}.fmu")     # never leave a half-written FMU
+            _finish(out, dest / f"{model}.fmu", model, loader, python)  # never a half-written FMU
 
 
 def main(argv=None) -> int:
@@ -204,14 +335,18 @@ def main(argv=None) -> int:
     parser.add_argument("--dest", default=str(DIST), help="output folder (default fmus/dist)")
     parser.add_argument("--force", action="store_true", help="rebuild even if up to date")
     parser.add_argument("--no-validate", action="store_true", help="skip fmpy validation")
+    parser.add_argument("--python", metavar="PATH",
+                        help="the Python the FMUs start in a non-Python host (default: this one)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--python-info", help=argparse.SUPPRESS)
+    parser.add_argument("--loader", help=argparse.SUPPRESS)
     parser.add_argument("models", nargs="*", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        _worker(Path(args.dest), args.models)
+        _worker(Path(args.dest), args.models, json.loads(args.python_info), Path(args.loader))
         return 0
     try:
-        build_all(args.dest, force=args.force, validate=not args.no_validate)
+        build_all(args.dest, force=args.force, validate=not args.no_validate, python=args.python)
     except BuildError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
