@@ -21,6 +21,7 @@ from controllers.impedance import ControllerParams
 from fmus._table import (JOINT_LABELS, M6_LABELS, M6_UNITS, POSE_LABELS, POSE_UNITS,
                          WRENCH_LABELS, WRENCH_UNITS, TableSlave, Var)
 from fmus.errors import FmuError
+from plant.layout import SURFACE_Q0
 from plant.puma560 import se3_to_pose
 
 __all__ = ["ArmController", "params_from_values"]
@@ -73,8 +74,10 @@ VARIABLES = (
     Var("k_ratio", _R, "parameter", "tunable", "1/s2", "stiffness ratio: K = k_ratio M (paper 631)",
         _D.k_ratio, min=0.0),
     # inputs
-    Var("q", _R, "input", "continuous", "rad", "joint positions (encoders)", [0.0] * 6, 6,
-        labels=JOINT_LABELS),
+    # start: the paper's single-arm configuration (rod down on the surface), so that a lone
+    # FMU runs with its defaults (q = 0 is the PUMA's wrist singularity: J is singular)
+    Var("q", _R, "input", "continuous", "rad", "joint positions (encoders)", SURFACE_Q0.tolist(),
+        6, labels=JOINT_LABELS),
     Var("wrench", _R, "input", "continuous", WRENCH_UNITS, "own force/torque sensor: wrench the "
         "end effector exerts, world axes, about the tool point", [0.0] * 6, 6, labels=WRENCH_LABELS),
     Var("peer_wrench", _R, "input", "continuous", WRENCH_UNITS, "the peer arm's sensor wrench, "

@@ -1,6 +1,7 @@
 """build_fmus.py: the four FMUs, their packaging and their modelDescription.xml."""
 
 import json
+import re
 import time
 import zipfile
 import xml.etree.ElementTree as ET
@@ -165,16 +166,24 @@ def test_comms_delay_dependencies_and_annotation(dist):
 def test_fmu_bundles_its_code(dist, model, script, packages):
     with zipfile.ZipFile(dist[model]) as z:
         names = set(z.namelist())
-        assert z.read("resources/slavemodule.txt").decode().strip() == script
         reqs = z.read("resources/requirements.txt").decode()
         stamp = json.loads(z.read("resources/rifi_build.json"))
-    assert f"resources/{script}.py" in names
-    assert {"resources/fmus/_table.py", "resources/fmus/errors.py", f"binaries/linux64/{model}.so"} <= names
+        module = z.read("resources/slavemodule.txt").decode().strip()
+        script_text = z.read(f"resources/{module}.py").decode()
+    digest = build_fmus.source_hash(model)
+    private = build_fmus.private_package(model, digest)
+    assert module == f"{script}_{digest[:12]}" and stamp["package"] == private
+    assert {f"resources/{private}/fmus/_table.py", f"resources/{private}/fmus/errors.py",
+            f"binaries/linux64/{model}.so", f"binaries/linux64/{model}_pythonfmu.so"} <= names
     for pkg in ("controllers", "plant"):
-        assert (f"resources/{pkg}/__init__.py" in names) == (pkg in packages)
+        assert (f"resources/{private}/{pkg}/__init__.py" in names) == (pkg in packages)
+        assert f"resources/{pkg}/__init__.py" not in names
+    # every import of the bundled packages points into the private package
+    assert f"from {private}.fmus._table import" in script_text
+    assert re.search(r"^\s*from (fmus|plant|controllers)\b", script_text, re.M) is None
     if packages:
         assert "pin" in reqs and "numpy" in reqs
-    assert stamp["source_hash"] == build_fmus.source_hash(model)
+    assert stamp["source_hash"] == digest
     assert "{%s}" % stamp["guid"] == _md(dist, model).guid
 
 

@@ -336,7 +336,9 @@ def test_fmus_copied_far_away_run_without_the_source_tree(dist, tmp_path):
             "tip": plant.getReal(V(pvr, "tip_position", 3)),
             "drift": dual.getReal([dvr["constraint_drift"]])[0],
             "y": link.getReal([lvr["y[1]"]])[0],
-            "files": {{m: sys.modules[m].__file__ for m in ("controllers", "plant", "fmus")}},
+            "files": {{m: sys.modules[m].__file__ for m in sys.modules
+                       if m.startswith("rifi_") and m.split(".")[-1] in ("controllers", "plant", "fmus")}},
+            "bare": [m for m in ("controllers", "plant", "fmus") if m in sys.modules],
             "source_tree_on_path": any(p.rstrip("/") == {str(build_fmus.ROOT)!r} for p in sys.path),
         }}))
     """)
@@ -345,7 +347,8 @@ def test_fmus_copied_far_away_run_without_the_source_tree(dist, tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     res = json.loads(run.stdout.strip().splitlines()[-1])
-    assert not res["source_tree_on_path"]
+    assert not res["source_tree_on_path"] and not res["bare"]
+    assert len(res["files"]) == 4 + 3 + 1     # fmus of each FMU, plant of three, controllers
     for module, file in res["files"].items():            # imported from an extracted FMU
         assert not file.startswith(str(build_fmus.ROOT)), (module, file)
         assert "/resources/" in file, (module, file)

@@ -281,13 +281,14 @@ sys.path.insert(0, sys.argv[1])
 from cosim.master import run
 from cosim.scenario import Scenario
 sc = Scenario.load(sys.argv[2]).with_values({"stop_time": 0.2})
-targets = [("resources/controllers/", 3), ("resources/plant/", 5), ("resources/controllers/", 200),
-           ("resources/plant/", 300), ("resources/controllers/", 1000)]
+targets = [("/controllers/", 3), ("/plant/", 5), ("/controllers/", 200),
+           ("/plant/", 300), ("/controllers/", 1000)]      # inside an FMU's resources/rifi_*/
 statuses = []
 for where, nth in targets:
     count = [0]
     def tracer(frame, event, arg):
-        if event == "call" and where in frame.f_code.co_filename:
+        f = frame.f_code.co_filename
+        if event == "call" and "/resources/rifi_" in f and where in f:
             count[0] += 1
             if count[0] == nth:
                 sys.settrace(None)
