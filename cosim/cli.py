@@ -1,6 +1,6 @@
 """The `rifi` command line (console script rifi = cosim.cli:main).
 
-    rifi build                                   build and validate all FMUs
+    rifi build [--python PATH] [--dest DIR]      build and validate all FMUs
     rifi run SCENARIO [-o RUN.mcap] [--set K=V]... [--quiet] [--no-log]
     rifi theory SCENARIO [--set K=V]... [--json]
 
@@ -70,8 +70,11 @@ def _cmd_build(args):
     except ImportError as e:
         print(f"rifi build: build_fmus.py not importable from {root}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.python and not Path(args.python).exists():
+        print(f"rifi build: --python {args.python}: no such file", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
-        build_fmus.build_all()
+        build_fmus.build_all(args.dest or build_fmus.DIST, force=args.force, python=args.python)
     except Exception as e:  # noqa: BLE001 - BuildError and friends: report, exit 1
         print(f"rifi build: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_FAILED
@@ -155,6 +158,11 @@ def _parser():
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     b = sub.add_parser("build", help="build and validate all FMUs into fmus/dist/")
+    b.add_argument("--python", metavar="PATH", help="the Python interpreter the FMUs start in "
+                   "a host that is not Python (default: this one); its environment needs "
+                   "numpy, scipy and pin")
+    b.add_argument("--dest", metavar="DIR", help="output folder (default fmus/dist)")
+    b.add_argument("--force", action="store_true", help="rebuild even if up to date")
     b.set_defaults(func=_cmd_build)
     r = sub.add_parser("run", help="one co-simulation, logged to MCAP")
     r.add_argument("scenario", help="scenario TOML file")
