@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+SYSDEPS := $(VENV)/.sysdeps
 
 .PHONY: run test build clean bench
 
@@ -14,7 +15,19 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-build: $(STAMP)
+# The FMUs' loader (fmus/native/rifi_loader.c) and the tests' C FMI host need a C compiler
+# and Python's headers: installed from Debian's packages when missing (as root).
+$(SYSDEPS): | $(BIN)/python
+	@need=""; command -v cc >/dev/null 2>&1 || need="gcc libc6-dev"; \
+	$(BIN)/python -c "import sysconfig, os, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()['include'], 'Python.h')))" || need="$$need python3-dev"; \
+	if [ -n "$$need" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$need; \
+	  else echo "rifi needs: $$need (a C compiler and Python's headers)" >&2; exit 1; fi; \
+	fi
+	touch $@
+
+build: $(STAMP) $(SYSDEPS)
 	$(BIN)/python build_fmus.py
 
 run: build

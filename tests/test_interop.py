@@ -204,3 +204,52 @@ def test_the_fmu_records_the_python_it_was_built_for(dist):
     assert record["version"] == "%d.%d" % sys.version_info[:2]
     assert {"binaries/linux64/ArmController.so", "binaries/linux64/ArmController_pythonfmu.so",
             "documentation/index.html"} <= names
+
+
+FMU_ONLY = ("fmpy", "pythonfmu", "numpy", "scipy", "pin")
+
+
+@pytest.fixture(scope="module")
+def fmu_only_python():
+    """A virtual environment with only fmpy, pythonfmu, numpy, scipy and pin (not rifi),
+    at this environment's versions; kept in build/ between sessions (about a minute to make)."""
+    from importlib.metadata import version
+    pins = [f"{d}=={version(d)}" for d in FMU_ONLY]
+    where = build_fmus.ROOT / "build" / "fmu-only-venv"
+    stamp = where / "rifi-pins.txt"
+    py = where / "bin" / "python"
+    if not (stamp.exists() and stamp.read_text() == "\n".join(pins) and py.exists()):
+        shutil.rmtree(where, ignore_errors=True)
+        subprocess.run([sys.executable, "-m", "venv", str(where)], check=True)
+        subprocess.run([str(py), "-m", "pip", "install", "--quiet", *pins], check=True,
+                       timeout=900)
+        stamp.write_text("\n".join(pins))
+    return py
+
+
+_SIMULATE = """
+import json, sys
+import fmpy
+out = {}
+for path in sys.argv[1:]:
+    res = fmpy.simulate_fmu(path, stop_time=1.0, output_interval=0.005, output=None)
+    out[path] = {n: float(res[n][-1]) for n in res.dtype.names}
+print(json.dumps(out))
+"""
+
+
+def test_every_fmu_runs_in_an_environment_without_rifi(dist, fmu_only_python, tmp_path):
+    paths = [str(dist[m]) for m in MODELS]
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
+    check = subprocess.run([str(fmu_only_python), "-c", "import cosim"], cwd=tmp_path, env=env,
+                           capture_output=True, text=True)
+    assert check.returncode != 0                  # rifi is not importable there
+    run = subprocess.run([str(fmu_only_python), "-c", _SIMULATE, *paths], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    there = json.loads(run.stdout.strip().splitlines()[-1])
+    here = json.loads(subprocess.run([sys.executable, "-c", _SIMULATE, *paths], cwd=tmp_path,
+                                     capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+    assert there.keys() == here.keys()
+    for p in paths:
+        assert there[p] == pytest.approx(here[p], rel=1e-12, abs=1e-12), p
