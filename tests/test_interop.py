@@ -58,11 +58,12 @@ def unzipped(dist, tmp_path_factory):
     return dirs
 
 
-def _spec(model, d):
+def _spec(model, d, inputs=None):
     md = read_model_description(str(d))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-    ins = [f"{vr[n]}={v!r}" for n, v in INPUTS.get(model, {}).items()]
+    inputs = INPUTS.get(model, {}) if inputs is None else inputs
+    ins = [f"{vr[n]}={v!r}" for n, v in inputs.items()]
     spec = ",".join([str(d), model, md.guid, str(len(outs)), *map(str, outs), str(len(ins)), *ins])
     return spec, md, outs
 
@@ -170,6 +171,17 @@ print(json.dumps(seen))
         str(unzipped["ArmController"]))
 
 
+def test_an_fmu_that_failed_is_freed_and_unloaded_without_a_crash(host, alone, unzipped):
+    """q = 0 (the wrist singularity) makes the controller fail in its first step; the other
+    three FMUs of the process and the failed one are then freed and unloaded."""
+    bad, _, _ = _spec("ArmController", unzipped["ArmController"], {f"q[{i}]": 0.0 for i in range(1, 7)})
+    specs = [alone["SurfaceContactPlant"][1], bad, alone["DualArmObjectPlant"][1], alone["CommsDelay"][1]]
+    for order in ("forward", "reverse"):
+        run = _run_host(host, specs, order=order)
+        assert run.returncode == 1, (run.returncode, run.stderr[-2000:])   # not a signal
+        assert "singular" in run.stderr and "fmi2DoStep returned 4" in run.stderr
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_fmu_simulates_alone_with_its_default_start_values(dist, model):
     res = fmpy.simulate_fmu(str(dist[model]), stop_time=1.0, output_interval=H, output=None)
@@ -253,3 +265,23 @@ def test_every_fmu_runs_in_an_environment_without_rifi(dist, fmu_only_python, tm
     assert there.keys() == here.keys()
     for p in paths:
         assert there[p] == pytest.approx(here[p], rel=1e-12, abs=1e-12), p
+
+
+def _other_python():
+    mine = "python%d.%d" % sys.version_info[:2]
+    for minor in range(8, 15):
+        name = f"python3.{minor}"
+        found = shutil.which(name) or next(iter(Path("/root/.pyenv/versions").glob(f"3.{minor}.*/bin/{name}")), None)
+        if name != mine and found:
+            return str(found)
+    return None
+
+
+def test_a_python_of_another_version_is_refused_by_name(host, alone):
+    other = _other_python()
+    if other is None:
+        pytest.skip("no Python of another version on this machine")
+    run = _run_host(host, [alone["CommsDelay"][1]], env=dict(EMPTY_ENV, RIFI_PYTHON=other))
+    assert run.returncode == 3
+    assert f"{other} is not a Python %d.%d" % sys.version_info[:2] in run.stderr
+    assert "rifi build --python" in run.stderr
