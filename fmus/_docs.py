@@ -58,7 +58,6 @@ def _docstring(module: str) -> str:
 def variable_rows(md_xml: bytes) -> list[dict]:
     """One row per variable (a vector name[1..n] is one row) in value-reference order."""
     root = ET.fromstring(md_xml)
-    units = {}
     rows, where = [], {}
     for sv in root.find("ModelVariables"):
         typ = sv[0]
@@ -75,7 +74,6 @@ def variable_rows(md_xml: bytes) -> list[dict]:
         row["units"].append(typ.get("unit", ""))
         if typ.get("start") is not None:
             row["starts"].append(typ.get("start"))
-        units.setdefault(typ.get("unit", ""), None)
     for row in rows:
         u = sorted(set(row["units"]), key=row["units"].index)
         row["unit"] = u[0] if len(u) == 1 else ", ".join(row["units"])

@@ -27,9 +27,6 @@ a frozen parameter dataclass built from the variables' values, and a call into
 
 from __future__ import annotations
 
-import atexit
-import ctypes
-import glob
 import json
 import os
 import sys
@@ -109,40 +106,19 @@ _VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunab
 _KEEPALIVE: list = []
 
 
-#: finalizePythonInterpreter() of each libpythonfmu-export copy that hosts a TableSlave,
-#: by binary path.  pythonfmu 0.7.0 keeps a static std::shared_ptr<PyState> per copy and an
-#: ELF destructor that sets it to nullptr; at process exit the shared_ptr's C++ destructor
-#: (an exit handler) frees the control block first, then the ELF destructor (_dl_fini)
-#: decrements its use count in freed memory, corrupting malloc's free lists ("corrupted
-#: double-linked list" at exit, in libgfortran's fini).  Calling the function from Python's
-#: atexit (which runs before the C exit handlers) empties the shared_ptr while it is valid,
-#: so both later calls find nothing to release.  cosim.master does the same when it frees an
-#: instance; this covers every other Python host (fmpy scripts, tests).
-_PYSTATE_RELEASERS: dict = {}
-
-
-def _release_pystates() -> None:
-    for fn in _PYSTATE_RELEASERS.values():
-        fn()
-
-
-def _guard_pystate(resources) -> None:
-    """Register the finalizePythonInterpreter() of the binary next to ``resources``."""
-    if not resources or not sys.platform.startswith("linux"):
-        return
-    for so in glob.glob(os.path.join(resources, os.pardir, "binaries", "linux64", "*.so")):
-        key = os.path.realpath(so)
-        if key in _PYSTATE_RELEASERS:
-            continue
-        try:
-            fn = ctypes.CDLL(key).finalizePythonInterpreter   # already loaded: same handle
-        except (OSError, AttributeError):
-            continue
-        fn.argtypes = []
-        fn.restype = None
-        if not _PYSTATE_RELEASERS:
-            atexit.register(_release_pystates)
-        _PYSTATE_RELEASERS[key] = fn
+def _check_pythonfmu(resources) -> None:
+    """Refuse to run with another pythonfmu than the build's: every FMU of a process shares
+    the first ``pythonfmu`` package imported (only the project's code has private names)."""
+    import pythonfmu
+    stamp = os.path.join(resources or "", "rifi_build.json")
+    if not resources or not os.path.exists(stamp):
+        return                       # in-process use from the source tree
+    with open(stamp) as f:
+        built = json.load(f).get("pythonfmu")
+    if built and built != pythonfmu.__version__:
+        raise FmuError(f"this FMU was built with pythonfmu {built}, but the process already "
+                       f"runs pythonfmu {pythonfmu.__version__} ({pythonfmu.__file__}): "
+                       "load FMUs of one pythonfmu version in one process, or rebuild")
 
 
 @dataclass(frozen=True)
@@ -266,7 +242,7 @@ class TableSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _guard_pystate(self.resources)
+        _check_pythonfmu(self.resources)
         lay = layout_of(type(self))
         self._lay = lay
         self._rv = list(lay.starts)

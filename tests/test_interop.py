@@ -154,11 +154,13 @@ for m, d in dirs.items():
     seen[m] = {{n: getattr(sys.modules[n], "__file__", None) for n in sys.modules
                if n.split(".")[0] == pkg}}
     seen[m]["#package"] = pkg
+seen["#bare"] = [n for n in ("controllers", "plant", "fmus") if n in sys.modules]
 print(json.dumps(seen))
 """
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     seen = json.loads(run.stdout)
+    assert seen.pop("#bare") == []          # no FMU's code under the project's own names
     packages = {m: s.pop("#package") for m, s in seen.items()}
     assert len(set(packages.values())) == 4
     for m, mods in seen.items():
@@ -167,8 +169,6 @@ print(json.dumps(seen))
             assert path is None or path.startswith(str(unzipped[m])), (m, name, path)
     assert f"{packages['DualArmObjectPlant']}.plant.puma560" in seen["DualArmObjectPlant"]
     assert f"{packages['ArmController']}.plant.puma560" in seen["ArmController"]
-    assert "plant" not in sys.modules or not str(sys.modules["plant"].__file__).startswith(
-        str(unzipped["ArmController"]))
 
 
 def test_an_fmu_that_failed_is_freed_and_unloaded_without_a_crash(host, alone, unzipped):
@@ -285,3 +285,13 @@ def test_a_python_of_another_version_is_refused_by_name(host, alone):
     assert run.returncode == 3
     assert f"{other} is not a Python %d.%d" % sys.version_info[:2] in run.stderr
     assert "rifi build --python" in run.stderr
+
+
+def test_an_fmu_refuses_to_run_beside_another_pythonfmu(tmp_path):
+    from fmus.comms_delay import CommsDelay
+    from fmus.errors import FmuError
+    (tmp_path / "rifi_build.json").write_text(json.dumps({"pythonfmu": "0.0.1"}))
+    with pytest.raises(FmuError, match="built with pythonfmu 0.0.1, but the process already runs"):
+        CommsDelay(instance_name="link", resources=str(tmp_path))
+    (tmp_path / "rifi_build.json").write_text(json.dumps({"pythonfmu": __import__("pythonfmu").__version__}))
+    CommsDelay(instance_name="link", resources=str(tmp_path))
