@@ -211,6 +211,8 @@ def test_the_fmu_records_the_python_it_was_built_for(dist):
     with zipfile.ZipFile(dist["ArmController"]) as z:
         record = dict(line.split("=", 1) for line in z.read("resources/rifi_python.txt").decode().splitlines())
         names = set(z.namelist())
+        doc = z.read("documentation/index.html").decode()
+    assert "tau[1..6]" in doc and "eq. 19" in doc and "RIFI_PYTHON" in doc and "t_k" in doc
     assert record["executable"] == sys.executable
     assert record["imports"].split() == ["numpy", "pinocchio", "scipy"]
     assert record["version"] == "%d.%d" % sys.version_info[:2]
