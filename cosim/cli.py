@@ -4,7 +4,9 @@
     rifi run SCENARIO [-o RUN.mcap] [--set K=V]... [--quiet] [--no-log]
     rifi theory SCENARIO [--set K=V]... [--json]
 
-Exit status: 0 completed, 1 diverged / failed / interrupted, 2 bad input (nothing written).
+Exit status: 0 completed, 1 diverged / failed, 2 bad input (nothing written), 128 + n when
+a signal n ended the run (130 SIGINT, 143 SIGTERM, 129 SIGHUP; the log is finished).  A
+traceback is shown only with --debug: any other error is one line naming what went wrong.
 
 More subcommands plug in without editing this file: a module of cosim/ listed in
 EXTENSIONS that defines ``configure(parser)`` (add its arguments) and ``main(args) -> int``
@@ -20,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import FMUError, ScenarioError
+from .errors import BoundError, FMUError, OutputError, ScenarioError
 
 __all__ = ["main", "EXTENSIONS", "load_scenario"]
 
@@ -31,6 +33,7 @@ EXTENSIONS = {
     "review": "cosim.review",
     "sweep": "cosim.sweep",
     "export-ssp": "cosim.export_ssp",
+    "urdf": "cosim.urdf",
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -53,7 +56,10 @@ def load_scenario(path, sets=()):
     from .scenario import Scenario
     sc = Scenario.load(path)
     values = _parse_set(sets)
-    return sc.with_values(values) if values else sc
+    sc = sc.with_values(values) if values else sc
+    for w in sc.warnings:
+        print(f"rifi: warning: {sc.path}: {w}", file=sys.stderr)
+    return sc
 
 
 def _add_set(p):
@@ -113,23 +119,31 @@ def _theory_fn():
 
 def _cmd_run(args):
     from .master import Master
+    from .output import check_target
     sc = load_scenario(args.scenario, args.set)
     master = Master(sc)                        # algebraic loops are refused here
     out = None
     if not args.no_log and sc.log_mcap:
-        out = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
+        out = args.output if args.output is not None else \
+            Path("runs") / f"{Path(args.scenario).stem}.mcap"
+        out = check_target(out, protect=[sc.path])   # before the theory and the FMUs
     # the theory record is computed before any FMU is loaded: the project's controllers/
     # and plant/ are then the modules in sys.modules, not an FMU's bundled copies
     theory = _theory_fn()(sc) if out is not None else None
-    if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    res = master.run(out, progress=_progress_factory(args.quiet), theory=theory)
+    # no history: memory stays flat in run length, the MCAP file is the record
+    res = master.run(out, progress=_progress_factory(args.quiet), theory=theory,
+                     history=False)
     if not args.quiet:
         rt = res.realtime_factor
         print(f"{sc.path.name}: {res.status}: {res.message}")
-        print(f"  {len(res.time)} points, loop {res.loop_time:.3f} s "
-              f"({rt:.1f}x real time), total {res.wall_time:.3f} s"
+        print(f"  {res.points} points, loop {res.loop_time:.3f} s"
+              + (f" ({rt:.1f}x real time)" if rt is not None else "")
+              + f", total {res.wall_time:.3f} s"
               + (f", {res.n_messages} messages -> {res.out}" if res.out else ""))
+    if res.partial is not None:
+        print(f"rifi run: the log is not finished, kept as {res.partial}", file=sys.stderr)
+    if res.signal is not None:
+        return 128 + res.signal
     return EXIT_OK if res.ok else EXIT_FAILED
 
 
@@ -143,7 +157,11 @@ def _cmd_theory(args):
         print(f"rifi theory: the theory module needs controllers/ and plant/: {e}",
               file=sys.stderr)
         return EXIT_FAILED
-    data = predict(sc)
+    try:
+        data = predict(sc)
+    except ValueError as e:                    # ControllerError, PlantError: bad values
+        print(f"rifi theory: {sc.path}: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.json:
         print(json.dumps(data, indent=2, default=str))
     else:
@@ -155,6 +173,8 @@ def _cmd_theory(args):
 def _parser():
     p = argparse.ArgumentParser(prog="rifi", description="FMI co-simulation of robust "
                                 "internal-force impedance control of two PUMA 560 arms")
+    p.add_argument("--debug", action="store_true",
+                   help="show the Python traceback of an unexpected error")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     b = sub.add_parser("build", help="build and validate all FMUs into fmus/dist/")
@@ -195,6 +215,9 @@ def _parser():
         else:
             e = sub.add_parser(name, help=f"({why})")
             e.set_defaults(func=lambda args, n=name, w=why: _missing(n, w))
+    for sp in sub.choices.values():   # `rifi run X --debug` as well as `rifi --debug run X`
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the Python traceback of an unexpected error")
     return p
 
 
@@ -204,19 +227,28 @@ def _missing(name, why):
 
 
 def main(argv=None):
-    """Entry point; returns the exit status (0 ok, 1 diverged/failed, 2 bad input)."""
+    """Entry point; returns the exit status (see the module docstring)."""
     parser = _parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except ScenarioError as e:                 # includes AlgebraicLoopError
+    except (ScenarioError, OutputError, BoundError) as e:   # bad input, nothing written
         print(f"rifi {args.command}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except FMUError as e:                      # instantiate / initialise: a bad parameter
+    except FMUError as e:                      # instantiate: an FMU that cannot start
         print(f"rifi {args.command}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print(f"rifi {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:             # before any step: nothing written
+        import signal
+        name = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
+        print(f"rifi {args.command}: interrupted by {name} before the first step, "
+              "nothing written", file=sys.stderr)
+        return 128 + signal.Signals[name]
+    except Exception as e:  # noqa: BLE001 - one line, no traceback, unless --debug
+        if getattr(args, "debug", False):
+            raise
+        print(f"rifi {args.command}: {type(e).__name__}: {e} (--debug shows the traceback)",
+              file=sys.stderr)
         return EXIT_FAILED
 
 

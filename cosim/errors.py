@@ -1,6 +1,7 @@
 """Exception classes of the co-simulation package (one module, builtin bases)."""
 
-__all__ = ["ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError"]
+__all__ = ["ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError", "OutputError",
+           "FMUParameterError"]
 
 
 class ScenarioError(ValueError):
@@ -40,7 +41,11 @@ class FMUError(RuntimeError):
         self.instance = instance
         self.function = function
         self.status = status
-        self.log = list(log)
+        # pythonfmu's own report of the Python exception the FMU has already logged says
+        # nothing more ("Fatal py exception encountered: [...] PyObject_CallMethod / unknown
+        # error"): left out of the message, kept in .raw_log
+        self.raw_log = list(log)
+        self.log = [m for m in log if not m.startswith("Fatal py exception encountered")]
         label = self.STATUS[status] if 0 <= status < len(self.STATUS) else "illegal status"
         msg = f"{instance}: {function} returned {status} ({label})"
         if self.log:
@@ -48,5 +53,37 @@ class FMUError(RuntimeError):
         super().__init__(msg)
 
 
+class FMUParameterError(ScenarioError, FMUError):
+    """An FMU refused a scenario's values while starting: names the file, the key, the reason.
+    Both a bad input (ScenarioError, exit 2) and the FMUError it comes from."""
+
+    def __init__(self, file, key, error):
+        self.file, self.key, self.error = str(file), key, error
+        self.expected, self.got, self.hint = "values the FMU accepts", None, None
+        self.instance, self.function, self.status = error.instance, error.function, error.status
+        self.log, self.raw_log = error.log, error.raw_log
+        reason = " | ".join(_strip(m, error.instance, error.function) for m in error.log) \
+            or f"status {error.status}"
+        ValueError.__init__(self, f"{self.file}: {key}: refused by the FMU at "
+                                  f"{error.function}: {reason}")
+
+
+def _strip(message, instance, function):
+    """'arm1: fmi2ExitInitializationMode: M_full must ...' -> 'M_full must ...'."""
+    for prefix in (f"{instance}: ", f"{function}: "):
+        if message.startswith(prefix):
+            message = message[len(prefix):]
+    return message.strip()
+
+
 class BoundError(ValueError):
     """Bad bisection input: a bracket that does not bracket, a bad tolerance."""
+
+
+class OutputError(ValueError):
+    """A bad output path (found before any FMU starts): names the path and what was expected."""
+
+    def __init__(self, path, expected):
+        self.path = str(path)
+        self.expected = expected
+        super().__init__(f"{self.path}: expected {expected}")

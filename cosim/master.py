@@ -29,6 +29,7 @@ from __future__ import annotations
 import atexit
 import ctypes
 import math
+import os
 import platform
 import shutil
 import signal
@@ -44,7 +45,9 @@ from fmpy import calloc, extract, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from .errors import AlgebraicLoopError, FMUError, ScenarioError
+from .errors import AlgebraicLoopError, FMUError, FMUParameterError, ScenarioError
+from .output import Claim
+from .output import claim as claim_output
 from .scenario import Scenario, file_key
 
 __all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
@@ -221,14 +224,25 @@ def call_order(scenario, extra=(), max_states=20000):
 
 
 def _find_cycle(left, succ):
-    """One cycle among the nodes Kahn's algorithm could not order, as 'inst.var' names."""
-    start = min(left)
-    path, seen = [start], {start: 0}
-    n = start
+    """One cycle among the nodes Kahn's algorithm could not order, as 'inst.var' names.
+
+    Every node left has a predecessor that is left too (else its in-degree would have
+    reached zero), so walking predecessors from any of them must close a cycle; walking
+    successors need not (a node downstream of a loop may lead nowhere).
+    """
+    preds = defaultdict(list)
+    for a, bs in succ.items():
+        for b in bs:
+            if a in left and b in left:
+                preds[b].append(a)
+    n = min(left)
+    path, seen = [n], {n: 0}
     while True:
-        n = next(m for m in succ[n] if m in left)
+        n = min(preds[n])
         if n in seen:
-            cyc = path[seen[n]:] + [n]
+            cyc = path[seen[n]:][::-1]          # walked backwards: reverse into flow order
+            i = cyc.index(min(cyc))             # start at the smallest node: a stable name
+            cyc = cyc[i:] + cyc[:i] + [cyc[i]]
             return [f"{c[1]}.{c[2]}" for c in cyc]
         seen[n] = len(path)
         path.append(n)
@@ -241,7 +255,9 @@ class RunResult:
 
     status: 'completed' | 'diverged' | 'failed' | 'interrupted'; message says why (with t).
     time: (n,) communication points logged; signals: 'instance.variable' -> (n,) or (n, m)
-    arrays of every value the master read or set (vectors by base name, FMI order).
+    arrays of every value the master read or set (vectors by base name, FMI order); both
+    empty for a run without history (the MCAP file is then the record).  t_end: the time
+    at which the run ended (the failing point for a failure).
     """
     status: str
     message: str
@@ -255,6 +271,9 @@ class RunResult:
     guids: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
     n_messages: int = 0
+    points: int = 0            # communication points done (also without a history)
+    signal: int | None = None  # the signal that interrupted the run (SIGINT, SIGTERM, SIGHUP)
+    partial: Path | None = None   # the unfinished log left when the file could not be finished
 
     @property
     def ok(self):
@@ -268,9 +287,10 @@ class RunResult:
 
     @property
     def realtime_factor(self):
-        """Simulated time / wall time of the stepping loop (logging included)."""
-        sim = self.time[-1] - self.time[0] if len(self.time) > 1 else 0.0
-        return sim / self.loop_time if self.loop_time > 0 else math.inf
+        """Simulated time / wall time of the stepping loop (logging included); None before
+        the first step."""
+        sim = (self.points - 1) * self.scenario.step_size
+        return sim / self.loop_time if sim > 0 and self.loop_time > 0 else None
 
 
 # -- the master ---------------------------------------------------------------------------
@@ -521,9 +541,11 @@ class Master:
                 steps.append(("set", self._batch(slaves[iname], ns, t, "set", V), src))
         return steps
 
-    def run(self, out=None, *, progress=None, theory=None, log=True, callback=None):
+    def run(self, out=None, *, progress=None, theory=None, log=True, callback=None,
+            history=True):
         """Run the scenario; see :func:`run`."""
-        return _run(self, out, progress=progress, theory=theory, log=log, callback=callback)
+        return _run(self, out, progress=progress, theory=theory, log=log, callback=callback,
+                    history=history)
 
 
 def _versions():
@@ -567,34 +589,48 @@ def _make_callbacks(logs):
     return cb, logger
 
 
-def _defer_sigint():
-    """Ctrl-C while FMUs are loaded only sets a flag (returned), checked by the master
-    between FMU calls: once per communication step, and after each instance's set-up.
+#: Signals that end a run at the next step boundary with a finished log (exit 128 + n).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
-    It is never raised as KeyboardInterrupt in the main thread: it would be raised inside
+
+def _defer_signals():
+    """SIGINT (Ctrl-C), SIGTERM and SIGHUP while FMUs are loaded only record the signal in
+    a list (returned), checked by the master between FMU calls: once per communication
+    step, and after each instance's set-up.  The run then ends as 'interrupted', its file
+    finished.
+
+    None is raised as KeyboardInterrupt in the main thread: it would be raised inside
     whatever Python code runs, most of the time an FMU's model code called through
     pythonfmu's C wrapper.  pythonfmu 0.7.0 turns any Python exception into fmi2Fatal and
     releases the slave's class, instance and log queue one time too many (the adapters
     compensate, fmus/_table.py _KEEPALIVE, but a signal can strike before their try block
     is entered): the heap is then corrupted when the interpreter frees them at exit
-    ("corrupted double-linked list", SIGABRT / SIGSEGV).  The third Ctrl-C restores the
-    default action, so that a fourth ends the process at once (by the signal, no Python
+    ("corrupted double-linked list", SIGABRT / SIGSEGV).  The third signal restores the
+    default actions, so that a fourth ends the process at once (by the signal, no Python
     code runs) if an FMU hangs.
     """
     stop_flag = []
     if threading.current_thread() is not threading.main_thread():
         return stop_flag, None
 
-    def on_sigint(signum, frame):
-        stop_flag.append(True)
+    def on_signal(signum, frame):
+        stop_flag.append(signum)
         if len(stop_flag) >= 3:
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-    return stop_flag, signal.signal(signal.SIGINT, on_sigint)
+            for sig in STOP_SIGNALS:
+                signal.signal(sig, signal.SIG_DFL)
+    return stop_flag, {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
 
 
-def _restore_sigint(old_handler):
-    if old_handler is not None:
-        signal.signal(signal.SIGINT, old_handler)
+def _restore_signals(old_handlers):
+    for sig, handler in (old_handlers or {}).items():
+        signal.signal(sig, handler)
+
+
+def _signal_text(stop_flag):
+    """'SIGTERM' for the first signal recorded, else 'the user (Ctrl-C)'."""
+    if stop_flag and stop_flag[0] != signal.SIGINT:
+        return signal.Signals(stop_flag[0]).name
+    return "the user (Ctrl-C)"
 
 
 def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
@@ -650,7 +686,7 @@ def _exit_init(master, slaves, V):
 
 
 def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=None,
-        signals=()):
+        signals=(), history=True):
     """Run a scenario through its FMUs.
 
     Parameters
@@ -662,6 +698,8 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
     log : False skips the MCAP file even if out is given
     callback : called as callback(k, t) after each logged point (may raise KeyboardInterrupt)
     signals : extra 'INSTANCE.VARIABLE' to record in the RunResult (e.g. 'arm1.H_hat')
+    history : keep every point in memory for the RunResult (n_steps x values x 8 bytes,
+        refused above MEMORY_BUDGET); False: memory stays flat, the MCAP is the record
 
     Returns
     -------
@@ -672,89 +710,184 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
     if not isinstance(scenario, Scenario):
         scenario = Scenario.load(scenario)
     return Master(scenario, signals=signals).run(out, progress=progress, theory=theory,
-                                                 log=log, callback=callback)
+                                                 log=log, callback=callback, history=history)
 
 
-def _run(master, out, *, progress, theory, log, callback):
+#: The largest in-memory history a run may keep (bytes; RIFI_MEMORY_BUDGET overrides).  A
+#: run with history=False keeps none: `rifi run` does so, the MCAP file is its record.
+MEMORY_BUDGET = int(float(os.environ.get("RIFI_MEMORY_BUDGET", 4 * 2 ** 30)))
+#: A lower bound of the log's size per value a step (bytes): the JSON number, compressed
+#: (measured: 9 with lz4, 5.5 with zstd, 20 without).  A log surely larger than the free
+#: disk space is refused before the run starts.
+LOG_BYTES_PER_VALUE = 4
+
+
+def _check_sizes(master, out, history):
+    """Refuse, before any FMU starts, a run whose history or log cannot fit."""
+    sc = master.scenario
+    if history:
+        need = (sc.n_steps + 1) * master.n_slots * 8
+        if need > MEMORY_BUDGET:
+            raise ScenarioError(sc.path, "stop_time", f"a run whose history fits the memory "
+                                f"budget of {MEMORY_BUDGET / 2 ** 30:.3g} GiB "
+                                f"(RIFI_MEMORY_BUDGET): {sc.n_steps + 1} points x "
+                                f"{master.n_slots} values need {need / 2 ** 30:.3g} GiB; "
+                                "run it with history=False (as `rifi run` does)",
+                                sc.stop_time)
+    if out is not None:
+        from .output import space_error
+        target = out.target if isinstance(out, Claim) else out
+        bad = space_error(target, (sc.n_steps + 1) * master.n_slots * LOG_BYTES_PER_VALUE)
+        if bad:
+            raise ScenarioError(sc.path, "stop_time", bad, sc.stop_time)
+
+
+def _run(master, out, *, progress, theory, log, callback, history=True):
     sc = master.scenario
     wall0 = _time.perf_counter()
+    out = out if (log and out is not None) else None
+    _check_sizes(master, out, history)
     slaves, logs = {}, {}
     callbacks, _keep = _make_callbacks(logs)
     logger = None
-    status, message, k_last, loop_time = "failed", "not started", -1, 0.0
-    H = np.full((sc.n_steps + 1, master.n_slots), np.nan)
+    status, message, k_last, loop_time, t_end = "failed", "not started", -1, 0.0, sc.start_time
+    H = np.full((sc.n_steps + 1, master.n_slots), np.nan) if history else None
     events_done = []
     bar = None
-    stop_flag, old_handler = _defer_sigint()
+    stop_flag, old_handlers = _defer_signals()
+    claim = None
     try:
+        # the output is claimed (checked, locked) before any FMU starts: a bad path is a
+        # bad input, and a second run on the same file is refused here
+        if out is not None:
+            claim = out if isinstance(out, Claim) else claim_output(out, protect=[sc.path])
         try:
             _init_slaves(master, slaves, logs, callbacks, stop_flag)
             V = _start_vector(master)
             _exit_init(master, slaves, V)
             if stop_flag:
                 raise KeyboardInterrupt
-        except (FMUError, KeyboardInterrupt) as e:
-            _close_all(slaves)               # nothing written yet: bad parameter = bad input
-            _restore_sigint(old_handler)
-            if stop_flag and not isinstance(e, KeyboardInterrupt):
-                raise KeyboardInterrupt from None
-            raise
+        except FMUError as e:
+            raise _parameter_error(sc, e) from None
         steps = master._compile(slaves, V)
         theory_data = theory(sc) if callable(theory) else theory
-        if log and out is not None:
+        if claim is not None:
             from .mcap_log import McapLogger
-            logger = McapLogger(out, sc, master.groups, compression=sc.log_compression)
+            logger = McapLogger(claim.target, sc, master.groups, compression=sc.log_compression,
+                                stream=claim.stream)
             logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
             logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
             if sc.text:
                 logger.attach(sc.path.name, sc.text.encode())
         if progress is not None:
             bar = progress(total=sc.n_steps)
-        status, k_last, loop_time, message = _loop(master, sc, slaves, steps, V, H, logger,
-                                                   callback, bar, events_done, stop_flag)
+        status, k_last, loop_time, message, t_end = _loop(
+            master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag)
         if logger is not None:     # the steps' messages still batched belong to the loop's time
             t_flush = _time.perf_counter()
             logger.flush()
             loop_time += _time.perf_counter() - t_flush
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted by the user (Ctrl-C)"
-    except Exception as e:  # noqa: BLE001 - recorded as the run's status, file finished below
-        if not slaves and logger is None:
+    except BaseException as e:
+        if logger is None:              # nothing written: no FMU ran a step
+            _close_all(slaves)
+            _restore_signals(old_handlers)
+            if claim is not None and claim is not out:
+                _drop_claim(claim)
+            if isinstance(e, KeyboardInterrupt) or stop_flag:
+                raise KeyboardInterrupt(signal.Signals(stop_flag[0]).name if stop_flag
+                                        else "") from None
             raise
-        status, message = "failed", f"{type(e).__name__}: {e}"
+        if isinstance(e, KeyboardInterrupt):
+            status, message = "interrupted", f"interrupted by {_signal_text(stop_flag)}"
+        elif isinstance(e, Exception):
+            status, message = "failed", f"{type(e).__name__}: {e}"
+        else:
+            raise
     finally:
         if bar is not None:
             bar.close()
-        t_end = sc.start_time + max(k_last, 0) * sc.step_size
-        close_errors = _close_all(slaves)
-        _restore_sigint(old_handler)        # no FMU code runs after this point
-        if close_errors and status == "completed":
-            status, message = "failed", "; ".join(close_errors)
-        if logger is not None:
-            try:
-                logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
-                             level="info" if status == "completed" else "error")
-                logger.metadata("run", {
-                    "status": status, "message": message, "t_end": repr(t_end),
-                    "points": str(k_last + 1), "algorithm": sc.algorithm,
-                    "step_size": repr(sc.step_size),
-                    "versions": json_dumps(_versions()),
-                    "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}),
-                    "events": json_dumps(events_done)})
-            finally:
-                logger.finish()
+    close_errors = _close_all(slaves)
+    _restore_signals(old_handlers)          # no FMU code runs after this point
+    if close_errors and status == "completed":
+        status, message = "failed", "; ".join(close_errors)
+    partial = None
+    if logger is not None:
+        partial = _finish_log(logger, claim, out, sc, status, message, t_end, k_last,
+                              events_done, stop_flag)
     n = k_last + 1
-    time_ = sc.start_time + np.arange(n) * sc.step_size
     signals = {}
-    for g, slots in master.groups.items():
-        a = H[:n, slots]
-        signals[g] = a if g in master.vector_groups else a[:, 0]
+    time_ = np.empty(0)
+    if H is not None:
+        time_ = sc.start_time + np.arange(n) * sc.step_size
+        for g, slots in master.groups.items():
+            a = H[:n, slots]
+            signals[g] = a if g in master.vector_groups else a[:, 0]
+    if partial is not None and status == "completed":
+        status, message = "failed", f"the log could not be finished: {partial[1]}"
     return RunResult(status=status, message=message, t_end=t_end, time=time_, signals=signals,
-                     scenario=sc, out=Path(out) if logger is not None else None,
+                     scenario=sc, out=claim.target if claim is not None and claim.committed
+                     else None,
                      wall_time=_time.perf_counter() - wall0, loop_time=loop_time,
                      guids={n: i.model.guid for n, i in sc.instances.items()},
                      events=events_done,
-                     n_messages=logger.n_messages if logger is not None else 0)
+                     n_messages=logger.n_messages if logger is not None else 0,
+                     points=n, signal=stop_flag[0] if stop_flag else None,
+                     partial=partial[0] if partial is not None else None)
+
+
+def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
+                stop_flag):
+    """Close the run's log: the end event, the `run` record, the summary, then the rename
+    onto the target.  Returns None, or (the .partial left, why) when that failed (a full
+    disk): the previous target file is then untouched."""
+    try:
+        try:
+            logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
+                         level="info" if status == "completed" else "error")
+            logger.metadata("run", {
+                "status": status, "message": message, "t_end": repr(t_end),
+                "points": str(k_last + 1), "algorithm": sc.algorithm,
+                "step_size": repr(sc.step_size),
+                "signal": signal.Signals(stop_flag[0]).name if stop_flag else "",
+                "versions": json_dumps(_versions()),
+                "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}),
+                "events": json_dumps(events_done)})
+        finally:
+            logger.finish()
+        if claim is not out:            # a Claim handed in is committed by its owner
+            claim.commit()
+        return None
+    except OSError as e:
+        if claim is not out:
+            claim.release()
+        return claim.partial, f"{e.strerror or e} ({claim.partial} kept)"
+
+
+def _drop_claim(claim):
+    """Remove an empty .partial of a run that wrote nothing, and unlock it."""
+    try:
+        claim.partial.unlink()
+    except OSError:
+        pass
+    claim.release()
+
+
+def _parameter_error(sc, e):
+    """An FMUError while starting an instance, as a bad input naming file and key."""
+    inst = sc.instances.get(e.instance)
+    key = f"instances.{e.instance}.parameters"
+    if inst is not None:
+        text = " ".join(e.log)
+        named = [n for n in list(inst.parameters) + list(inst.inputs)
+                 if n.split("[")[0] in text]
+        if named:
+            n = named[0]
+            key = (f"instances.{e.instance}."
+                   f"{'inputs' if n in inst.inputs else 'parameters'}.{n.split('[')[0]}")
+    ref = sc.overrides.get(key)
+    if ref is not None:
+        key = f"{key} (override {ref})"
+    return FMUParameterError(sc.path, key, e)
 
 
 def _start_vector(master):
@@ -789,7 +922,7 @@ def _close_all(slaves):
 
 
 def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag):
-    """The stepping loop.  Returns (status, last logged k, loop time, message)."""
+    """The stepping loop.  Returns (status, last logged k, loop time, message, t_end)."""
     h = sc.step_size
     t0 = sc.start_time
     N = sc.n_steps
@@ -858,7 +991,8 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                     st = fn(c, vrs, nv, buf)
                     if st > 1:
                         slave.check(fname, st)
-            H[k] = V
+            if H is not None:
+                H[k] = V
             logged = k
             # V.V is finite iff every value is (or it overflows: then the exact test decides)
             finite = math.isfinite(V.dot(V)) or bool(isfinite(V).all())
@@ -869,7 +1003,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
             if not finite:
                 bad = [f"{i}.{n}" for (i, n), s in slot.items() if not math.isfinite(V[s])]
                 return ("diverged", k, _time.perf_counter() - loop0,
-                        f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}")
+                        f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}", t)
             for s, where, abs_max, limit in stops:
                 x = V[where]
                 if not (max(map(abs, x.tolist())) if abs_max else x.dot(x)) > limit:
@@ -879,7 +1013,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                     what = "|x|max" if abs_max else "norm"
                     return ("diverged", k, _time.perf_counter() - loop0,
                             f"diverged at t = {t:.6g} s: {what} of {s.signal} = {val:.6g} "
-                            f"> {s.limit:g} ({s.key})")
+                            f"> {s.limit:g} ({s.key})", t)
             if k == N:
                 break
             tk = c_double(t)
@@ -891,16 +1025,17 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                 bar.update(1)
     except FMUError as e:
         t = t0 + k * h
-        return ("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}")
+        return ("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}", t)
     except (ArithmeticError, ValueError, OSError) as e:
         t = t0 + k * h
         return ("failed", logged, _time.perf_counter() - loop0,
-                f"failed at t = {t:.6g} s: {type(e).__name__}: {e}")
+                f"failed at t = {t:.6g} s: {type(e).__name__}: {e}", t)
     except KeyboardInterrupt:
-        t = t0 + k * h
+        t = t0 + logged * h if logged >= 0 else t0   # the last point logged
         return ("interrupted", logged, _time.perf_counter() - loop0,
-                f"interrupted by the user at t = {t:.6g} s")
-    return ("completed", N, _time.perf_counter() - loop0, f"completed at t = {t0 + N * h:.6g} s")
+                f"interrupted by {_signal_text(stop_flag)} at t = {t:.6g} s", t)
+    return ("completed", N, _time.perf_counter() - loop0,
+            f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
 
 
 def _raw(fn, hold_gil=False):

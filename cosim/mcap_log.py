@@ -30,6 +30,8 @@ from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
+from . import foxglove
+
 try:  # optional accelerator: 10x faster float formatting than '%.17g'
     import orjson as _orjson
     _ORJSON_NUMPY = _orjson.OPT_SERIALIZE_NUMPY
@@ -41,7 +43,7 @@ __all__ = ["TOPIC_NAMES", "Topic", "layout", "McapLogger", "topic_known"]
 
 TOPIC_NAMES = ["/armN/joints", "/armN/wrench", "/armN/tracking", "/object/pose",
                "/object/setpoint", "/object/internal_wrench", "/object/tracking",
-               "/surface/contact", "/tf", "/events"]
+               "/surface/contact", "/tf", "/scene", "/events"]
 
 _COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
                 "none": CompressionType.NONE}
@@ -189,35 +191,6 @@ def _schema(topic):
             "required": [f.name for f in topic.fields]}
 
 
-FRAME_TRANSFORMS_SCHEMA = {
-    "title": "foxglove.FrameTransforms", "description": "An array of FrameTransform messages",
-    "type": "object",
-    "properties": {"transforms": {"type": "array", "items": {
-        "title": "foxglove.FrameTransform", "type": "object",
-        "properties": {
-            "timestamp": {"type": "object", "title": "time", "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": {"title": "foxglove.Vector3", "type": "object", "properties": {
-                "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
-            "rotation": {"title": "foxglove.Quaternion", "type": "object", "properties": {
-                "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"},
-                "w": {"type": "number"}}}}}}}}
-
-LOG_SCHEMA = {
-    "title": "foxglove.Log", "description": "A log message", "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "title": "time", "properties": {
-            "sec": {"type": "integer", "minimum": 0},
-            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
-        "level": {"title": "foxglove.LogLevel", "oneOf": [
-            {"title": t, "const": i} for i, t in
-            enumerate(["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"])]},
-        "message": {"type": "string"}, "name": {"type": "string"},
-        "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}}
-
 _NONFINITE = re.compile(r"-?(nan|inf)")
 
 
@@ -246,8 +219,10 @@ class McapLogger:
     BATCH = 100   # steps formatted and written together (0.5 s of a 200 Hz run)
     CHUNK_SIZE = 1 << 20   # bytes of messages per MCAP chunk (mcap's default)
 
-    def __init__(self, path, scenario, slots, compression="lz4"):
-        """slots: dict 'instance.variable' -> list of indices into the master's V.
+    def __init__(self, path, scenario, slots, compression="lz4", stream=None):
+        """slots: dict 'instance.variable' -> list of indices into the master's V;
+        stream: an open binary file to write to (a :class:`cosim.output.Claim`'s), else
+        the file ``path`` is created.
 
         compression of the chunks (the scenario's log.compression): "lz4" by default,
         about 10-15 us a step cheaper than "zstd" for 1.6x the size (dual_arm_motion: 1.7 MB
@@ -256,7 +231,8 @@ class McapLogger:
         """
         self.path = str(path)
         self.scenario = scenario
-        self._stream = open(self.path, "wb")
+        self._own = stream is None
+        self._stream = open(self.path, "wb") if stream is None else stream
         self.writer = Writer(self._stream, compression=_COMPRESSION[compression],
                              chunk_size=self.CHUNK_SIZE)
         self.writer.start(profile="", library="rifi cosim")
@@ -297,7 +273,7 @@ class McapLogger:
             messages.append((cid, "{" + ",".join(parts) + "}", idx))
         if tf:
             sid = self.writer.register_schema("foxglove.FrameTransforms", "jsonschema",
-                                              json.dumps(FRAME_TRANSFORMS_SCHEMA).encode())
+                                              foxglove.schema_bytes("FrameTransforms"))
             cid = self.writer.register_channel("/tf", "json", sid)
             one = ('{"timestamp":%s,"parent_frame_id":"world","child_frame_id":"FRAME",'
                    '"translation":{"x":%s,"y":%s,"z":%s},'
@@ -307,6 +283,7 @@ class McapLogger:
                 items.append(one.replace("FRAME", frame))
                 idx += [("stamp",)] + [tok(j) for j in slots[sig][off:off + 7]]
             messages.append((cid, '{"transforms":[' + ",".join(items) + "]}", idx))
+        self._scene(scenario, bool(tf))
         u = len(used)
 
         def where(x):   # a token's index in a step's list [used slots..., stamp, derived...]
@@ -323,8 +300,24 @@ class McapLogger:
         self._times = []
         self._append = _ChunkAppender.of(self.writer)
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
-                                          json.dumps(LOG_SCHEMA).encode())
+                                          foxglove.schema_bytes("Log"))
         self._events = self.writer.register_channel("/events", "json", sid)
+
+    def _scene(self, scenario, has_tf):
+        """The arms' geometry on /scene, once at the start (frame-locked to /tf, no expiry),
+        and the Foxglove layout for the run's kind as an attachment."""
+        t0 = int(round(scenario.start_time * 1e9))
+        wanted = scenario.log_topics is None or "/scene" in scenario.log_topics
+        if has_tf and wanted:
+            sid = self.writer.register_schema(foxglove.SCENE_SCHEMA_NAME, "jsonschema",
+                                              foxglove.schema_bytes("SceneUpdate"))
+            cid = self.writer.register_channel(foxglove.SCENE_TOPIC, "json", sid)
+            self.writer.add_message(cid, t0, foxglove.scene_message(scenario), t0)
+            self.n_messages += 1
+        kind = foxglove.scenario_kind(scenario)
+        if kind:
+            self.writer.add_attachment(_time.time_ns(), t0, f"foxglove_layout_{kind}.json",
+                                       "application/json", foxglove.layout_bytes(kind, scenario))
 
     # -- records -------------------------------------------------------------------------
     def metadata(self, name, data):
@@ -418,7 +411,10 @@ class McapLogger:
             self.flush()
             self.writer.finish()
         finally:
-            self._stream.close()
+            if self._own:
+                self._stream.close()
+            else:
+                self._stream.flush()
 
 
 class _MessageIndex(MessageIndex):

@@ -38,6 +38,15 @@ _INDEXED = re.compile(r"^(?P<base>.+)\[(?P<i>\d+)\]$")
 _REF = re.compile(r"^(?P<base>[^\[\]]+)(\[(?P<a>\d+)(:(?P<b>\d+))?\])?$")
 
 
+#: The divergence stop of a scenario with no ``[[stop]]`` key (``stop = []`` opts out): the
+#: norm of the force of each plant's wrench sensor above DEFAULT_STOP_NORM newtons, the
+#: limit the shipped scenarios use.  The paper's forces stay below 50 N; an unstable loop
+#: held by torque saturation cycles at a few hundred.  Non-finite values always stop a run.
+DEFAULT_STOP_NORM = 300.0
+DEFAULT_STOPS = {"SurfaceContactPlant": ("wrench[1:3]",),
+                 "DualArmObjectPlant": ("wrench1[1:3]", "wrench2[1:3]")}
+
+
 def default_fmu_dir():
     """fmus/dist/ of the project (overridden by the RIFI_FMU_DIR environment variable)."""
     env = os.environ.get("RIFI_FMU_DIR")
@@ -55,6 +64,18 @@ class VarInfo:
     causality: str       # parameter | input | output | local | independent | calculatedParameter
     variability: str     # constant | fixed | tunable | discrete | continuous
     start: object
+    min: float | None = None     # modelDescription min / max (inclusive) ...
+    max: float | None = None
+    min_exclusive: bool = False  # ... min exclusive: rifi's <ExclusiveMinimum> annotation
+
+    def range_error(self, value):
+        """None if value is inside [min, max], else what was expected ("a number >= 0")."""
+        if self.min is not None and (value <= self.min if self.min_exclusive
+                                     else value < self.min):
+            return f"a number {'>' if self.min_exclusive else '>='} {self.min:g}"
+        if self.max is not None and value > self.max:
+            return f"a number <= {self.max:g}"
+        return None
 
 
 class ModelInfo:
@@ -71,9 +92,13 @@ class ModelInfo:
         self.model_identifier = md.coSimulation.modelIdentifier
         self.generation_tool = md.generationTool
         self.vars = {}
+        exclusive = _annotation(self.path, "ExclusiveMinimum")
+        exclusive = set((exclusive or {}).get("variables", "").split())
         for v in md.modelVariables:
+            base = v.name.split("[")[0]
             self.vars[v.name] = VarInfo(v.name, v.valueReference, v.type, v.causality,
-                                        v.variability, v.start)
+                                        v.variability, v.start, _float(v.min), _float(v.max),
+                                        base in exclusive)
         # vectors: base name -> element names ordered by index name[1]..name[n]
         groups = {}
         for name in self.vars:
@@ -94,7 +119,9 @@ class ModelInfo:
         for n, v in self.vars.items():
             if v.causality == "output" and n not in self.feedthrough:
                 self.feedthrough[n] = list(inputs)
-        self.feedthrough_when = _feedthrough_annotation(self.path)
+        ft = _annotation(self.path, "DirectFeedthrough")
+        self.feedthrough_when = ((ft["parameter"], ft["whenEqual"])
+                                 if ft and ft.get("parameter") and "whenEqual" in ft else None)
 
     def has_feedthrough(self, values):
         """False when the rifi vendor annotation says this instance has no direct feedthrough.
@@ -146,8 +173,8 @@ def _closest(word, candidates):
     return match[0] if match else None
 
 
-def _feedthrough_annotation(path):
-    """(parameter, whenEqual) of the rifi DirectFeedthrough vendor annotation, or None."""
+def _annotation(path, tag):
+    """The attributes of <VendorAnnotations><Tool name="rifi"><TAG .../> (a dict), or None."""
     import xml.etree.ElementTree as ET
     import zipfile
     try:
@@ -157,10 +184,14 @@ def _feedthrough_annotation(path):
         return None
     for tool in root.findall("VendorAnnotations/Tool"):
         if tool.get("name") == "rifi":
-            el = tool.find("DirectFeedthrough")
-            if el is not None and el.get("parameter") and el.get("whenEqual") is not None:
-                return el.get("parameter"), el.get("whenEqual")
+            el = tool.find(tag)
+            if el is not None:
+                return dict(el.attrib)
     return None
+
+
+def _float(text):
+    return None if text is None else float(text)
 
 
 _MODEL_CACHE = {}
@@ -241,9 +272,16 @@ class Scenario:
         """Read and validate a TOML scenario file."""
         path = Path(path)
         try:
-            text = path.read_text()
+            data = path.read_bytes()
         except OSError as e:
-            raise ScenarioError(path, "<file>", "a readable TOML file", str(e)) from None
+            raise ScenarioError(path, "<file>", "a readable TOML file", e.strerror or str(e)) \
+                from None
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as e:
+            line = data[:e.start].count(b"\n") + 1
+            raise ScenarioError(path, "<file>", "UTF-8 text (TOML)",
+                                f"byte 0x{data[e.start]:02x} on line {line}") from None
         try:
             raw = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
@@ -363,6 +401,14 @@ class Scenario:
             exp = "a string (String)"
         if not ok:
             raise self._err(key, f"{exp} for {var.name}", value)
+        if t == "Real" and not math.isfinite(value):
+            raise self._err(key, f"a finite number for {var.name}", value)
+        if t in ("Real", "Integer"):
+            # the FMU's own min / max (modelDescription.xml), checked here so that a bad
+            # value is named by file and key before any FMU starts
+            bad = var.range_error(value)
+            if bad:
+                raise self._err(key, f"{bad} for {var.name} (the FMU's range)", value)
         return float(value) if t == "Real" else value
 
     def _scalars(self, model, ref, value, key):
@@ -385,6 +431,9 @@ class Scenario:
             raise self._err("description", "a string", self.description)
         self.step_size = self._number(raw, "step_size", "", positive=True)
         self.start_time = self._number(raw, "start_time", "", required=False, default=0.0)
+        if self.start_time < 0:    # MCAP log times are unsigned nanoseconds
+            raise self._err("start_time", "a time >= 0 (MCAP log times are unsigned)",
+                            self.start_time)
         self.stop_time = self._number(raw, "stop_time", "")
         if self.stop_time <= self.start_time:
             raise self._err("stop_time", f"a time > start_time = {self.start_time}", self.stop_time)
@@ -477,13 +526,14 @@ class Scenario:
         if not isinstance(evs, list):
             raise self._err("events", "an array of tables [[events]]", evs)
         self.events = []
+        self.warnings = []     # what is valid but probably not meant; printed by the CLI
         for i, e in enumerate(evs):
             where = f"events[{i}]"
             if not isinstance(e, dict):
                 raise self._err(where, "a table with t and set", e)
             self._check_keys(e, _EVENT_KEYS, where)
             t = self._number(e, "t", f"{where}.")
-            if t < self.start_time:       # an event after stop_time never fires
+            if t < self.start_time:
                 raise self._err(f"{where}.t", f"a time >= start_time = {self.start_time}", t)
             # the first communication point at or after t
             k = int(math.ceil((t - self.start_time) / self.step_size - 1e-9))
@@ -508,16 +558,23 @@ class Scenario:
                 raise self._err(f"{where}.message", "a string", msg)
             if not msg:
                 msg = "set " + ", ".join(f"{r} = {v}" for r, v in sets.items())
+            if k > self.n_steps:       # valid, but the run ends first (--set stop_time=...)
+                self.warnings.append(f"{where} at t = {t:g} s is after stop_time = "
+                                     f"{self.stop_time:g} s: it does not fire ({msg})")
+                continue
             self.events.append(Event(t, k, tuple(out), msg, where))
         self.events.sort(key=lambda ev: ev.k)
 
-        # stop conditions
-        stops = raw.get("stop", [])
+        # stop conditions; a scenario without the key gets DEFAULT_STOPS (opt out: stop = [])
+        stops = raw["stop"] if "stop" in raw else [
+            {"signal": f"{name}.{sig}", "norm_max": DEFAULT_STOP_NORM}
+            for name, inst in self.instances.items()
+            for sig in DEFAULT_STOPS.get(inst.model.model_name, ())]
         if not isinstance(stops, list):
             raise self._err("stop", "an array of tables [[stop]]", stops)
         self.stops = []
         for i, s in enumerate(stops):
-            where = f"stop[{i}]"
+            where = f"stop[{i}]" if "stop" in raw else f"the default stop on {s['signal']}"
             if not isinstance(s, dict):
                 raise self._err(where, "a table with signal and abs_max or norm_max", s)
             self._check_keys(s, _STOP_KEYS, where)

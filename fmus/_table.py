@@ -135,6 +135,8 @@ class Var:
     size: int = 0              # 0: scalar, n: vector name[1..n]
     min: float | None = None
     max: float | None = None
+    min_exclusive: bool = False  # the value must be > min (FMI's min is inclusive): written as
+                                 # <ExclusiveMinimum variables="..."> of the rifi annotation
     labels: tuple = ()         # per-element description suffix
     depends: tuple | None = None   # outputs: names of the inputs it depends on (direct feedthrough)
     elementwise: bool = False  # outputs: element i depends on element i of each input in depends
@@ -473,8 +475,9 @@ class TableSlave(Fmi2Slave):
             v = self._rv[vr]
             if v != v:
                 raise FmuError(f"parameter {self._lay.names[vr]} = {v} is not a number")
-            if row.min is not None and v < row.min:
-                raise FmuError(f"parameter {self._lay.names[vr]} = {v} is below its minimum {row.min}")
+            if row.min is not None and (v <= row.min if row.min_exclusive else v < row.min):
+                bound = "must be greater than" if row.min_exclusive else "is below its minimum"
+                raise FmuError(f"parameter {self._lay.names[vr]} = {v} {bound} {row.min}")
             if row.max is not None and v > row.max:
                 raise FmuError(f"parameter {self._lay.names[vr]} = {v} is above its maximum {row.max}")
 
@@ -614,10 +617,14 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
     pos = list(root).index(root.find("CoSimulation")) + 1
     root.insert(pos, units)
 
-    if cls.VENDOR_ANNOTATION:
+    annotation = dict(cls.VENDOR_ANNOTATION or {})
+    exclusive = [r.name for r in cls.VARIABLES if r.min_exclusive]
+    if exclusive:   # read back by cosim/scenario.py, which checks ranges before FMUs start
+        annotation["ExclusiveMinimum"] = {"variables": " ".join(exclusive)}
+    if annotation:
         va = Element("VendorAnnotations")
         tool = SubElement(va, "Tool", {"name": "rifi"})
-        for tag, attrib in cls.VENDOR_ANNOTATION.items():
+        for tag, attrib in annotation.items():
             SubElement(tool, tag, attrib)
         root.insert(list(root).index(root.find("ModelVariables")), va)
 

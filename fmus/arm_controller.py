@@ -39,7 +39,7 @@ VARIABLES = (
     Var("arm_index", "Integer", "parameter", "fixed", "", "this arm's place 1 or 2 in eqs. 15-17",
         _D.arm_index, min=1, max=2),
     Var("sample_period", _R, "parameter", "fixed", "s", "controller sample period h = lambda; "
-        "must equal the communication step size", _D.sample_period, min=0.0),
+        "must equal the communication step size", _D.sample_period, min=0.0, min_exclusive=True),
     Var("base", _R, "parameter", "fixed", POSE_UNITS, "arm base pose in world", _POSE(_D.base), 7,
         labels=POSE_LABELS),
     Var("tool", _R, "parameter", "fixed", POSE_UNITS, "tool point pose in the flange frame",
@@ -49,9 +49,11 @@ VARIABLES = (
     Var("grasp", _R, "parameter", "fixed", POSE_UNITS, "object frame in the tool frame (dual mode)",
         _POSE(_D.grasp), 7, labels=POSE_LABELS),
     Var("D_bar", _R, "parameter", "fixed", "kg.m2", "diagonal of the constant inertia D-bar of "
-        "the time-delay estimate (eq. 8)", _D.D_bar.tolist(), 6, min=0.0, labels=JOINT_LABELS),
+        "the time-delay estimate (eq. 8)", _D.D_bar.tolist(), 6, min=0.0, min_exclusive=True,
+        labels=JOINT_LABELS),
     Var("tau_max", _R, "parameter", "fixed", "N.m", "joint torque saturation |tau| <= tau_max",
-        _D.tau_max.tolist(), 6, min=0.0, labels=JOINT_LABELS),
+        _D.tau_max.tolist(), 6, min=0.0, min_exclusive=True,
+        labels=JOINT_LABELS),
     Var("tde_start", "String", "parameter", "fixed", "", "first time-delay estimate H_hat_0: "
         "'static' = g(q0) + J^T f0 from the nominal gravity model and the measured wrench, "
         "'tau_initial' = zero (the bare start of eq. 8)", _D.tde_start),
@@ -62,11 +64,11 @@ VARIABLES = (
         "(M = kappa J^-T D_bar J^-1), 'diagonal' (m_trans, m_rot) or 'full' (M_full)",
         _D.impedance_form),
     Var("kappa", _R, "parameter", "tunable", "1", "kappa of M = kappa J^-T D_bar J^-1", _D.kappa,
-        min=0.0),
+        min=0.0, min_exclusive=True),
     Var("m_trans", _R, "parameter", "tunable", "kg", "translational target inertia (diagonal form)",
-        _D.m_trans, min=0.0),
+        _D.m_trans, min=0.0, min_exclusive=True),
     Var("m_rot", _R, "parameter", "tunable", "kg.m2", "rotational target inertia (diagonal form)",
-        _D.m_rot, min=0.0),
+        _D.m_rot, min=0.0, min_exclusive=True),
     Var("M_full", _R, "parameter", "tunable", M6_UNITS, "full 6x6 SPD target inertia, row-major "
         "(used when impedance_form = 'full')", _M_DIAG, 36, labels=M6_LABELS),
     Var("b_ratio", _R, "parameter", "tunable", "1/s", "damping ratio: B = b_ratio M (paper 62.9)",

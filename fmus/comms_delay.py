@@ -47,13 +47,18 @@ class CommsDelayParams:
 _DEFAULTS = CommsDelayParams()
 
 
+#: The delay line holds N lists of 26 floats, about 270 bytes a sample: 1e5 samples (500 s at
+#: 200 Hz) is ~27 MB.  A larger N is refused when the scenario is loaded (modelDescription max).
+MAX_DELAY_SAMPLES = 100_000
+
+
 class CommsDelay(TableSlave):
     """Delays a bundle of 26 signals by delay_samples communication steps (0 allowed)."""
 
     VARIABLES = (
         Var("delay_samples", "Integer", "parameter", "fixed", "samples",
             "delay N in communication steps (0: direct feedthrough)", _DEFAULTS.delay_samples,
-            min=0),
+            min=0, max=MAX_DELAY_SAMPLES),
         Var("u", "Real", "input", "continuous", _UNITS, "signals entering the link",
             [0.0] * N_SIGNALS, N_SIGNALS, labels=_LABELS),
         Var("y", "Real", "output", "discrete", _UNITS, "signals leaving the link: u delayed by N samples",

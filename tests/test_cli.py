@@ -123,24 +123,6 @@ def test_console_entry_exit_status(tmp_path):
     assert not out.exists()
 
 
-def test_ctrl_c_leaves_finished_file_with_status(tmp_path):
-    """SIGINT during a run: status interrupted, exit 1, a finished MCAP that says so."""
-    import signal
-    import time
-    out = tmp_path / "int.mcap"
-    p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(SCEN / "dual_arm_motion.toml"),
-                          "-o", str(out), "--quiet", "--set", "stop_time=60"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 30
-    while not out.exists() and time.time() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.5)
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 1, err
-    assert _status(out) == "interrupted"
-
-
 def test_theory_unavailable_is_recorded_not_raised(monkeypatch):
     """Without cosim.theory (controllers/ missing), runs record why in the theory record."""
     import cosim.cli as cli

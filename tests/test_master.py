@@ -16,7 +16,7 @@ _spec = importlib.util.spec_from_file_location("bench_cosim", ROOT / "benchmarks
 bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
-from cosim.errors import FMUError  # noqa: E402
+from cosim.errors import FMUError, ScenarioError  # noqa: E402
 from cosim.master import Master, run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
@@ -197,25 +197,36 @@ def test_stop_condition_fires_at_the_first_step_over_its_limit(kind):
 
 def test_fmu_error_mid_run_fails_with_instance_name_and_frees_all():
     sc = single(stop_time=0.3)
-    raw_events = [{"t": 0.05, "set": {"arm1.kappa": -1.0}, "message": "bad kappa"}]
+    # valid at load (each value in its range), refused by the controller: M_full not SPD
+    raw_events = [{"t": 0.05, "set": {"arm1.impedance_form": "full", "arm1.M_full": NOT_SPD},
+                   "message": "bad M"}]
     sc = Scenario(dict(sc.raw, events=raw_events), sc.path, sc.text)
     m = Master(sc)
     r = m.run(None)
     assert r.status == "failed"
-    assert "arm1" in r.message and "kappa" in r.message, r.message
-    assert r.t_end == pytest.approx(0.045)
+    assert "arm1" in r.message and "M_full" in r.message, r.message
+    assert r.t_end == pytest.approx(0.05) and "t = 0.05 s" in r.message   # where it failed
+    assert r.points == 10                                                # t = 0 .. 0.045
     # every FMU was terminated and freed: the same master runs again
     r2 = run(single(stop_time=0.05))
     assert r2.ok
 
 
+NOT_SPD = [-1.0] + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] * 5
+
+
 def test_bad_parameter_fails_at_initialisation(tmp_path):
-    sc = single(**{"plant.contact_stiffness": -1.0})
+    """A value only the FMU can judge (M_full not SPD) is refused while it starts: a bad
+    input naming file and key (FMUParameterError is a ScenarioError and an FMUError), and
+    no file, not even the .partial."""
+    sc = single(**{"arm1.impedance_form": "full", "arm1.M_full": NOT_SPD})
     out = tmp_path / "x.mcap"
     with pytest.raises(FMUError) as ei:
         run(sc, out=out)
-    assert ei.value.instance == "plant"
-    assert not out.exists()
+    assert ei.value.instance == "arm1"
+    assert isinstance(ei.value, ScenarioError)
+    assert "instances.arm1.parameters.M_full" in str(ei.value)
+    assert not list(tmp_path.iterdir())
 
 
 def test_interrupted_run_reports_status():
