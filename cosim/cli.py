@@ -102,9 +102,11 @@ def _progress_factory(quiet):
 
 
 def _theory_fn():
-    """cosim.theory.predict if it can be imported (it needs controllers/, plant/)."""
+    """scenario -> the theory record per segment between parameter-changing events
+    (cosim.theory.segments), if cosim.theory can be imported (it needs controllers/,
+    plant/); a prediction that fails is recorded as unavailable, with the reason."""
     try:
-        from .theory import predict
+        from .theory import predict, segments
     except ImportError as e:
         reason = f"cosim.theory: {e}"   # e is unbound once the except block ends
         return lambda sc: {"available": False, "reason": reason}
@@ -114,7 +116,7 @@ def _theory_fn():
             return predict(sc)
         except Exception as e:  # noqa: BLE001 - the theory record must not stop a run
             return {"available": False, "reason": f"{type(e).__name__}: {e}"}
-    return safe
+    return lambda sc: segments(sc, safe)
 
 
 def _cmd_run(args):

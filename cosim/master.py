@@ -771,12 +771,20 @@ def _run(master, out, *, progress, theory, log, callback, history=True):
             raise _parameter_error(sc, e) from None
         steps = master._compile(slaves, V)
         theory_data = theory(sc) if callable(theory) else theory
+        segments = None
+        if isinstance(theory_data, list):   # cosim.theory.segments: one record per stretch
+            segments, theory_data = theory_data, theory_data[0]["prediction"]
         if claim is not None:
             from .mcap_log import McapLogger
             logger = McapLogger(claim.target, sc, master.groups, compression=sc.log_compression,
                                 stream=claim.stream)
             logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
             logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
+            if segments is not None:
+                logger.metadata("theory_segments", {"json": json_dumps(segments)})
+            # what ran, at the start: a log cut short by SIGKILL still says it
+            logger.metadata("fmus", {n: json_dumps(_fmu_record(i)) for n, i in sc.instances.items()})
+            logger.metadata("versions", {"json": json_dumps(_versions())})
             if sc.text:
                 logger.attach(sc.path.name, sc.text.encode())
         if progress is not None:
@@ -813,7 +821,7 @@ def _run(master, out, *, progress, theory, log, callback, history=True):
     partial = None
     if logger is not None:
         partial = _finish_log(logger, claim, out, sc, status, message, t_end, k_last,
-                              events_done, stop_flag)
+                              events_done, stop_flag, wall0, loop_time)
     n = k_last + 1
     signals = {}
     time_ = np.empty(0)
@@ -835,8 +843,14 @@ def _run(master, out, *, progress, theory, log, callback, history=True):
                      partial=partial[0] if partial is not None else None)
 
 
+def _fmu_record(inst):
+    m = inst.model
+    return {"model": m.model_name, "fmu": str(inst.fmu), "guid": m.guid,
+            "version": m.md.version, "generation_tool": m.generation_tool}
+
+
 def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
-                stop_flag):
+                stop_flag, wall0, loop_time):
     """Close the run's log: the end event, the `run` record, the summary, then the rename
     onto the target.  Returns None, or (the .partial left, why) when that failed (a full
     disk): the previous target file is then untouched."""
@@ -849,6 +863,8 @@ def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_d
                 "points": str(k_last + 1), "algorithm": sc.algorithm,
                 "step_size": repr(sc.step_size),
                 "signal": signal.Signals(stop_flag[0]).name if stop_flag else "",
+                "wall_time": repr(round(_time.perf_counter() - wall0, 6)),
+                "loop_time": repr(round(loop_time, 6)),
                 "versions": json_dumps(_versions()),
                 "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}),
                 "events": json_dumps(events_done)})

@@ -79,6 +79,9 @@ __all__ = [
     "TrackingMetrics",
     "tracking_metrics",
     "PAPER_TRACKING_CLAIMS",
+    "step_timing",
+    "quat_angle",
+    "case_metrics",
 ]
 
 #: The paper's tracking claims (section V-C): position error < 1 mm, orientation < 1 deg,
@@ -292,3 +295,120 @@ def tracking_metrics(t, position_error, orientation_error, xi_measured, xi_desir
     lo, hi = float(err.min()), float(err.max())
     return TrackingMetrics(float(np.linalg.norm(pe, axis=1).max()), float(oe.max()),
                            (lo / reference_force, hi / reference_force), (lo, hi), float(reference_force))
+
+
+# --------------------------------------------------------------------------- report-row glue
+# Which signal goes into which metric, the step time and direction, the start of a motion:
+# one implementation shared by `rifi reproduce` (from a RunResult) and `rifi review` (from the
+# logged topics), so that a run's review equals its row in the report.
+
+
+def step_timing(events, xi_before, arm: str = "arm1") -> dict:
+    """The step time, step direction and motion start of a run, from its scenario's events.
+
+    events : resolved events, as ``Scenario.resolved()["events"]`` and the MCAP ``scenario``
+        metadata carry them: [{"t": s, "set": {"INSTANCE.SCALAR": value, ...}}, ...].
+    xi_before : arm's xi (6,) before the events (its start value).
+
+    Returns {"t_step": the first event that sets an ``xi`` input (None if none),
+    "direction": unit vector of arm's xi change at that event (None if no step or no change),
+    "t_from": the first event that sets a ``setpoint`` (0.0 if none): the motion start,
+    "moves": True if such an event exists (a motion run)}.
+    """
+    def sets(ev):
+        return [(k.partition(".")[0], k.partition(".")[2], v) for k, v in ev.get("set", {}).items()]
+
+    t_step = next((float(ev["t"]) for ev in events
+                   if any(n.split("[")[0] == "xi" for _, n, _ in sets(ev))), None)
+    direction = None
+    if t_step is not None:
+        before = np.asarray(xi_before, dtype=float)
+        after = before.copy()
+        for ev in events:
+            if abs(float(ev["t"]) - t_step) < 1e-12:
+                for inst, name, val in sets(ev):
+                    if inst == arm and name.startswith("xi["):
+                        after[int(name[3:-1]) - 1] = val
+        d = after - before
+        n = np.linalg.norm(d)
+        direction = d / n if n > 0 else None
+    moves = [float(ev["t"]) for ev in events if any(n.startswith("setpoint") for _, n, _ in sets(ev))]
+    return {"t_step": t_step, "direction": direction, "t_from": moves[0] if moves else 0.0,
+            "moves": bool(moves)}
+
+
+def quat_angle(qa, qb):
+    """Angle (rad) between unit quaternions [x y z w], row by row."""
+    d = np.abs(np.sum(np.asarray(qa) * np.asarray(qb), axis=1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def case_metrics(t, signals: dict, kind: str, status: str = "completed", *, t_step=None,
+                 direction=None, t_from: float = 0.0,
+                 criterion: StabilityCriterion = StabilityCriterion(), errors: dict | None = None) -> dict:
+    """The metrics of one report row of `rifi reproduce`, from arrays (plain dict).
+
+    kind "step" needs signals "wrench" (N, 6: single arm the measured end-point wrench, world
+    axes; dual arm the internal wrench in object axes), "force_error" (N, 6) and optionally
+    "in_contact" (N,), and t_step, direction (from :func:`step_timing`). Returns
+    {"pre_step_peak_force", "step" (None unless completed), "stability"}.
+
+    kind "motion" needs "position_error" (N, 3), "orientation_error" (N,), "xi_measured",
+    "xi_desired" (N, 6, object axes) and optionally "object_pose", "desired_pose" (N, 7: the
+    true object pose and the trajectory's); returns {"tracking": {... "t_from", and with the
+    poses "true_max_position_error", "true_max_orientation_error"}}.
+
+    errors : None (an error propagates), or a dict: then a part that cannot be computed (a
+    missing signal, a run too short for the criterion) is None in the result and
+    errors[part] says why; the other parts are still computed.
+    """
+    t = np.asarray(t, dtype=float)
+    ok = status == "completed"
+    out = {}
+
+    def part(name, fn):
+        if errors is None:
+            out[name] = fn()
+            return
+        try:
+            out[name] = fn()
+        except (KeyError, ValueError, TypeError, IndexError) as e:
+            out[name] = None
+            errors[name] = (f"signal {e} not logged" if isinstance(e, KeyError)
+                            else f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e))
+
+    if kind == "step":
+        def pre_step():
+            wrench = np.asarray(signals["wrench"], dtype=float)
+            pre = t < t_step - 1e-9
+            return float(np.linalg.norm(wrench[pre, :3], axis=1).max()) if pre.any() else None
+
+        def step():
+            if direction is None:
+                raise ValueError("the step event does not change the arm's xi: no step direction")
+            y = np.asarray(signals["wrench"], dtype=float) @ np.asarray(direction, dtype=float)
+            return step_metrics(t, y, t_step).as_dict() if ok else None  # along the commanded step
+
+        part("pre_step_peak_force", pre_step)
+        part("step", step)
+        part("stability", lambda: assess_stability(
+            t, signals["force_error"], t_step, "completed" if ok else status, criterion,
+            in_contact=signals.get("in_contact")).as_dict())
+    elif kind == "motion":
+        def tracking():
+            tm = tracking_metrics(t, signals["position_error"], signals["orientation_error"],
+                                  signals["xi_measured"], signals["xi_desired"], t_from=t_from)
+            rec = tm.as_dict()
+            rec["t_from"] = t_from
+            if signals.get("object_pose") is not None and signals.get("desired_pose") is not None:
+                sel = t >= t_from - 1e-9
+                op = np.asarray(signals["object_pose"], dtype=float)[sel]
+                dp = np.asarray(signals["desired_pose"], dtype=float)[sel]
+                rec["true_max_position_error"] = float(np.linalg.norm(op[:, :3] - dp[:, :3], axis=1).max())
+                rec["true_max_orientation_error"] = float(quat_angle(op[:, 3:], dp[:, 3:]).max())
+            return rec
+
+        part("tracking", tracking)
+    else:
+        raise ValueError(f"kind must be 'step' or 'motion', got {kind!r}")
+    return out

@@ -33,7 +33,7 @@ import numpy as np
 
 from .bound import (DEFAULT_HORIZON, BoundError, BoundSpec, contact_flag, find_bound, force_error, is_dual,
                     jsonable, step_time, toml_value)
-from .metrics import StabilityCriterion, assess_stability, step_metrics, tracking_metrics
+from .metrics import StabilityCriterion, case_metrics, step_timing
 
 #: one line for `rifi --help`
 HELP = "every experiment of the paper's section V: figures, bounds, report.md"
@@ -319,25 +319,6 @@ def _signals(res, dual: bool) -> dict:
             "oe": g["arm1.orientation_error"]}
 
 
-def _step_direction(sc):
-    """Unit vector of the set-point change of arm 1's xi at the step event."""
-    before = np.asarray(sc.value("arm1.xi"), dtype=float)
-    after = before.copy()
-    for ev in sc.events:
-        if abs(ev.t - step_time(sc)) < 1e-12:
-            for inst, name, val in ev.sets:
-                if inst == "arm1" and name.startswith("xi["):
-                    after[int(name[3:-1]) - 1] = val
-    d = after - before
-    return d / np.linalg.norm(d)
-
-
-def _quat_angle(qa, qb):
-    """Angle (rad) between unit quaternions [x y z w], row by row."""
-    d = np.abs(np.sum(np.asarray(qa) * np.asarray(qb), axis=1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
-
-
 def run_case(case: Case, outdir: str) -> dict:
     """Run one figure case through the master: MCAP, PNG, metrics (a plain dict)."""
     from .figures import plot_response
@@ -362,30 +343,23 @@ def run_case(case: Case, outdir: str) -> dict:
                   wrench_label="internal (object axes)" if dual else "end-point",
                   desired=s["desired"], t_step=step_time(sc) if case.kind == "step" else None)
     rec["png"] = png.name
+    # the metrics glue (which signal, step time and direction, motion start) is
+    # cosim.metrics.case_metrics / step_timing, shared with `rifi review`
+    timing = step_timing(sc.resolved()["events"], sc.value("arm1.xi"))
     if case.kind == "step":
-        ts = step_time(sc)
-        pre = s["t"] < ts - 1e-9
-        rec["pre_step_peak_force"] = float(np.linalg.norm(s["wrench"][pre, :3], axis=1).max()) if pre.any() else None
-        direction = _step_direction(sc)
-        y = s["wrench"] @ direction  # the response along the commanded step
-        rec["step"] = step_metrics(s["t"], y, ts).as_dict() if res.ok else None
-        v = assess_stability(s["t"], force_error(res), ts, "completed" if res.ok else res.status,
-                             in_contact=contact_flag(res))
-        rec["stability"] = v.as_dict()
+        rec.update(case_metrics(s["t"], {"wrench": s["wrench"], "force_error": force_error(res),
+                                         "in_contact": contact_flag(res)},
+                                "step", res.status, t_step=step_time(sc),
+                                direction=timing["direction"]))
         th = _theory(SCENARIOS / case.scenario, case.overrides)
         rec["theory"] = {"spectral_radius": th.get("spectral_radius"), "stable": th.get("stable")}
     else:
         g = res.signals
-        events = [e for e in sc.events if any(n.startswith("setpoint") for _, n, _ in e.sets)]
-        t_from = events[0].t if events else 0.0
-        tm = tracking_metrics(s["t"], s["pe"], s["oe"], g["arm1.xi_measured"], g["arm1.xi"], t_from=t_from)
-        rec["tracking"] = tm.as_dict()
-        rec["tracking"]["t_from"] = t_from
-        # the true object pose against the trajectory (plant output vs arm 1's desired pose)
-        sel = s["t"] >= t_from - 1e-9
-        op, dp = g["plant.object_pose"][sel], g["arm1.desired_pose"][sel]
-        rec["tracking"]["true_max_position_error"] = float(np.linalg.norm(op[:, :3] - dp[:, :3], axis=1).max())
-        rec["tracking"]["true_max_orientation_error"] = float(_quat_angle(op[:, 3:], dp[:, 3:]).max())
+        rec.update(case_metrics(s["t"], {"position_error": s["pe"], "orientation_error": s["oe"],
+                                         "xi_measured": g["arm1.xi_measured"], "xi_desired": g["arm1.xi"],
+                                         "object_pose": g["plant.object_pose"],
+                                         "desired_pose": g["arm1.desired_pose"]},
+                                "motion", res.status, t_from=timing["t_from"]))
     return jsonable(rec)
 
 

@@ -693,6 +693,10 @@ class Scenario:
             "events": [{"t": e.t, "k": e.k, "message": e.message,
                         "set": {f"{i}.{n}": v for i, n, v in e.sets}} for e in self.events],
             "stop": [{"signal": s.signal, s.kind: s.limit} for s in self.stops],
+            "log": {"mcap": self.log_mcap, "compression": self.log_compression,
+                    "topics": self.log_topics,
+                    "signals": [f"{i}.{v}" for i, v in self.log_signals]},
+            "overrides": sorted(set(self.overrides.values())),
         }
 
     def __repr__(self):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["predict", "format_text", "loop_delays"]
+__all__ = ["predict", "segments", "format_text", "loop_delays"]
 
 
 def _arms(sc):
@@ -178,6 +178,32 @@ def predict(sc):
         rec["note"] = ("a delay on the peer path is not covered by Theorem 2's rigid model; "
                        "the bound shown is for the own-force loop delay only")
     return rec
+
+
+def segments(sc, predict_fn=None):
+    """The prediction for each stretch of the run between events that change a parameter
+    (the theory depends on parameters: kappa, M, D_bar, ...; inputs such as xi do not move
+    it).  A list of {"t0", "t1", "changed": ["arm1.kappa", ...], "prediction": {...}}: the
+    first from the scenario's start values (and events at t0), each later one from the
+    parameter values set so far."""
+    predict_fn = predict_fn or predict
+    starts, changes, values = [sc.start_time], [[]], [{}]
+    for ev in sc.events:
+        params = {f"{i}.{n}": v for i, n, v in ev.sets
+                  if sc.instances[i].model.vars[n].causality == "parameter"}
+        if not params:
+            continue
+        t = sc.start_time + ev.k * sc.step_size
+        if t > starts[-1]:
+            starts.append(t)
+            changes.append([])
+            values.append(dict(values[-1]))
+        changes[-1] += list(params)
+        values[-1].update(params)
+    ends = starts[1:] + [sc.stop_time]
+    return [{"t0": t0, "t1": t1, "changed": ch,
+             "prediction": predict_fn(sc.with_values(v) if v else sc)}
+            for t0, t1, ch, v in zip(starts, ends, changes, values)]
 
 
 def _cplx(z):

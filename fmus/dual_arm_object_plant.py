@@ -45,16 +45,16 @@ VARIABLES = (
     Var("grasp_model", "String", "parameter", "fixed", "", "'rigid' (closed kinematic chains) or "
         "'compliant' (six-axis spring-damper at each sensor)", _D.grasp_model),
     Var("grasp_stiffness", _R, "parameter", "fixed", "N/m", "translational grasp stiffness "
-        "(compliant)", _D.grasp_stiffness, min=0.0),
+        "(compliant)", _D.grasp_stiffness, min=0.0, min_exclusive=True),
     Var("grasp_rot_stiffness", _R, "parameter", "fixed", "N.m/rad", "rotational grasp stiffness "
         "(compliant; 0: k r^2 / 2)", 0.0, min=0.0),
     Var("grasp_damping", _R, "parameter", "fixed", "N.s/m", "translational grasp damping "
         "(compliant; < 0: damping ratio 0.2 on half the object mass)", -1.0),
     Var("object_constraint", "String", "parameter", "fixed", "", "'free' (the arms carry the rod) "
         "or 'clamped' (the rod is held by the world)", _D.object_constraint),
-    Var("object_weight", _R, "parameter", "fixed", "N", "object weight", _D.object_weight, min=0.0),
+    Var("object_weight", _R, "parameter", "fixed", "N", "object weight", _D.object_weight, min=0.0, min_exclusive=True),
     Var("object_length", _R, "parameter", "fixed", "m", "rod length between the grasps",
-        _D.object_length, min=0.0),
+        _D.object_length, min=0.0, min_exclusive=True),
     Var("object_pose0", _R, "parameter", "fixed", POSE_UNITS, "initial object pose in world "
         "(eq. 41)", list(_D.object_pose0), 7, labels=POSE_LABELS),
     Var("base1", _R, "parameter", "fixed", POSE_UNITS, "arm 1 base pose in world", _P(_D.base1), 7,

@@ -30,7 +30,7 @@ VARIABLES = (
     Var("contact_model", "String", "parameter", "fixed", "", "'weld' (6-D rigid), 'point' "
         "(bilateral along the normal) or 'compliant' (unilateral spring-damper)", _D.contact_model),
     Var("contact_stiffness", _R, "parameter", "fixed", "N/m", "normal contact stiffness "
-        "(compliant)", _D.contact_stiffness, min=0.0),
+        "(compliant)", _D.contact_stiffness, min=0.0, min_exclusive=True),
     Var("contact_damping", _R, "parameter", "fixed", "N.s/m", "normal contact damping (compliant)",
         _D.contact_damping, min=0.0),
     Var("q0", _R, "parameter", "fixed", "rad", "initial joint positions", list(_D.q0), 6,
