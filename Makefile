@@ -38,6 +38,7 @@ test: build
 
 bench: build
 	$(BIN)/python benchmarks/bench_cosim.py
+	$(BIN)/python benchmarks/bench_memory.py
 
 clean:
 	rm -rf fmus/dist runs
