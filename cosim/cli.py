@@ -134,7 +134,7 @@ def _cmd_run(args):
     theory = _theory_fn()(sc) if out is not None else None
     # no history: memory stays flat in run length, the MCAP file is the record
     res = master.run(out, progress=_progress_factory(args.quiet), theory=theory,
-                     history=False)
+                     history=False, log_process=True)
     if not args.quiet:
         rt = res.realtime_factor
         print(f"{sc.path.name}: {res.status}: {res.message}")

@@ -542,10 +542,10 @@ class Master:
         return steps
 
     def run(self, out=None, *, progress=None, theory=None, log=True, callback=None,
-            history=True):
+            history=True, log_process=False):
         """Run the scenario; see :func:`run`."""
         return _run(self, out, progress=progress, theory=theory, log=log, callback=callback,
-                    history=history)
+                    history=history, log_process=log_process)
 
 
 def _versions():
@@ -686,7 +686,7 @@ def _exit_init(master, slaves, V):
 
 
 def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=None,
-        signals=(), history=True):
+        signals=(), history=True, log_process=False):
     """Run a scenario through its FMUs.
 
     Parameters
@@ -698,6 +698,9 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
     log : False skips the MCAP file even if out is given
     callback : called as callback(k, t) after each logged point (may raise KeyboardInterrupt)
     signals : extra 'INSTANCE.VARIABLE' to record in the RunResult (e.g. 'arm1.H_hat')
+    log_process : encode and write the MCAP in a forked writer process (cosim/log_writer.py):
+        the loop only copies values, and the file is finished even if this process is killed;
+        `rifi run` uses it, pools of runs (which already use every core) do not
     history : keep every point in memory for the RunResult (n_steps x values x 8 bytes,
         refused above MEMORY_BUDGET); False: memory stays flat, the MCAP is the record
 
@@ -710,7 +713,8 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
     if not isinstance(scenario, Scenario):
         scenario = Scenario.load(scenario)
     return Master(scenario, signals=signals).run(out, progress=progress, theory=theory,
-                                                 log=log, callback=callback, history=history)
+                                                 log=log, callback=callback, history=history,
+                                                 log_process=log_process)
 
 
 #: The largest in-memory history a run may keep (bytes; RIFI_MEMORY_BUDGET overrides).  A
@@ -742,7 +746,7 @@ def _check_sizes(master, out, history):
             raise ScenarioError(sc.path, "stop_time", bad, sc.stop_time)
 
 
-def _run(master, out, *, progress, theory, log, callback, history=True):
+def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False):
     sc = master.scenario
     wall0 = _time.perf_counter()
     out = out if (log and out is not None) else None
@@ -774,10 +778,15 @@ def _run(master, out, *, progress, theory, log, callback, history=True):
         segments = None
         if isinstance(theory_data, list):   # cosim.theory.segments: one record per stretch
             segments, theory_data = theory_data, theory_data[0]["prediction"]
-        if claim is not None:
+        if claim is not None and log_process:
+            from .log_writer import ProcessLogger
+            logger = ProcessLogger(claim, sc, master.groups, master.n_slots,
+                                   compression=sc.log_compression)
+        elif claim is not None:
             from .mcap_log import McapLogger
             logger = McapLogger(claim.target, sc, master.groups, compression=sc.log_compression,
                                 stream=claim.stream)
+        if logger is not None:
             logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
             logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
             if segments is not None:
@@ -870,7 +879,10 @@ def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_d
                 "events": json_dumps(events_done)})
         finally:
             logger.finish()
-        if claim is not out:            # a Claim handed in is committed by its owner
+        if getattr(logger, "commits", False):    # the writer process renamed the file
+            claim.committed = True
+            claim.release()
+        elif claim is not out:          # a Claim handed in is committed by its owner
             claim.commit()
         return None
     except OSError as e:

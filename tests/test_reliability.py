@@ -38,8 +38,10 @@ def rifi(*args, timeout=120):
 
 
 def start(*args):
+    # a session of its own: os.killpg reaches the simulator and its log writer process
     return subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
 
 
 def wait_stepping(out, proc, timeout=60):
@@ -117,7 +119,25 @@ def test_2_signals_finish_the_file(tmp_path, sig, code):
     assert n > 0 and float(record["t_end"]) > 0
 
 
-def test_2_sigkill_leaves_a_readable_partial_and_the_old_file(tmp_path):
+def test_2_sigkill_of_the_simulator_the_writer_finishes_the_file(tmp_path):
+    """SIGKILL of the simulating process alone: its log writer process (cosim/log_writer.py)
+    sees the pipe close, writes what it has, a `run` record of status lost, the summary,
+    and renames the file into place."""
+    out = tmp_path / "w.mcap"
+    p = start("run", SINGLE, "--set", "stop_time=200", "-o", out, "--quiet")
+    partial = wait_stepping(out, p)
+    time.sleep(1.0)
+    p.kill()
+    p.wait()
+    deadline = time.time() + 30
+    while not out.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    record, n = run_record(out)
+    assert record["status"] == "lost" and "lost the simulator at t = " in record["message"]
+    assert n > 100 and float(record["t_end"]) > 0 and not partial.exists()
+
+
+def test_2_sigkill_of_both_leaves_a_readable_partial_and_the_old_file(tmp_path):
     out = tmp_path / "k.mcap"
     assert rifi("run", SINGLE, "--set", "stop_time=0.1", "-o", out, "--quiet").returncode == 0
     before = out.read_bytes()
@@ -126,8 +146,9 @@ def test_2_sigkill_leaves_a_readable_partial_and_the_old_file(tmp_path):
     deadline = time.time() + 60     # until at least one chunk of messages is on disk
     while partial.stat().st_size < 1.5e6 and time.time() < deadline:
         time.sleep(0.1)
-    p.kill()
+    os.killpg(p.pid, signal.SIGKILL)             # simulator and writer: a power cut
     p.wait()
+    time.sleep(0.2)
     assert out.read_bytes() == before            # the previous log is untouched
     kinds = {}
     with open(partial, "rb") as f:

@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 from cosim import review
-from cosim.bound import contact_flag, force_error, jsonable, step_time
+from cosim.helpers import contact_flag, force_error, jsonable, step_time
 from cosim.master import run as master_run
 from cosim.metrics import case_metrics, step_timing
 from cosim.scenario import Scenario
@@ -180,7 +180,7 @@ def test_sigkilled_run_reviewed_and_recovered(tmp_path):
     out.parent.mkdir()
     p = subprocess.Popen(RIFI + ["run", str(SINGLE), "--set", "stop_time=120", "-o", str(out),
                                  "--quiet"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+                         stderr=subprocess.DEVNULL, start_new_session=True)
     log = None
     try:
         deadline = time.time() + 60
@@ -190,8 +190,9 @@ def test_sigkilled_run_reviewed_and_recovered(tmp_path):
                 log = files[0]
                 break
             time.sleep(0.02)
-    finally:
-        p.send_signal(signal.SIGKILL)
+    finally:     # the simulator and its log writer process at once (a power cut)
+        import os
+        os.killpg(p.pid, signal.SIGKILL)
         p.wait()
     assert log is not None, "the run wrote no log before the deadline"
     size = log.stat().st_size
