@@ -22,6 +22,7 @@ test that the master reproduces the in-process closed loop.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import statistics
 import sys
@@ -391,7 +392,21 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", default="/tmp/rifi_bench.mcap")
     ap.add_argument("--profile", action="store_true", help="cProfile one MCAP run")
+    ap.add_argument("--json", action="store_true",
+                    help="print only the one JSON line of figures (issue 18)")
     args = ap.parse_args(argv)
+    if args.json:                      # the report goes nowhere, the JSON line to stdout
+        import contextlib
+        import io
+        with contextlib.redirect_stdout(io.StringIO()):
+            figures = _main(args)
+        print(json.dumps(figures))
+        return 0
+    _main(args)
+    return 0
+
+
+def _main(args):
     sc = Scenario.load(args.scenario)
     master = Master(sc)
     master_raw = Master(sc.with_values({"log.compression": "none"}))
@@ -404,15 +419,18 @@ def main(argv=None):
         rows = _rounds(args, sc, master, master_raw, master_no_tf, floor)
     finally:
         floor.close()
-    _report(args, sc, master, rows)
-    return 0
+    figures = _report(args, sc, master, rows)
+    figures.update(startup_split(args.scenario))
+    print(json.dumps(figures))
+    return figures
 
 
 def _rounds(args, sc, master, master_raw, master_no_tf, floor):
     """Every path of the benchmark, side by side in each round: {figure: [seconds, ...]}."""
     rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "fmu_raw_loop", "fmu_no_tf_loop",
                             "fmu_nolog_loop", "inproc", "cpu_fmu_mcap", "cpu_fmu_nolog",
-                            "cpu_inproc", "reference", "floor", "direct", "relayed")}
+                            "cpu_inproc", "reference", "floor", "direct", "relayed",
+                            "fmu_mcap_proc_loop", "whole_process")}
     cpu = time.process_time
     for _ in range(max(args.repeat, 5)):
         # both paths side by side in each round; wall time and this process's CPU time
@@ -423,6 +441,10 @@ def _rounds(args, sc, master, master_raw, master_no_tf, floor):
         assert r.ok, r.message
         rows["fmu_mcap_loop"].append(r.loop_time)
         rows["fmu_mcap_total"].append(r.wall_time)
+        r = master.run(args.out, log_process=True)          # the writer process (rifi run)
+        assert r.ok, r.message
+        rows["fmu_mcap_proc_loop"].append(r.loop_time)
+        rows["whole_process"].append(whole_process(args.scenario, args.out))
         r = master_raw.run(args.out)
         assert r.ok, r.message
         rows["fmu_raw_loop"].append(r.loop_time)
@@ -498,6 +520,22 @@ def _report(args, sc, master, rows):
     verdict = {True: "met", False: "NOT met"}
     print(f"  issue 5's targets: real-time factor with MCAP >= 20: {verdict[rtf_med >= 20]} "
           f"({rtf_med:.2f}); FMI overhead ratio <= 1.25: {verdict[ratio <= 1.25]} ({ratio:.3f})")
+    L_proc = (med["fmu_mcap_proc_loop"] - med["fmu_nolog_loop"]) / n
+    print(f"  the MCAP log in a writer process (rifi run): loop {med['fmu_mcap_proc_loop']:.3f} s "
+          f"-> {sim / med['fmu_mcap_proc_loop']:.2f}x; its cost in the loop {L_proc * 1e6:.0f} us "
+          f"a step (in process: {L * 1e6:.0f} us)")
+    print(f"  whole process `rifi run {Path(args.scenario).name} -o X.mcap`: "
+          f"{med['whole_process']:.2f} s")
+    ref_s = med["reference"]
+    total = med["fmu_mcap_proc_loop"] / n
+    figures = {
+        "reference_ms": ref_s * 1e3, "step_us_total": total * 1e6, "step_us_models": M * 1e6,
+        "step_us_fmi_project": (F - F_py) * 1e6, "step_us_pythonfmu": F_py * 1e6,
+        "step_us_log": L_proc * 1e6, "step_us_log_in_process": L * 1e6,
+        "total_over_reference": total / ref_s, "models_over_reference": M / ref_s,
+        "rtf_fmu_mcap": sim / med["fmu_mcap_proc_loop"],
+        "rtf_fmu_mcap_in_process": rtf_med, "whole_process_s": med["whole_process"],
+        "fmi_overhead_ratio": ratio}
     if args.profile:
         import cProfile
         import pstats
@@ -506,6 +544,52 @@ def _report(args, sc, master, rows):
         master.run(args.out)
         pr.disable()
         pstats.Stats(pr).sort_stats("tottime").print_stats(20)
+    return figures
+
+
+def whole_process(scenario, out):
+    """Seconds of one `rifi run SCENARIO -o OUT --quiet` process, as a user waits for it."""
+    import subprocess
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "cosim.cli", "run", scenario, "-o", out, "--quiet"],
+                   cwd=ROOT, check=True)
+    return time.perf_counter() - t
+
+
+_SPLIT = """
+import json, sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+import cosim.cli as cli
+from cosim.master import Master
+t1 = time.perf_counter()
+sc = cli.load_scenario({scenario!r})
+t2 = time.perf_counter()
+theory = cli._theory_fn()(sc)
+t3 = time.perf_counter()
+m = Master(sc)
+r = m.run({out!r}, theory=theory, history=False, log_process=True)
+t4 = time.perf_counter()
+print(json.dumps({{"startup_import_s": t1 - t0, "startup_scenario_s": t2 - t1,
+                   "startup_theory_s": t3 - t2,
+                   "startup_fmus_and_finish_s": t4 - t3 - r.loop_time,
+                   "loop_s": r.loop_time}}))
+"""
+
+
+def startup_split(scenario):
+    """Where a whole `rifi run` process's time goes, measured in a fresh process."""
+    import subprocess
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    python_s = time.perf_counter() - t
+    code = _SPLIT.format(root=str(ROOT), scenario=scenario, out="/tmp/rifi_bench_split.mcap")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    split = json.loads(out.strip().splitlines()[-1])
+    split["startup_python_s"] = python_s
+    print("  start-up of one process: " + ", ".join(f"{k} {v:.3f}" for k, v in split.items()))
+    return split
 
 
 if __name__ == "__main__":

@@ -41,7 +41,12 @@ its brakes or a position servo before the impedance law takes over. ``"static"``
 takes H_hat_0 as the static load at rest, g(q_0) + J^T f_0, from the nominal gravity model
 and the measured wrench (the only use of a dynamic model, once); from sample 1 on the
 estimate is eq. 8 alone. ``"tau_initial"`` takes H_hat_0 = ``tau_initial`` (zeros: the bare
-start, a transient of about 65 N on the surface while H_hat converges, eq. 23).
+start, a transient of about 65 N on the surface while H_hat converges, eq. 23). `rifi reproduce`
+lists the default among its set-up choices and deviations.
+
+With the paper's D_bar the linearised free-space law (no contact, kappa = 2) is stable only
+with the plant's joint friction: spectral radius 0.945 with it, 1.093 without
+(cosim.theory.free_space_radius; the report's finding ``free_space.*``).
 
 Diagnostics in single mode: ``internal_wrench`` is the measured wrench f, ``internal_wrench_desired``
 is f_d (= xi), ``xi_measured`` is f (world axes), ``force_error`` is f - f_d.

@@ -33,11 +33,13 @@ sample is the parameter ``tau_initial``:
 
     H_hat_0 = tau_initial
 
-The paper's choice is ``tau_initial = 0``, which gives a start transient governed by
-eq. 23 (the arm sags for a few samples while H_hat converges). A master that knows the
-torque the plant held before t_0 (for instance the gravity holding torque g(q_0), or the
-torque that produced the initial contact wrench) can pass it, and then H_hat_0 = H(t_{-1})
-and there is no transient at all.
+The paper does not say how its controller started. ``tau_initial = 0`` (the default here) is
+the bare start of eq. 8: a start transient governed by eq. 23 (the arm sags for a few samples
+while H_hat converges). A caller that knows the torque the plant held before t_0 (the gravity
+holding torque g(q_0), or the torque that produced the initial contact wrench) can pass it, and
+then H_hat_0 = H(t_{-1}) and there is no transient at all. The ArmController's default
+(controllers/impedance.py, ``tde_start = "static"``) sets H_hat_0 = g(q_0) + J^T f_0 from the
+nominal model, once.
 """
 
 from dataclasses import dataclass

@@ -12,7 +12,7 @@ Bisection semantics
   code finds lower bounds (kappa, M) and upper bounds.
 - Each step probes the midpoint (arithmetic, or geometric with ``geometric=True`` for a
   bracket spanning decades) and keeps the half whose ends still differ.
-- Optionally (``expand``), for a lower bound, a bracket whose ends agree is moved outwards
+- Optionally (``expand``, ``--expand N``), for a lower bound, a bracket whose ends agree is moved outwards
   by a factor until they differ (the probes made on the way are kept).
 - It stops when hi - lo <= rtol * |mid| + atol, or after max_runs probes. The bound is the
   midpoint of the final bracket; the bracket and every probe are returned.
@@ -36,16 +36,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from .errors import BoundError
+from .helpers import contact_flag, force_error, jsonable, step_time, toml_value
 from .metrics import StabilityCriterion, StabilityVerdict, assess_stability
 
 #: one line for `rifi --help`
 HELP = "stability bounds by bisection on the built FMUs (kappa*, s* along a ray)"
 
 __all__ = ["Probe", "BisectionResult", "bisect", "BoundError", "BoundSpec", "find_bound",
-           "probe_run", "force_error", "step_time", "toml_value", "add_arguments", "configure", "command", "main"]
+           "probe_run", "load_base", "add_arguments", "configure", "command", "main"]
 
 #: Time simulated after the step by a bound probe (s): long enough for a mode that the step
 #: hardly excites to grow into view, and for |lambda| = 0.996 to pass test (a) of cosim.metrics.
@@ -154,52 +153,6 @@ def bisect(stable: Callable[[float], object], lo: float, hi: float, rtol: float 
 # --------------------------------------------------------------------------- FMU probes
 
 
-def step_time(scenario) -> float:
-    """Time of the set-point step: the first event that sets an ``xi`` input.
-
-    The force set-point (single arm: f_d; dual arm: the internal wrench xi) is the
-    ``xi`` input of the ArmController (contracts.md).
-    """
-    for ev in scenario.events:
-        if any(name.split("[")[0] == "xi" for _, name, _ in ev.sets):
-            return float(ev.t)
-    raise BoundError(f"{scenario.path}: events: expected an event that sets an arm's xi "
-                     "(the force step the criterion is measured from), found none")
-
-
-def is_dual(scenario) -> bool:
-    """True if the scenario's plant is the DualArmObjectPlant."""
-    return any(i.model.model_name == "DualArmObjectPlant" for i in scenario.instances.values())
-
-
-def _arm(scenario) -> str:
-    arms = [n for n, i in scenario.instances.items() if i.model.model_name == "ArmController"]
-    if not arms:
-        raise BoundError(f"{scenario.path}: instances: expected an ArmController instance, found none")
-    return "arm1" if "arm1" in arms else sorted(arms)[0]
-
-
-def force_error(result) -> np.ndarray:
-    """(N, 6) force error of a run: what Theorems 1 and 2 are about.
-
-    Single arm: the controller's df = f - f_d (eq. 24), world axes. Dual arm: the internal
-    wrench in object axes minus xi (what the paper plots; the reachable part, eq. 40).
-    """
-    sc = result.scenario
-    arm = _arm(sc)
-    if is_dual(sc):
-        return np.asarray(result[f"{arm}.xi_measured"]) - np.asarray(result[f"{arm}.xi"])
-    return np.asarray(result[f"{arm}.force_error"])
-
-
-def contact_flag(result):
-    """The unilateral surface's in_contact flag of a single-arm run, else None (test c)."""
-    for name, inst in result.scenario.instances.items():
-        if inst.model.model_name == "SurfaceContactPlant" and f"{name}.in_contact" in result:
-            return np.asarray(result[f"{name}.in_contact"])
-    return None
-
-
 @dataclass(frozen=True)
 class BoundSpec:
     """What ``rifi bound`` bisects: the scenario, the moving values and the bracket.
@@ -220,6 +173,7 @@ class BoundSpec:
     max_runs: int = 40
     geometric: bool = False
     criterion: StabilityCriterion = StabilityCriterion()
+    expand: int = 0  # widenings of a bracket whose ends agree (bisect's expand; --expand)
 
     def __post_init__(self):
         if not self.params:
@@ -229,6 +183,8 @@ class BoundSpec:
                              f"got {len(self.ray)}")
         if not (self.horizon > 0):
             raise BoundError(f"--horizon: expected a time > 0, got {self.horizon!r}")
+        if not (isinstance(self.expand, int) and self.expand >= 0):
+            raise BoundError(f"--expand: expected an integer >= 0, got {self.expand!r}")
 
     def values(self, s: float) -> dict:
         """The parameter values of a probe at scale s."""
@@ -249,6 +205,21 @@ class BoundSpec:
             parts += ["--rtol", f"{self.rtol:g}"]
         if self.geometric:
             parts.append("--geometric")
+        if self.max_runs != 40:
+            parts += ["--max-runs", str(self.max_runs)]
+        if self.expand:
+            parts += ["--expand", str(self.expand)]
+        return " ".join(parts)
+
+    def probe_command(self, s: float, stop_time: float, out: str | None = None) -> str:
+        """The ``rifi run`` command line of one probe at scale s (``rifi review`` on its MCAP
+        gives the probe's verdict); stop_time as :func:`load_base` sets it."""
+        parts = ["rifi run", _rel(self.scenario)]
+        for k, v in {**self.overrides, **self.values(s)}.items():
+            parts += ["--set", f"{k}={toml_value(v)}"]
+        parts += ["--set", f"stop_time={toml_value(float(stop_time))}"]
+        if out:
+            parts += ["-o", out]
         return " ".join(parts)
 
 
@@ -258,17 +229,6 @@ def _rel(path) -> str:
         return str(p.resolve().relative_to(Path.cwd().resolve()))
     except ValueError:
         return str(p)
-
-
-def toml_value(v) -> str:
-    """A --set value as TOML text (the form `rifi run --set` parses back)."""
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(toml_value(x) for x in v) + "]"
-    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def load_base(spec: BoundSpec):
@@ -312,12 +272,13 @@ def _probe_detail(verdict, res, s, spec) -> dict:
 
 
 def find_bound(spec: BoundSpec, jobs: int = 1, progress=None, mcap_dir=None,
-               expand: int = 0) -> BisectionResult:
+               expand: int | None = None) -> BisectionResult:
     """Bisect spec's bracket on the built FMUs (plain reruns from t = 0; see module doc).
 
     jobs = 2 probes the two bracket ends in parallel processes. mcap_dir: write each probe's
-    MCAP there (probeNN_s<value>.mcap). expand: see :func:`bisect`.
+    MCAP there (probeNN_s<value>.mcap). expand: see :func:`bisect` (None: spec.expand).
     """
+    expand = spec.expand if expand is None else expand
     base = load_base(spec)
     count = [0]
 
@@ -351,24 +312,6 @@ def _probe_worker(args):
 # --------------------------------------------------------------------------- command line
 
 
-def jsonable(obj):
-    """Plain JSON data: numpy scalars and arrays to Python, inf and nan to None."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def _floats(text, name):
     try:
         return tuple(float(x) for x in text.split(","))
@@ -391,6 +334,8 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--rtol", type=float, default=0.005, help="relative width of the final bracket")
     p.add_argument("--geometric", action="store_true", help="bisect in log scale (bracket over decades)")
     p.add_argument("--max-runs", type=int, default=40)
+    p.add_argument("--expand", type=int, default=0, metavar="N",
+                   help="widen a bracket whose ends agree up to N times (x2 outwards, for a lower bound)")
     p.add_argument("--jobs", type=int, default=1, help="2: probe the bracket ends in parallel")
     p.add_argument("--json", action="store_true", help="print the bound, bracket and runs as JSON")
     p.add_argument("--quiet", action="store_true", help="no per-probe lines on stderr")
@@ -410,7 +355,7 @@ def spec_from_args(a) -> BoundSpec:
     ray = _floats(a.ray, "--ray") if a.ray else None
     return BoundSpec(scenario=a.scenario, params=params, lo=a.lo, hi=a.hi, ray=ray,
                      overrides=overrides, horizon=a.horizon, rtol=a.rtol,
-                     max_runs=a.max_runs, geometric=a.geometric)
+                     max_runs=a.max_runs, geometric=a.geometric, expand=a.expand)
 
 
 def command(a) -> int:

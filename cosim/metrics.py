@@ -69,6 +69,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .paper import PAPER
+
 __all__ = [
     "StabilityCriterion",
     "StabilityVerdict",
@@ -84,9 +86,10 @@ __all__ = [
     "case_metrics",
 ]
 
-#: The paper's tracking claims (section V-C): position error < 1 mm, orientation < 1 deg,
-#: internal force within +-20 % of the set-point.
-PAPER_TRACKING_CLAIMS = {"position_m": 1e-3, "orientation_rad": math.radians(1.0), "force_band": 0.20}
+#: The paper's tracking claims (cosim.paper.PAPER["tracking"], the one place they are quoted) in SI
+PAPER_TRACKING_CLAIMS = {"position_m": 1e-3 * PAPER["tracking"]["position_mm"],
+                         "orientation_rad": math.radians(PAPER["tracking"]["orientation_deg"]),
+                         "force_band": 1e-2 * PAPER["tracking"]["force_band_pct"]}
 
 
 @dataclass(frozen=True)

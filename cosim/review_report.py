@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bound import jsonable
+from .helpers import jsonable
 from .metrics import case_metrics, step_timing
 
 __all__ = ["METRIC_TOPICS", "overrides", "summary", "metrics", "check_metrics", "report",

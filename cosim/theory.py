@@ -15,7 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["predict", "segments", "format_text", "loop_delays"]
+__all__ = ["predict", "segments", "format_text", "loop_delays", "puma", "normal_mass", "joint_damping",
+           "compliant_prediction", "free_space_radius", "point_contact_prediction", "configuration_bounds",
+           "POINT_LIMIT_STIFFNESS"]
+
+#: N/m: the normal stiffness at which the linearised compliant-contact loop stands for the rigid
+#: point contact (the bounds change by < 0.2 % between 1e9 and 1e10 N/m at the paper's pose)
+POINT_LIMIT_STIFFNESS = 1e10
 
 
 def _arms(sc):
@@ -104,12 +110,18 @@ def _impedance(sc, arm, J, D_bar):
     return form, M, {}
 
 
+def puma(sc, inst):
+    """The Puma560 of one instance's scenario values (its pedestal, tool and base): the one
+    place a PUMA model is built from a scenario."""
+    from plant.puma560 import Puma560, pose_to_se3
+    return Puma560(pedestal=bool(sc.value(f"{inst}.pedestal")), tool=pose_to_se3(_vec(sc, f"{inst}.tool")),
+                   base=pose_to_se3(_vec(sc, f"{inst}.base")))
+
+
 def _arm_jacobian(sc, arm, plant):
     """J of one arm at the scenario's initial configuration (plant parameters)."""
-    from plant.puma560 import Puma560, pose_to_se3
-    base = pose_to_se3(_vec(sc, f"{arm}.base"))
-    tool = pose_to_se3(_vec(sc, f"{arm}.tool"))
-    robot = Puma560(pedestal=bool(sc.value(f"{arm}.pedestal")), tool=tool, base=base)
+    from plant.puma560 import pose_to_se3
+    robot = puma(sc, arm)
     pm = sc.instances[plant].model.model_name
     if pm == "SurfaceContactPlant":
         q = _vec(sc, f"{plant}.q0")
@@ -204,6 +216,102 @@ def segments(sc, predict_fn=None):
     return [{"t0": t0, "t1": t1, "changed": ch,
              "prediction": predict_fn(sc.with_values(v) if v else sc)}
             for t0, t1, ch, v in zip(starts, ends, changes, values)]
+
+
+# --------------------------------------------------------------------------- single arm beyond Theorem 1
+
+
+def _single(sc):
+    """(robot, q0, J, D, unit normal) of a single-arm scenario at the plant's q0."""
+    plant = _plant(sc)
+    robot = puma(sc, plant)
+    q0 = _vec(sc, f"{plant}.q0")
+    n = _vec(sc, f"{plant}.surface_normal")
+    return robot, q0, robot.jacobian(q0), robot.inertia(q0), n / np.linalg.norm(n)
+
+
+def normal_mass(sc) -> float:
+    """Effective mass of the tool along the surface normal at q0, 1 / (n^T J_v D^-1 J_v^T n) (kg):
+    turns a damping ratio zeta into the contact damping c = 2 zeta sqrt(k m_n)."""
+    _, _, J, D, n = _single(sc)
+    Jv = J[:3]
+    return float(1.0 / (n @ Jv @ np.linalg.solve(D, Jv.T) @ n))
+
+
+def joint_damping(sc):
+    """The plant's joint friction linearised at rest (N m s/rad per joint), or None without friction:
+    viscous plus the slope of the smoothed Coulomb term (mean of its two sides), valid for the small
+    oscillations around a bound."""
+    return _friction_slope() if bool(sc.value(f"{_plant(sc)}.friction")) else None
+
+
+def _friction_slope():
+    from plant.puma560 import COULOMB_V0, FrictionModel
+    f = FrictionModel()
+    return f.visc + f.mid / COULOMB_V0  # d/dqd of viscous + tanh-smoothed Coulomb, at qd = 0
+
+
+def _arm_setup(sc):
+    arm = _arms(sc)[0]
+    return (_vec(sc, f"{arm}.D_bar"), float(sc.value(f"{arm}.b_ratio")), float(sc.value(f"{arm}.k_ratio")))
+
+
+def free_space_radius(sc, friction: bool, kappa: float = 2.0) -> float:
+    """Spectral radius of the linearised single arm out of contact (k = c = 0) under eq. 24 with
+    M = kappa J^-T D_bar J^-1, with or without the plant's joint friction: whether the free-space
+    law with this D_bar is stable at all (stability.contact_loop_matrix)."""
+    from controllers import stability as st
+    _, _, J, D, n = _single(sc)
+    D_bar, b_r, k_r = _arm_setup(sc)
+    M = kappa * st.cartesian_inertia(J, D_bar)
+    Fv = _friction_slope() if friction else None
+    return float(st.spectral_radius(st.contact_loop_matrix(J, D, D_bar, M, b_r * M, k_r * M, 0.0, 0.0,
+                                                           sc.step_size, normal=tuple(n), joint_damping=Fv)))
+
+
+def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
+    """Least kappa (form "kappa") or scale s along ray (form "diagonal") that keeps the linearised
+    single-arm contact loop stable (stability.compliant_kappa_bound / compliant_diagonal_bound) at the
+    plant's q0, stiffness k and damping c (default: the scenario's), with the plant's friction.
+    {"bound": float or None (no value stabilises the loop), "stiffness", "damping", "note"}."""
+    from controllers import stability as st
+    plant = _plant(sc)
+    _, _, J, D, n = _single(sc)
+    D_bar, b_r, k_r = _arm_setup(sc)
+    k = float(sc.value(f"{plant}.contact_stiffness")) if k is None else float(k)
+    c = float(sc.value(f"{plant}.contact_damping")) if c is None else float(c)
+    kw = dict(b_ratio=b_r, k_ratio=k_r, normal=tuple(n), joint_damping=joint_damping(sc),
+              extra_delay=max(d["loop"] for d in loop_delays(sc).values()))
+    if form == "kappa":
+        b = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, **kw)
+    else:
+        b = st.compliant_diagonal_bound(J, D, D_bar, tuple(ray), k, c, sc.step_size, **kw)
+    finite = bool(np.isfinite(b))
+    return {"bound": float(b) if finite else None, "stiffness": k, "damping": c,
+            "note": "" if finite else "no value stabilises the linearised loop"}
+
+
+def point_contact_prediction(sc, form="kappa", ray=None, zeta=0.5) -> dict:
+    """The rigid point contact (normal force only, no moment, no friction along the surface): the
+    linearised contact loop at POINT_LIMIT_STIFFNESS with damping ratio zeta on the normal mass."""
+    k = POINT_LIMIT_STIFFNESS
+    c = 2.0 * zeta * float(np.sqrt(k * normal_mass(sc)))
+    return compliant_prediction(sc, form, ray, k=k, c=c)
+
+
+def configuration_bounds(sc, values, ray) -> dict:
+    """Theorem 1's bounds (predict) of a single-arm scenario with ``values`` set (e.g. another
+    plant.q0, rad, or another tool) and M along ray = (m1, m2):
+    {"q0_deg", "in_limits", "cond_J", "sigma_min", "kappa_bound", "diagonal_bound": [m1, m2], "scale"}."""
+    arm = _arms(sc)[0]
+    sc = sc.with_values({**values, f"{arm}.m_trans": float(ray[0]), f"{arm}.m_rot": float(ray[1])})
+    robot, q, J, _, _ = _single(sc)
+    rec = predict(sc)
+    sv = np.linalg.svd(J, compute_uv=False)
+    d = rec["diagonal_bound"]
+    return {"q0_deg": np.degrees(q).tolist(), "in_limits": bool(robot.in_limits(q)),
+            "cond_J": float(sv[0] / sv[-1]), "sigma_min": float(sv[-1]), "kappa_bound": rec["kappa_bound"],
+            "diagonal_bound": [float(d["m_trans"]), float(d["m_rot"])], "scale": float(d["scale"])}
 
 
 def _cplx(z):

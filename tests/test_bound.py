@@ -191,3 +191,21 @@ def test_bound_cli_json_and_exit_codes(capsys):
     assert main(args[:5] + ["1.5"] + args[6:]) == 2
     assert main(args[:5] + ["0.8"] + args[6:]) == 1
     assert "does not bracket" in capsys.readouterr().err
+
+
+def test_expand_is_a_bound_option():
+    """A row that widened its bracket prints --expand, and `rifi bound` parses it back to the same spec."""
+    import argparse
+    import shlex
+
+    from cosim.bound import BoundSpec, add_arguments, spec_from_args
+    spec = BoundSpec(str(ROOT / "scenarios" / "single_arm_step.toml"), ("arm1.m_trans", "arm1.m_rot"), 0.5, 1.0,
+                     ray=(36.0, 1.3), overrides={"plant.contact_model": "point"}, rtol=0.02, expand=2)
+    cmd = spec.command()
+    assert "--expand 2" in cmd and "--rtol 0.02" in cmd
+    back = spec_from_args(add_arguments(argparse.ArgumentParser()).parse_args(shlex.split(cmd)[2:]))
+    from dataclasses import replace
+    assert Path(back.scenario).resolve() == Path(spec.scenario).resolve()
+    assert replace(back, scenario=spec.scenario) == spec
+    with pytest.raises(BoundError, match="--expand"):
+        BoundSpec(spec.scenario, spec.params, 0.5, 1.0, expand=-1)

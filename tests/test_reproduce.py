@@ -1,12 +1,17 @@
-"""`rifi reproduce` on a shortened subset: the report's tables come from the runs.
+"""`rifi reproduce` on a shortened subset: the report's tables and sentences come from the runs.
 
-Runs on the built FMUs: Fig. 7 (single arm, kappa = 0.9), Fig. 19 (dual-arm motion) and the
-Theorem 1 kappa bound with a short horizon, then checks that
+Runs on the built FMUs: Fig. 7 (ball tip, kappa = 0.9), Fig. 19 (dual-arm motion), the Theorem 1
+kappa bound and the point-contact diagonal bound (a widened bracket and a probe around it) with a
+short horizon, then checks that
 - the Fig. 19 run meets the paper's tracking claims (section V-C: < 1 mm, < 1 deg, +-20 %);
 - every number of the report's rows equals the result records, and the records equal metrics
   recomputed from the MCAP the run wrote (read back with the mcap reader);
-- the report changes when a record changes (no number in a table is typed in).
+- every finding's sentence is in the report, and flipping its outcome makes the report say the
+  opposite; changing a result changes the finding;
+- each distinct shape of rerun command, run through the CLI, gives the record's number;
+- `rifi reproduce` exits 1 and names the row when an experiment fails.
 """
+import shlex
 import json
 import math
 from pathlib import Path
@@ -25,11 +30,17 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def subset(tmp_path_factory):
+    from dataclasses import replace
+
+    from cosim import experiments as X
     from cosim import reproduce as R
     out = tmp_path_factory.mktemp("reproduce")
-    cases = [c for c in R.figure_cases(stop_time=0.6, motion_stop_time=2.2) if c.key in ("fig07", "fig19")]
-    bounds = [b for b in R.bound_cases(horizon=0.8, rtol=0.01, compliant=False) if b.key == "T1_kappa"]
-    res = R.reproduce(out, jobs=1, cases=cases, bounds=bounds, followup=False)
+    cases = [c for c in X.figure_cases(stop_time=0.6, motion_stop_time=2.2) if c.key in ("fig07", "fig19")]
+    bounds = {b.key: b for b in X.bound_cases(horizon=0.8, rtol=0.01, compliant=False)}
+    # the point-contact diagonal row from a bracket whose ends are both stable: widened once (--expand)
+    pt = bounds["T1_diagonal_point"]
+    pt = replace(pt, spec=replace(pt.spec, lo=0.5, hi=1.0, rtol=0.02, expand=2), verify=(0.8,))
+    res = R.reproduce(out, jobs=1, cases=cases, bounds=[bounds["T1_kappa"], pt], followup=False)
     return out, res
 
 
@@ -66,7 +77,7 @@ def test_fig19_tracking_claims(subset):
 
 
 def test_rigid_bound_row(subset):
-    from cosim.reproduce import bound_row, fmt
+    from cosim.report import bound_row, fmt
     out, res = subset
     b = next(b for b in res["bounds"] if b["key"] == "T1_kappa")
     assert abs(b["simulated"]["bound"] - 0.5) / 0.5 < 0.02  # Theorem 1, kappa* = 0.5
@@ -75,8 +86,8 @@ def test_rigid_bound_row(subset):
     row = next(r for r in rows if r[0] == b["label"])
     cells = bound_row(b)
     assert row[1] == cells["theory"] == fmt(b["theory"]["bound"])
-    assert row[2] == cells["simulated"] == fmt(b["simulated"]["bound"])
-    assert row[3] == fmt(100 * (b["simulated"]["bound"] - b["theory"]["bound"]) / b["theory"]["bound"], 3)
+    assert row[3] == cells["simulated"] == fmt(b["simulated"]["bound"])
+    assert row[4] == fmt(100 * (b["simulated"]["bound"] - b["theory"]["bound"]) / b["theory"]["bound"], 3)
     assert row[5] == f"[{fmt(b['simulated']['bracket'][0])}, {fmt(b['simulated']['bracket'][1])}]"
     assert row[6] == str(len(b["simulated"]["runs"]))
     assert b["command"] in md  # the command that reruns the row
@@ -86,7 +97,7 @@ def test_oscillation_row_from_mcap(subset):
     """The Fig. 7 row equals the record, and the record equals the metrics of the MCAP read back."""
     from mcap.reader import make_reader
 
-    from cosim.reproduce import fmt
+    from cosim.report import fmt
     out, res = subset
     r = next(r for r in res["runs"] if r["key"] == "fig07")
     t, fz = [], []
@@ -98,17 +109,18 @@ def test_oscillation_row_from_mcap(subset):
     assert m.overshoot == pytest.approx(r["step"]["overshoot"], rel=1e-9, abs=1e-12)
     assert m.decay_ratio == pytest.approx(r["step"]["decay_ratio"], rel=1e-9, abs=1e-12)
     assert m.settling_time == pytest.approx(r["step"]["settling_time"], rel=1e-9)
-    assert r["step"]["decay_ratio"] == pytest.approx(abs(1 - 1 / 0.9), rel=0.05)  # eq. 28: |1 - 1/kappa|
+    assert r["overrides"]["plant.contact_model"] == "compliant"  # the ball tip, not the weld
     rows = _table_rows((out / "report.md").read_text(), "| figure | set-up")
     row = next(x for x in rows if x[0] == "7")
+    assert row[1].startswith("ball tip")
     assert row[3] == fmt(100 * r["step"]["overshoot"], 3)
     assert row[4] == fmt(r["step"]["settling_time"], 3)
     assert row[5] == fmt(r["step"]["decay_ratio"], 3)
-    assert row[6] == fmt(r["theory"]["spectral_radius"], 3)
+    assert row[6] == fmt(r["theory"]["stable"]) and row[7] == fmt(r["stability"]["stable"])
 
 
 def test_tracking_row(subset):
-    from cosim.reproduce import fmt
+    from cosim.report import fmt
     out, res = subset
     r = next(r for r in res["runs"] if r["key"] == "fig19")
     rows = _table_rows((out / "report.md").read_text(), "| figure | link")
@@ -121,16 +133,106 @@ def test_tracking_row(subset):
 
 def test_report_numbers_follow_the_records(subset):
     """Change a record, and the report changes with it: the tables are generated, not typed."""
-    from cosim.reproduce import render_report
+    from cosim.findings import findings
+    from cosim.report import render_report
     _, res = subset
     res2 = json.loads(json.dumps(res))
     b = next(b for b in res2["bounds"] if b["key"] == "T1_kappa")
-    b["simulated"]["bound"] = 0.61234
+    b["simulated"]["bound"] = 0.8
     r = next(r for r in res2["runs"] if r["key"] == "fig07")
     r["step"]["decay_ratio"] = 0.4321
+    res2["findings"] = findings(res2)
     md = render_report(res2)
     row = next(x for x in _table_rows(md, "| row | theory") if x[0] == b["label"])
-    assert row[2] == "0.6123" and row[4] == "no"  # 22 % from the theory: no longer agrees
+    assert row[3] == "0.8" and row[4] == "60"
     assert next(x for x in _table_rows(md, "| figure | set-up") if x[0] == "7")[5] == "0.432"
-    # the only literal numbers are the paper's, in columns labelled as quoted
+    # the conclusions follow: 60 % from the theory, on the paper's experiment
+    by = {f["name"]: f for f in res2["findings"]}
+    assert by["T1_kappa.sim_vs_theory"]["outcome"] is False
+    assert by["T1_kappa.sim_vs_paper_experiment"]["outcome"] is True
+    assert "0.5 (60 % apart): they **differ**" in md
     assert "paper theory (quoted)" in md and "paper experiment (quoted)" in md
+
+
+def test_every_finding_flips(subset):
+    """Each finding's sentence is in the report; with its outcome flipped the report says the opposite."""
+    from cosim.report import render_report, sentence
+    out, res = subset
+    md = (out / "report.md").read_text()
+    names = {f["name"] for f in res["findings"]}
+    assert {"T1_kappa.sim_vs_theory", "T1_diagonal_point.sim_vs_theory", "T1_diagonal.others_match_paper_theory",
+            "free_space.with_friction", "free_space.without_friction", "fig07.stability_as_predicted",
+            "fig19.tracking_claims", "pre_step_quiet", "default_contact.figures_above_bound"} <= names
+    for i, f in enumerate(res["findings"]):
+        assert sentence(f) in md, f["name"]
+        if f["outcome"] is None:
+            continue
+        res2 = json.loads(json.dumps(res))
+        res2["findings"][i]["outcome"] = not f["outcome"]
+        md2 = render_report(res2)
+        assert sentence(res2["findings"][i]) in md2 and sentence(f) not in md2, f["name"]
+        assert sentence(res2["findings"][i]) != sentence(f)
+
+
+def _cli(command, *extra):
+    from cosim.cli import main
+    argv = shlex.split(command)
+    assert argv[0] == "rifi"
+    return main(argv[1:] + list(extra))
+
+
+def test_rerun_commands_rerun_their_rows(subset, tmp_path, monkeypatch, capsys):
+    """One command of each shape, through the CLI, gives the number of its record."""
+    from cosim import review
+    out, res = subset
+    monkeypatch.chdir(ROOT)
+    by = {b["key"]: b for b in res["bounds"]}
+    for key in ("T1_kappa", "T1_diagonal_point"):  # kappa; ray + widened bracket (--expand)
+        b = by[key]
+        assert ("--expand" in b["command"]) == (key == "T1_diagonal_point")
+        capsys.readouterr()
+        assert _cli(b["command"], "--json", "--quiet") == 0
+        d = json.loads(capsys.readouterr().out)
+        assert d["bound"] == pytest.approx(b["simulated"]["bound"], rel=1e-12)
+        assert d["n_runs"] == b["simulated"]["n_runs"]
+    probe = by["T1_diagonal_point"]["verify"][0]  # a probe around the bound: rifi run, verdict by review
+    monkeypatch.chdir(tmp_path)
+    cmd = probe["command"].replace("scenarios/", f"{ROOT}/scenarios/")
+    assert _cli(cmd, "--quiet") in (0, 1)
+    assert review.load(tmp_path / Path(cmd.split()[-1]).name).metrics()["stability"]["stable"] == probe["stable"]
+    fig = next(r for r in res["runs"] if r["key"] == "fig07")  # a figure: rifi run, numbers by review
+    cmd = fig["command"].replace("scenarios/", f"{ROOT}/scenarios/")
+    assert _cli(cmd, "--quiet") == 0
+    m = review.load(tmp_path / "fig07.mcap").metrics()
+    assert m["step"]["overshoot"] == pytest.approx(fig["step"]["overshoot"], rel=1e-9)
+    alt = res["setup"]["alternatives"][1]  # a set-up's theory: rifi theory
+    monkeypatch.chdir(ROOT)
+    capsys.readouterr()
+    assert _cli(alt["command"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["diagonal_bound"]["m_trans"] == pytest.approx(alt["diagonal_bound"][0], rel=1e-12)
+
+
+def test_setup_alternatives_are_computed(subset):
+    """The theory's diagonal bound at other rod-down poses (issue 15: (41.6, 1.50) and (50.7, 1.83))."""
+    _, res = subset
+    alts = {tuple(round(x) for x in a["q0_deg"]): a["diagonal_bound"] for a in res["setup"]["alternatives"]}
+    assert alts[(0, 45, -180, 0, -45, 0)] == pytest.approx([41.6, 1.50], abs=0.06)
+    assert alts[(0, 50, -170, 0, -60, 0)] == pytest.approx([50.7, 1.83], abs=0.06)
+    fs = res["setup"]["free_space"]
+    assert fs["with_friction"] < 1.0 < fs["without_friction"]
+
+
+def test_exit_status_names_the_failed_row(tmp_path, monkeypatch, capsys):
+    from dataclasses import replace
+
+    from cosim import experiments as X
+    from cosim.cli import main
+    b = next(b for b in X.bound_cases(horizon=0.6, compliant=False) if b.key == "T1_kappa")
+    bad = replace(b, key="T1_kappa_bad", spec=replace(b.spec, lo=1.0, hi=1.2))  # both ends stable
+    monkeypatch.setattr(X, "bound_cases", lambda **kw: [bad])
+    monkeypatch.setattr(X, "figure_cases", lambda **kw: [])
+    assert main(["reproduce", "--quick", "--quiet", "--jobs", "1", "-o", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err
+    assert "T1_kappa_bad" in err and "does not bracket" in err
+    assert "**T1_kappa_bad** could not be produced" in (tmp_path / "r" / "report.md").read_text()
