@@ -31,7 +31,6 @@ import argparse
 import json
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -271,11 +270,12 @@ def _probe_detail(verdict, res, s, spec) -> dict:
     return d
 
 
-def find_bound(spec: BoundSpec, jobs: int = 1, progress=None, mcap_dir=None,
+def find_bound(spec: BoundSpec, executor=None, progress=None, mcap_dir=None,
                expand: int | None = None) -> BisectionResult:
     """Bisect spec's bracket on the built FMUs (plain reruns from t = 0; see module doc).
 
-    jobs = 2 probes the two bracket ends in parallel processes. mcap_dir: write each probe's
+    executor (cosim/executor.py) with two workers or more: the two bracket ends are probed
+    in parallel on it (the bisection itself is sequential). mcap_dir: write each probe's
     MCAP there (probeNN_s<value>.mcap). expand: see :func:`bisect` (None: spec.expand).
     """
     expand = spec.expand if expand is None else expand
@@ -294,9 +294,8 @@ def find_bound(spec: BoundSpec, jobs: int = 1, progress=None, mcap_dir=None,
         return verdict.stable, _probe_detail(verdict, res, s, spec)
 
     known = None
-    if jobs > 1:
-        with ProcessPoolExecutor(2) as pool:
-            ends = list(pool.map(_probe_worker, [(spec, spec.lo), (spec, spec.hi)]))
+    if executor is not None and executor.n_workers > 1:
+        ends = executor.map(_probe_worker, [(spec, spec.lo), (spec, spec.hi)])
         known = {spec.lo: ends[0], spec.hi: ends[1]}
     return bisect(stable, spec.lo, spec.hi, rtol=spec.rtol, atol=spec.atol,
                   max_runs=spec.max_runs, geometric=spec.geometric, known=known, expand=expand)
@@ -336,7 +335,8 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--max-runs", type=int, default=40)
     p.add_argument("--expand", type=int, default=0, metavar="N",
                    help="widen a bracket whose ends agree up to N times (x2 outwards, for a lower bound)")
-    p.add_argument("--jobs", type=int, default=1, help="2: probe the bracket ends in parallel")
+    from .executor import add_executor_options
+    add_executor_options(p)      # --jobs N | --dask ADDRESS: the bracket ends in parallel
     p.add_argument("--json", action="store_true", help="print the bound, bracket and runs as JSON")
     p.add_argument("--quiet", action="store_true", help="no per-probe lines on stderr")
     return p
@@ -375,8 +375,13 @@ def command(a) -> int:
             print(f"  s = {s:.6g}: {'stable' if v.stable else 'unstable'} "
                   f"(A_last/A_first = {v.ratio:.3g}, {v.reason})", file=sys.stderr)
 
+    from .executor import ExecutorError, executor_from_args
     try:
-        res = find_bound(spec, jobs=a.jobs, progress=progress)
+        with executor_from_args(a) as ex:
+            res = find_bound(spec, executor=ex, progress=progress)
+    except ExecutorError as e:
+        print(f"rifi bound: {e}", file=sys.stderr)
+        return 2
     except BoundError as e:
         print(f"rifi bound: {e}", file=sys.stderr)
         return 1

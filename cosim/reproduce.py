@@ -182,7 +182,9 @@ def setup_theory() -> dict:
 
 
 def _job(args):
-    kind, obj, outdir = args
+    kind, obj, outdir, fmu_dir = args
+    if fmu_dir:      # a remote Dask worker does not inherit this process's environment
+        os.environ["RIFI_FMU_DIR"] = fmu_dir
     t0 = time.perf_counter()
     try:
         rec = run_case(obj, outdir) if kind == "run" else run_bound(obj, outdir)
@@ -193,19 +195,37 @@ def _job(args):
     return kind, rec
 
 
-def _pool(work, jobs):
-    """(kind, record) of every job, in a local process pool of `jobs` (1: in this process)."""
-    if jobs <= 1 or len(work) <= 1:
+def _pool(work, executor):
+    """(kind, record) of every job as it finishes: on the executor (cosim/executor.py: local
+    processes or Dask), or in this process when there is none (or one job)."""
+    if executor is None or len(work) <= 1:
         yield from map(_job, work)
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-        yield from pool.map(_job, work)
+    for i, res in executor.imap_unordered(_job, work):
+        if isinstance(res, BaseException):   # a worker lost: recorded as failed, the rest go on
+            kind, obj = work[i][:2]
+            res = kind, {"key": obj.key, "error": f"worker lost: {type(res).__name__}: {res}"}
+        yield res
 
 
-def reproduce(outdir, jobs: int = 2, cases=None, bounds=None, followup: bool = True, progress=None) -> dict:
-    """Run the experiments, write figures, results.json and report.md; return the results."""
+def reproduce(outdir, jobs: int = 2, cases=None, bounds=None, followup: bool = True, progress=None,
+              executor=None) -> dict:
+    """Run the experiments, write figures, results.json and report.md; return the results.
+
+    executor: a cosim.executor.Executor to run the jobs on; None: a local pool of `jobs`
+    processes (jobs = 1: everything in this process)."""
+    own = None
+    if executor is None and jobs > 1:
+        from .executor import make_executor
+        executor = own = make_executor(jobs=jobs)
+    try:
+        return _reproduce(outdir, cases, bounds, followup, progress, executor)
+    finally:
+        if own is not None:
+            own.close()
+
+
+def _reproduce(outdir, cases, bounds, followup, progress, executor):
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -216,21 +236,23 @@ def reproduce(outdir, jobs: int = 2, cases=None, bounds=None, followup: bool = T
         cases = X.figure_cases() if cases is None else cases
         bounds = X.bound_cases() if bounds is None else bounds
         # longest first: bisections, the stiffest compliant ones first
-        work = [("bound", b, str(out)) for b in sorted(bounds, key=lambda b: -(b.stiffness or 0.0))]
-        work += [("run", c, str(out)) for c in cases]
+        job = [str(out), str(fmu_dir)]
+        work = [("bound", b, *job) for b in sorted(bounds, key=lambda b: -(b.stiffness or 0.0))]
+        work += [("run", c, *job) for c in cases]
         results = {"runs": [], "bounds": []}
-        for kind, rec in _pool(work, jobs):
+        for kind, rec in _pool(work, executor):
             _collect(kind, rec, results, progress)
         if followup:
             crossings = {key: k for key, sweep in sweeps(results["bounds"]).items()
                          if (k := crossing(sweep, PAPER[f"T{key[0]}_kappa"]["experiment"])) is not None}
-            for kind, rec in _pool([("bound", b, str(out)) for b in X.followup_cases(crossings)], jobs):
+            for kind, rec in _pool([("bound", b, *job) for b in X.followup_cases(crossings)], executor):
                 _collect(kind, rec, results, progress)
         results["runs"].sort(key=lambda r: (r.get("figure") or 0, r["key"]))
         order = {b.key: i for i, b in enumerate(bounds)}
         results["bounds"].sort(key=lambda r: order.get(r["key"], len(order)))
         results["setup"] = setup_theory()
-        results["meta"] = {"wall_time": time.perf_counter() - t0, "jobs": jobs,
+        results["meta"] = {"wall_time": time.perf_counter() - t0,
+                           "jobs": executor.describe() if executor is not None else "this process",
                            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
                            "criterion": vars(StabilityCriterion()), "paper": PAPER,
                            "fmu_guids": guids, "cpu_count": os.cpu_count()}
@@ -301,7 +323,8 @@ def configure(p: argparse.ArgumentParser):
     """Arguments of ``rifi reproduce`` (cosim.cli extension protocol)."""
     p.add_argument("-o", "--output", default="runs/reproduce", metavar="DIR",
                    help="output folder (default runs/reproduce)")
-    p.add_argument("--jobs", type=int, default=2, help="process pool size (default 2)")
+    from .executor import add_executor_options
+    add_executor_options(p)      # --jobs N (default: the cores) | --dask ADDRESS
     p.add_argument("--quick", action="store_true",
                    help="the bounds table (no stiffness sweep) and Figs. 7, 13, 19 only, shortened runs")
     p.add_argument("--quiet", action="store_true")
@@ -316,9 +339,6 @@ def main(args) -> int:
     if missing:
         print(f"rifi reproduce: missing FMUs in {default_fmu_dir()}: {', '.join(missing)} (run `rifi build`)",
               file=sys.stderr)
-        return 2
-    if args.jobs < 1:
-        print(f"rifi reproduce: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
 
     def progress(kind, rec):
@@ -338,7 +358,14 @@ def main(args) -> int:
         kw = {"cases": [c for c in X.figure_cases(stop_time=0.6, motion_stop_time=2.2)
                         if c.key in ("fig07", "fig13", "fig19")],
               "bounds": X.bound_cases(compliant=False), "followup": False}
-    res = reproduce(args.output, jobs=args.jobs, progress=progress, **kw)
+    from .executor import ExecutorError, executor_from_args
+    try:
+        ex = executor_from_args(args)
+    except ExecutorError as e:
+        print(f"rifi reproduce: {e}", file=sys.stderr)
+        return 2
+    with ex:
+        res = reproduce(args.output, progress=progress, executor=ex, **kw)
     if not args.quiet:
         print(f"rifi reproduce: {Path(args.output) / 'report.md'} in {res['meta']['wall_time']:.1f} s", file=sys.stderr)
     bad = failures(res)

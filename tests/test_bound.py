@@ -193,6 +193,26 @@ def test_bound_cli_json_and_exit_codes(capsys):
     assert "does not bracket" in capsys.readouterr().err
 
 
+@needs_fmus
+def test_bound_on_every_executor_gives_the_same_bound(capsys):
+    """`rifi bound` takes the executor options of `rifi sweep` (cosim/executor.py): the two
+    bracket ends probed on local processes or a Dask LocalCluster, the same runs as in one
+    process (the bisection is deterministic)."""
+    import json
+    from cosim.cli import main
+    args = ["bound", str(ROOT / "scenarios" / "single_arm_step.toml"), "--param", "arm1.kappa",
+            "--lo", "0.3", "--hi", "1.2", "--rtol", "0.1", "--horizon", "0.5", "--json",
+            "--quiet"]
+    got = {}
+    for ex in (["--jobs", "1"], ["--jobs", "2"], ["--dask", "local:2"]):
+        assert main(args + ex) == 0, ex
+        d = json.loads(capsys.readouterr().out)
+        got[ex[1]] = (d["bound"], [(r["value"], r["stable"]) for r in d["runs"]])
+    assert got["1"] == got["2"] == got["local:2"]
+    assert main(args + ["--dask", "tcp://127.0.0.1:1"]) == 2     # no scheduler there
+    assert "127.0.0.1:1" in capsys.readouterr().err
+
+
 def test_expand_is_a_bound_option():
     """A row that widened its bracket prints --expand, and `rifi bound` parses it back to the same spec."""
     import argparse
