@@ -280,7 +280,7 @@ class PythonfmuFloor:
         from pythonfmu import FmuBuilder
 
         from benchmarks.floor_fmu import N_VALUES
-        from cosim.master import _raw
+        from cosim.slave import _raw
 
         self._master = master
         self._tmp = tempfile.TemporaryDirectory(prefix="rifi_floor_")
@@ -369,7 +369,7 @@ class PythonfmuFloor:
                 s.relay = None
 
     def close(self):
-        from cosim.master import _drop_pythonfmu_state
+        from cosim.slave import _drop_pythonfmu_state
         for f in self._fmus.values():
             # before freeInstance, which closes the library: else pythonfmu 0.7.0 corrupts
             # the heap at exit (the instance keeps its own reference to the state until freed)

@@ -26,227 +26,31 @@ The run logs n_steps + 1 points t_0 .. t_N (the last one propagated but not step
 
 from __future__ import annotations
 
-import atexit
 import ctypes
 import math
-import os
-import platform
-import shutil
 import signal
-import sys
-import threading
 import time as _time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from fmpy import calloc, extract, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from .errors import AlgebraicLoopError, FMUError, FMUParameterError, ScenarioError
+from .errors import FMUError, ScenarioError
 from .output import Claim
 from .output import claim as claim_output
-from .scenario import Scenario, file_key
+from .records import (_check_sizes, _drop_claim, _finish_log, _fmu_record,
+                      _parameter_error, _versions, json_dumps)
+from .scenario import Scenario
+from .schedule import call_order, schedule
+from .slave import (_defer_signals, _make_callbacks, _raw, _restore_signals, _signal_text,
+                    _Slave)
 
 __all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
 
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
 _GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
 _SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
-
-# -- FMU files are extracted once per process ---------------------------------------------
-_EXTRACTED = {}
-_LOADED = []          # every FMU2Slave made: their libraries stay loaded (see _Slave.close)
-_FREE = defaultdict(list)   # (unzip dir, model identifier, guid, instance) -> idle FMU2Slave
-_CALLBACKS = []       # fmi2CallbackFunctions kept alive (see _make_callbacks)
-
-
-def _unzip(path):
-    key = file_key(path)
-    d = _EXTRACTED.get(key)
-    if d is None:
-        d = _EXTRACTED[key] = extract(key[0])
-    return d
-
-
-@atexit.register
-def _cleanup_extracted():
-    for d in _EXTRACTED.values():
-        shutil.rmtree(d, ignore_errors=True)
-    _EXTRACTED.clear()
-
-
-# -- the dependency graph -----------------------------------------------------------------
-def _needed_outputs(scenario, extra):
-    """Outputs the master must read: connection sources plus extra (logged, stop) signals."""
-    need = {(si, sv) for si, sv, _, _ in scenario.connections}
-    for iname, ref in extra:
-        model = scenario.instances[iname].model
-        for n in model.expand(ref):
-            if model.vars[n].causality == "output":
-                need.add((iname, n))
-    return need
-
-
-def _graph(scenario, extra):
-    """Variable nodes ('o'|'i', instance, name) and direct-feedthrough edges."""
-    outs = _needed_outputs(scenario, extra)
-    ins = {(di, dv) for _, _, di, dv in scenario.connections}
-    nodes = [("o",) + o for o in sorted(outs)] + [("i",) + i for i in sorted(ins)]
-    succ = defaultdict(list)
-    indeg = {n: 0 for n in nodes}
-
-    def edge(a, b):
-        succ[a].append(b)
-        indeg[b] += 1
-
-    for si, sv, di, dv in scenario.connections:
-        edge(("o", si, sv), ("i", di, dv))
-    for iname, y in outs:
-        inst = scenario.instances[iname]
-        if not inst.model.has_feedthrough(inst.parameters):
-            continue                          # e.g. CommsDelay with delay_samples >= 1
-        ft = inst.model.feedthrough.get(y, [])
-        for u in ft:
-            if (iname, u) in ins:            # an unconnected input is a constant here
-                edge(("i", iname, u), ("o", iname, y))
-    return nodes, succ, indeg
-
-
-def schedule(scenario, extra=()):
-    """Layers of variable nodes in direct-feedthrough order.
-
-    Returns a list of layers; a layer is (gets, sets) with gets: list of (instance, output)
-    and sets: list of (instance, input).  Raises AlgebraicLoopError on a cycle.
-    """
-    nodes, succ, indeg = _graph(scenario, extra)
-    indeg = dict(indeg)
-    layers = []
-    ready = [n for n in nodes if indeg[n] == 0]
-    done = 0
-    while ready:
-        layers.append(([(n[1], n[2]) for n in ready if n[0] == "o"],
-                       [(n[1], n[2]) for n in ready if n[0] == "i"]))
-        done += len(ready)
-        nxt = []
-        for n in ready:
-            for m in succ[n]:
-                indeg[m] -= 1
-                if indeg[m] == 0:
-                    nxt.append(m)
-        ready = nxt
-    if done < len(nodes):
-        left = {n for n in nodes if indeg[n] > 0}
-        raise AlgebraicLoopError(scenario.path, _find_cycle(left, succ))
-    return layers
-
-
-def call_order(scenario, extra=(), max_states=20000):
-    """The feedthrough schedule as the fewest fmi2Get/fmi2Set calls: a list of
-    ('get'|'set', instance, FMI type, [names]) in an order that respects every
-    direct-feedthrough dependency.
-
-    A call takes every ready variable of one (instance, direction, type); which one to
-    issue next is chosen by an A* search over the set of variables done (cost: one per
-    call; bound: the number of (instance, direction, type) still to serve), so that, e.g.,
-    a controller whose peer input comes from the other arm gets all its inputs in one
-    fmi2SetReal and all its outputs in one fmi2GetReal when an order allows it.  The order
-    changes no value: every input is still set from its source after the source's own
-    inputs.  Beyond ``max_states`` explored, the layer order of :func:`schedule` is used.
-    Raises AlgebraicLoopError on a cycle.
-    """
-    import heapq
-    layers = schedule(scenario, extra)          # refuses algebraic loops
-    nodes, succ, _ = _graph(scenario, extra)
-    index = {n: i for i, n in enumerate(nodes)}
-    preds = [0] * len(nodes)                    # bit masks of predecessors
-    for a, bs in succ.items():
-        for b in bs:
-            preds[index[b]] |= 1 << index[a]
-    kinds = {}
-    for i, n in enumerate(nodes):
-        t = scenario.instances[n[1]].model.vars[n[2]].type
-        kinds.setdefault((n[0], n[1], t), []).append(i)
-    groups = list(kinds.items())
-    full = (1 << len(nodes)) - 1
-
-    def bound(done):
-        return sum(1 for _, idx in groups if any(not (done >> i) & 1 for i in idx))
-
-    def moves(done):
-        for g, (key, idx) in enumerate(groups):
-            take = 0
-            for i in idx:
-                if not (done >> i) & 1 and preds[i] & done == preds[i]:
-                    take |= 1 << i
-            if take:
-                yield g, take
-
-    best = None
-    heap = [(bound(0), 0, 0, ())]
-    seen = {0: 0}
-    explored = 0
-    while heap and explored < max_states:
-        f, cost, done, path = heapq.heappop(heap)
-        if done == full:
-            best = path
-            break
-        if seen.get(done, cost) < cost:
-            continue
-        explored += 1
-        for g, take in moves(done):
-            nd = done | take
-            c = cost + 1
-            if c < seen.get(nd, 1 << 30):
-                seen[nd] = c
-                heapq.heappush(heap, (c + bound(nd), c, nd, path + ((g, take),)))
-    calls = []
-    if best is None:                            # too large to search: layer by layer
-        for gets, sets in layers:
-            for kind, items in (("get", gets), ("set", sets)):
-                by = {}
-                for iname, n in items:
-                    t = scenario.instances[iname].model.vars[n].type
-                    by.setdefault((iname, t), []).append(n)
-                calls += [(kind, i, t, ns) for (i, t), ns in by.items()]
-    else:
-        for g, take in best:
-            (d, iname, t), idx = groups[g]
-            calls.append(("get" if d == "o" else "set", iname, t,
-                          [nodes[i][2] for i in idx if (take >> i) & 1]))
-    # value-reference order inside a call: contiguous references are one slice in the FMU
-    for _k, iname, _t, ns in calls:
-        v = scenario.instances[iname].model.vars
-        ns.sort(key=lambda n: v[n].vr)
-    return calls
-
-
-def _find_cycle(left, succ):
-    """One cycle among the nodes Kahn's algorithm could not order, as 'inst.var' names.
-
-    Every node left has a predecessor that is left too (else its in-degree would have
-    reached zero), so walking predecessors from any of them must close a cycle; walking
-    successors need not (a node downstream of a loop may lead nowhere).
-    """
-    preds = defaultdict(list)
-    for a, bs in succ.items():
-        for b in bs:
-            if a in left and b in left:
-                preds[b].append(a)
-    n = min(left)
-    path, seen = [n], {n: 0}
-    while True:
-        n = min(preds[n])
-        if n in seen:
-            cyc = path[seen[n]:][::-1]          # walked backwards: reverse into flow order
-            i = cyc.index(min(cyc))             # start at the smallest node: a stable name
-            cyc = cyc[i:] + cyc[:i] + [cyc[i]]
-            return [f"{c[1]}.{c[2]}" for c in cyc]
-        seen[n] = len(path)
-        path.append(n)
-
 
 # -- results ------------------------------------------------------------------------------
 @dataclass
@@ -294,129 +98,6 @@ class RunResult:
 
 
 # -- the master ---------------------------------------------------------------------------
-class _Slave:
-    """One FMU instance: fmpy's FMU2Slave plus raw ctypes entry points with checked status."""
-
-    def __init__(self, inst, callbacks, log):
-        m = inst.model
-        self.name = inst.name
-        self.model = m
-        self.log = log
-        # an idle FMU2Slave of an earlier run is reused: fmpy binds ~40 entry points with
-        # inspect.signature when it builds one (~2.5 ms an FMU, a fifth of a run's set-up)
-        self._key = (_unzip(m.path), m.model_identifier, m.guid, inst.name)
-        free = _FREE[self._key]
-        if free:
-            self.fmu = free.pop()
-        else:
-            self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=self._key[0],
-                                 modelIdentifier=m.model_identifier, instanceName=inst.name)
-            _LOADED.append(self.fmu)
-        self.fn = self.fmu._functions
-        self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see _raw
-        self.callbacks = callbacks
-        self.instantiated = False
-        self.initialized = False
-        self.broken = False             # after fmi2Error/fmi2Fatal only fmi2FreeInstance
-
-    def check(self, fname, status):
-        if status > 1:                      # fmi2Discard, fmi2Error, fmi2Fatal
-            self.broken = status >= 3
-            raise FMUError(self.name, fname, status, self.log)
-
-    def instantiate(self):
-        try:
-            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-        except Exception:
-            raise FMUError(self.name, "fmi2Instantiate", 3, self.log) from None
-        self.instantiated = True
-        self.c = self.fmu.component
-
-    def call(self, fname, *args):
-        self.check(fname, self.fn[fname](self.c, *args))
-
-    def set_values(self, pairs):
-        """Typed fmi2Set* of [(scalar name, value), ...] (start values, events)."""
-        by_type = defaultdict(list)
-        for n, v in pairs:
-            var = self.model.vars[n]
-            by_type[var.type].append((var.vr, v))
-        for t, items in by_type.items():
-            vrs = (ctypes.c_uint * len(items))(*[vr for vr, _ in items])
-            if t == "Real":
-                vals = (ctypes.c_double * len(items))(*[float(v) for _, v in items])
-                self.call("fmi2SetReal", vrs, len(items), vals)
-            elif t in ("Integer", "Enumeration"):
-                vals = (ctypes.c_int * len(items))(*[int(v) for _, v in items])
-                self.call("fmi2SetInteger", vrs, len(items), vals)
-            elif t == "Boolean":
-                vals = (ctypes.c_int * len(items))(*[1 if v else 0 for _, v in items])
-                self.call("fmi2SetBoolean", vrs, len(items), vals)
-            else:
-                vals = (ctypes.c_char_p * len(items))(*[str(v).encode() for _, v in items])
-                self.call("fmi2SetString", vrs, len(items), vals)
-
-    def close(self):
-        """Terminate (if initialised) and free; never raises, collects what went wrong."""
-        errors = []
-        if self.instantiated:
-            if self.initialized and not self.broken:
-                try:
-                    st = self.fn["fmi2Terminate"](self.c)
-                    if st > 1:
-                        errors.append(f"{self.name}: fmi2Terminate returned {st}")
-                except Exception as e:  # noqa: BLE001 - cleanup must go on for every FMU
-                    errors.append(f"{self.name}: fmi2Terminate: {e}")
-            try:
-                self.fn["fmi2FreeInstance"](self.c)
-            except Exception as e:  # noqa: BLE001
-                errors.append(f"{self.name}: fmi2FreeInstance: {e}")
-            self.instantiated = False
-        _drop_pythonfmu_state(self.fmu)
-        # The shared library stays loaded (no freeLibrary): glibc would not unload it anyway
-        # (pythonfmu's binary defines STB_GNU_UNIQUE symbols, which make it NODELETE), so its
-        # static destructors run at process exit whatever we do; see _drop_pythonfmu_state.
-        # A reloaded FMU reuses the handle.
-        if self.fmu not in _FREE[self._key]:
-            _FREE[self._key].append(self.fmu)
-        return errors
-
-
-def _drop_pythonfmu_state(fmu):
-    """Release the global ``pyState`` of a pythonfmu 0.7.0 binary now, while the process runs.
-
-    Each libpythonfmu-export copy (one per FMU) holds a static ``std::shared_ptr<PyState>``
-    (made on the first fmi2Instantiate; each instance also holds a copy) and an ELF destructor
-    ``onLibraryUnload`` that calls ``finalizePythonInterpreter()``, i.e. ``pyState = nullptr``.
-    At process exit the C++ static destructor of that shared_ptr runs first (exit handlers,
-    __cxa_atexit): it frees the 128-byte control block + PyState but leaves the pointers in
-    place; then _dl_fini runs onLibraryUnload, which decrements the use count at offset 8 of
-    the freed block.  That write lands in malloc's free-list links of the chunk (the ``bk``
-    pointer when the chunk sits in a small/unsorted bin), and the next free that touches the
-    list -- libgfortran's close_units at its own fini -- aborts: "corrupted double-linked
-    list" (valgrind: invalid read in finalizePythonInterpreter of a block freed by
-    __run_exit_handlers, allocated by pythonfmu::createInstance).  Calling the exported
-    ``finalizePythonInterpreter()`` ourselves empties the shared_ptr while it is alive:
-    live instances keep their own reference, the next fmi2Instantiate makes a new PyState,
-    and at exit both the destructor and onLibraryUnload find it empty.  Idempotent; a no-op
-    for libraries that do not export the function (not pythonfmu).
-    """
-    try:
-        fn = fmu.dll.finalizePythonInterpreter
-    except AttributeError:
-        return
-    fn.argtypes = []
-    fn.restype = None
-    fn()
-
-
-@atexit.register
-def _drop_all_pythonfmu_states():
-    # a net for slaves never closed: Python's atexit runs before the C exit handlers
-    for fmu in _LOADED:
-        _drop_pythonfmu_state(fmu)
-
-
 class Master:
     """Builds the schedule of a scenario and runs it.  Use :func:`run` for one call."""
 
@@ -548,91 +229,6 @@ class Master:
                     history=history, log_process=log_process)
 
 
-def _versions():
-    import fmpy
-    import mcap
-    v = {"python": sys.version.split()[0], "platform": platform.platform(),
-         "fmpy": fmpy.__version__, "numpy": np.__version__,
-         "mcap": getattr(mcap, "__version__", "?")}
-    try:
-        from importlib.metadata import version
-        v["rifi"] = version("rifi")
-        v["mcap"] = version("mcap")
-    except Exception:  # noqa: BLE001 - a non-installed tree still runs
-        pass
-    return v
-
-
-def _make_callbacks(logs):
-    """fmi2CallbackFunctions whose logger keeps each instance's messages (for FMUError)."""
-    def logger(env, instance_name, status, category, message):
-        name = instance_name.decode(errors="replace") if instance_name else "?"
-        text = message.decode(errors="replace") if message else ""
-        logs.setdefault(name, []).append(text)
-        del logs[name][:-50]
-
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
-    # libc's calloc / free themselves, not Python callbacks wrapping them: no interpreter
-    # round trip (and no GIL) for each allocation an FMU makes
-    cb.allocateMemory = ctypes.cast(calloc, fmi2CallbackAllocateMemoryTYPE)
-    cb.freeMemory = ctypes.cast(free, fmi2CallbackFreeMemoryTYPE)
-    try:
-        from fmpy.logging import addLoggerProxy   # formats the variadic message in C
-        addLoggerProxy(ctypes.byref(cb))
-    except Exception:  # noqa: BLE001 - without the proxy the raw format string is kept
-        pass
-    # kept for the life of the process: an FMU may still call its logger after
-    # fmi2FreeInstance (a pythonfmu instance can outlive it), and a freed ctypes callback
-    # would be a jump into freed memory
-    _CALLBACKS.append((cb, logger))
-    return cb, logger
-
-
-#: Signals that end a run at the next step boundary with a finished log (exit 128 + n).
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def _defer_signals():
-    """SIGINT (Ctrl-C), SIGTERM and SIGHUP while FMUs are loaded only record the signal in
-    a list (returned), checked by the master between FMU calls: once per communication
-    step, and after each instance's set-up.  The run then ends as 'interrupted', its file
-    finished.
-
-    None is raised as KeyboardInterrupt in the main thread: it would be raised inside
-    whatever Python code runs, most of the time an FMU's model code called through
-    pythonfmu's C wrapper.  pythonfmu 0.7.0 turns any Python exception into fmi2Fatal and
-    releases the slave's class, instance and log queue one time too many (the adapters
-    compensate, fmus/_table.py _KEEPALIVE, but a signal can strike before their try block
-    is entered): the heap is then corrupted when the interpreter frees them at exit
-    ("corrupted double-linked list", SIGABRT / SIGSEGV).  The third signal restores the
-    default actions, so that a fourth ends the process at once (by the signal, no Python
-    code runs) if an FMU hangs.
-    """
-    stop_flag = []
-    if threading.current_thread() is not threading.main_thread():
-        return stop_flag, None
-
-    def on_signal(signum, frame):
-        stop_flag.append(signum)
-        if len(stop_flag) >= 3:
-            for sig in STOP_SIGNALS:
-                signal.signal(sig, signal.SIG_DFL)
-    return stop_flag, {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
-
-
-def _restore_signals(old_handlers):
-    for sig, handler in (old_handlers or {}).items():
-        signal.signal(sig, handler)
-
-
-def _signal_text(stop_flag):
-    """'SIGTERM' for the first signal recorded, else 'the user (Ctrl-C)'."""
-    if stop_flag and stop_flag[0] != signal.SIGINT:
-        return signal.Signals(stop_flag[0]).name
-    return "the user (Ctrl-C)"
-
-
 def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
     """Instantiate, set start values, enter initialisation mode (every FMU)."""
     sc = master.scenario
@@ -715,35 +311,6 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
     return Master(scenario, signals=signals).run(out, progress=progress, theory=theory,
                                                  log=log, callback=callback, history=history,
                                                  log_process=log_process)
-
-
-#: The largest in-memory history a run may keep (bytes; RIFI_MEMORY_BUDGET overrides).  A
-#: run with history=False keeps none: `rifi run` does so, the MCAP file is its record.
-MEMORY_BUDGET = int(float(os.environ.get("RIFI_MEMORY_BUDGET", 4 * 2 ** 30)))
-#: A lower bound of the log's size per value a step (bytes): the JSON number, compressed
-#: (measured: 9 with lz4, 5.5 with zstd, 20 without).  A log surely larger than the free
-#: disk space is refused before the run starts.
-LOG_BYTES_PER_VALUE = 4
-
-
-def _check_sizes(master, out, history):
-    """Refuse, before any FMU starts, a run whose history or log cannot fit."""
-    sc = master.scenario
-    if history:
-        need = (sc.n_steps + 1) * master.n_slots * 8
-        if need > MEMORY_BUDGET:
-            raise ScenarioError(sc.path, "stop_time", f"a run whose history fits the memory "
-                                f"budget of {MEMORY_BUDGET / 2 ** 30:.3g} GiB "
-                                f"(RIFI_MEMORY_BUDGET): {sc.n_steps + 1} points x "
-                                f"{master.n_slots} values need {need / 2 ** 30:.3g} GiB; "
-                                "run it with history=False (as `rifi run` does)",
-                                sc.stop_time)
-    if out is not None:
-        from .output import space_error
-        target = out.target if isinstance(out, Claim) else out
-        bad = space_error(target, (sc.n_steps + 1) * master.n_slots * LOG_BYTES_PER_VALUE)
-        if bad:
-            raise ScenarioError(sc.path, "stop_time", bad, sc.stop_time)
 
 
 def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False):
@@ -852,72 +419,6 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
                      partial=partial[0] if partial is not None else None)
 
 
-def _fmu_record(inst):
-    m = inst.model
-    return {"model": m.model_name, "fmu": str(inst.fmu), "guid": m.guid,
-            "version": m.md.version, "generation_tool": m.generation_tool}
-
-
-def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
-                stop_flag, wall0, loop_time):
-    """Close the run's log: the end event, the `run` record, the summary, then the rename
-    onto the target.  Returns None, or (the .partial left, why) when that failed (a full
-    disk): the previous target file is then untouched."""
-    try:
-        try:
-            logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
-                         level="info" if status == "completed" else "error")
-            logger.metadata("run", {
-                "status": status, "message": message, "t_end": repr(t_end),
-                "points": str(k_last + 1), "algorithm": sc.algorithm,
-                "step_size": repr(sc.step_size),
-                "signal": signal.Signals(stop_flag[0]).name if stop_flag else "",
-                "wall_time": repr(round(_time.perf_counter() - wall0, 6)),
-                "loop_time": repr(round(loop_time, 6)),
-                "versions": json_dumps(_versions()),
-                "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}),
-                "events": json_dumps(events_done)})
-        finally:
-            logger.finish()
-        if getattr(logger, "commits", False):    # the writer process renamed the file
-            claim.committed = True
-            claim.release()
-        elif claim is not out:          # a Claim handed in is committed by its owner
-            claim.commit()
-        return None
-    except OSError as e:
-        if claim is not out:
-            claim.release()
-        return claim.partial, f"{e.strerror or e} ({claim.partial} kept)"
-
-
-def _drop_claim(claim):
-    """Remove an empty .partial of a run that wrote nothing, and unlock it."""
-    try:
-        claim.partial.unlink()
-    except OSError:
-        pass
-    claim.release()
-
-
-def _parameter_error(sc, e):
-    """An FMUError while starting an instance, as a bad input naming file and key."""
-    inst = sc.instances.get(e.instance)
-    key = f"instances.{e.instance}.parameters"
-    if inst is not None:
-        text = " ".join(e.log)
-        named = [n for n in list(inst.parameters) + list(inst.inputs)
-                 if n.split("[")[0] in text]
-        if named:
-            n = named[0]
-            key = (f"instances.{e.instance}."
-                   f"{'inputs' if n in inst.inputs else 'parameters'}.{n.split('[')[0]}")
-    ref = sc.overrides.get(key)
-    if ref is not None:
-        key = f"{key} (override {ref})"
-    return FMUParameterError(sc.path, key, e)
-
-
 def _start_vector(master):
     """V at start: scenario start values (else the FMUs' start) of every slot."""
     sc = master.scenario
@@ -934,11 +435,6 @@ def _start_vector(master):
         except (TypeError, ValueError):
             V[s] = 0.0
     return V
-
-
-def json_dumps(obj):
-    import json
-    return json.dumps(obj, default=str, allow_nan=True)
 
 
 def _close_all(slaves):
@@ -1064,20 +560,6 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                 f"interrupted by {_signal_text(stop_flag)} at t = {t:.6g} s", t)
     return ("completed", N, _time.perf_counter() - loop0,
             f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
-
-
-def _raw(fn, hold_gil=False):
-    """An FMI entry point for the loop, without argtypes (the loop passes ctypes objects, so
-    nothing needs converting; ~0.6 us less a call).  hold_gil: call it with the GIL held
-    (PYFUNCTYPE; ~0.4 us less a call), for a pythonfmu FMU, which takes the GIL back at
-    once.  Other FMUs are called with it released: one that logs from a worker thread
-    while its doStep waits would otherwise deadlock."""
-    addr = ctypes.cast(fn, ctypes.c_void_p).value
-    if hold_gil:
-        return ctypes.PYFUNCTYPE(ctypes.c_int)(addr)
-    raw = type(fn)(addr)
-    raw.restype = ctypes.c_int
-    return raw
 
 
 def _apply_event(master, slaves, V, ev):

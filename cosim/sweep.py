@@ -189,10 +189,10 @@ def run_point(task: dict) -> dict:
         row.update(status="error", error=f"{type(e).__name__}: {e}")
     row["wall_time"] = time.perf_counter() - t0
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    master = sys.modules.get("cosim.master")
+    slave = sys.modules.get("cosim.slave")
     # how many FMU folders this process has extracted and FMU2Slave objects it has made, so
     # far: constant after the first point if the FMUs are loaded once per worker
-    row["_fmu"] = ([len(master._EXTRACTED), len(master._LOADED)] if master else [0, 0])
+    row["_fmu"] = ([len(slave._EXTRACTED), len(slave._LOADED)] if slave else [0, 0])
     return row
 
 

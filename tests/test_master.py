@@ -143,7 +143,7 @@ def test_time_grid_from_step_count():
 def test_repeated_runs_reuse_the_loaded_fmus_and_repeat_exactly():
     """A second run instantiates the FMUs again on the FMU2Slave objects of the first (no
     new library bindings) and gives the same numbers: nothing of a run leaks into the next."""
-    import cosim.master as cm
+    import cosim.slave as cm
     m = Master(single(stop_time=0.1))
     r1 = m.run(None)
     n_loaded = len(cm._LOADED)
@@ -329,7 +329,7 @@ def test_ctrl_c_inside_model_code_exits_cleanly():
     """Regression: exit status 0, never SIGABRT/SIGSEGV at interpreter exit (4 processes).
 
     Also guards the exit-time use-after-free of pythonfmu's static PyState (see
-    cosim.master._drop_pythonfmu_state): without that fix about half of the processes,
+    cosim.slave._drop_pythonfmu_state): without that fix about half of the processes,
     interrupted or not, aborted at exit ("corrupted double-linked list" in libgfortran's
     fini) when stdout/stderr are pipes, as here."""
     import os

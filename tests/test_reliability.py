@@ -301,7 +301,8 @@ def test_11_history_is_optional_and_bounded(tmp_path, monkeypatch):
     res = master.run(sc, out, history=False)
     assert res.ok and res.points == 41 and len(res.time) == 0 and res.signals == {}
     assert run_record(out)[0]["points"] == "41"
-    monkeypatch.setattr(master, "MEMORY_BUDGET", 1000)
+    from cosim import records
+    monkeypatch.setattr(records, "MEMORY_BUDGET", 1000)
     with pytest.raises(ScenarioError, match="memory budget"):
         master.run(sc)
     assert master.run(sc, history=False).ok
