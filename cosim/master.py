@@ -313,13 +313,15 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
                                                  log_process=log_process)
 
 
-def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False):
+def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False,
+         session=None, start=None):
+    """One run (see :func:`run`).  session: FMU instances already made and initialised by
+    :func:`open_session` (kept open: the caller closes them); start: a :class:`Branch`
+    to go on from, its states restored into the session's instances."""
     sc = master.scenario
     wall0 = _time.perf_counter()
     out = out if (log and out is not None) else None
     _check_sizes(master, out, history)
-    slaves, logs = {}, {}
-    callbacks, _keep = _make_callbacks(logs)
     logger = None
     status, message, k_last, loop_time, t_end = "failed", "not started", -1, 0.0, sc.start_time
     H = np.full((sc.n_steps + 1, master.n_slots), np.nan) if history else None
@@ -327,20 +329,17 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
     bar = None
     stop_flag, old_handlers = _defer_signals()
     claim = None
+    own = session is None
     try:
         # the output is claimed (checked, locked) before any FMU starts: a bad path is a
         # bad input, and a second run on the same file is refused here
         if out is not None:
             claim = out if isinstance(out, Claim) else claim_output(out, protect=[sc.path])
-        try:
-            _init_slaves(master, slaves, logs, callbacks, stop_flag)
-            V = _start_vector(master)
-            _exit_init(master, slaves, V)
-            if stop_flag:
-                raise KeyboardInterrupt
-        except FMUError as e:
-            raise _parameter_error(sc, e) from None
-        steps = master._compile(slaves, V)
+        session = session or open_session(master, stop_flag)
+        slaves, V, steps = session.slaves, session.V, session.steps
+        k0 = 0
+        if start is not None:
+            k0 = start.restore(session, H, events_done)
         theory_data = theory(sc) if callable(theory) else theory
         segments = None
         if isinstance(theory_data, list):   # cosim.theory.segments: one record per stretch
@@ -363,17 +362,21 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
             logger.metadata("versions", {"json": json_dumps(_versions())})
             if sc.text:
                 logger.attach(sc.path.name, sc.text.encode())
+            if start is not None:
+                start.replay(logger)
         if progress is not None:
             bar = progress(total=sc.n_steps)
         status, k_last, loop_time, message, t_end = _loop(
-            master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag)
+            master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag, k0,
+            keep_states=not own)
         if logger is not None:     # the steps' messages still batched belong to the loop's time
             t_flush = _time.perf_counter()
             logger.flush()
             loop_time += _time.perf_counter() - t_flush
     except BaseException as e:
         if logger is None:              # nothing written: no FMU ran a step
-            _close_all(slaves)
+            if own and session is not None:
+                _close_all(session.slaves)
             _restore_signals(old_handlers)
             if claim is not None and claim is not out:
                 _drop_claim(claim)
@@ -390,7 +393,7 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
     finally:
         if bar is not None:
             bar.close()
-    close_errors = _close_all(slaves)
+    close_errors = _close_all(session.slaves) if own else []
     _restore_signals(old_handlers)          # no FMU code runs after this point
     if close_errors and status == "completed":
         status, message = "failed", "; ".join(close_errors)
@@ -419,6 +422,42 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
                      partial=partial[0] if partial is not None else None)
 
 
+@dataclass
+class Session:
+    """FMU instances made, set up and initialised for a master's scenario: V (every value
+    the master reads or sets) and the compiled step; see :func:`open_session`."""
+    master: "Master"
+    slaves: dict
+    V: np.ndarray
+    steps: list
+    logs: dict
+    callbacks: object
+
+    def close(self):
+        return _close_all(self.slaves)
+
+
+def open_session(master, stop_flag=()):
+    """Instantiate, set up and initialise every FMU of master's scenario.  Raises
+    FMUParameterError (a bad input naming file and key) when an FMU refuses its values,
+    KeyboardInterrupt when a stop signal came meanwhile; frees what it made either way."""
+    logs, slaves = {}, {}
+    callbacks, _keep = _make_callbacks(logs)
+    try:
+        _init_slaves(master, slaves, logs, callbacks, stop_flag)
+        V = _start_vector(master)
+        _exit_init(master, slaves, V)
+        if stop_flag:
+            raise KeyboardInterrupt
+    except FMUError as e:
+        _close_all(slaves)
+        raise _parameter_error(master.scenario, e) from None
+    except BaseException:
+        _close_all(slaves)
+        raise
+    return Session(master, slaves, V, master._compile(slaves, V), logs, callbacks)
+
+
 def _start_vector(master):
     """V at start: scenario start values (else the FMUs' start) of every slot."""
     sc = master.scenario
@@ -445,8 +484,13 @@ def _close_all(slaves):
     return errors
 
 
-def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag):
-    """The stepping loop.  Returns (status, last logged k, loop time, message, t_end)."""
+def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag,
+          k0=0, k_stop=None, keep_states=False):
+    """The stepping loop over the points k0 .. N.  Returns (status, last logged k, loop time,
+    message, t_end).  k_stop: return ("paused", ...) on reaching that point, before its
+    events (the state of a branch, cosim/branch.py); k0: go on from such a point;
+    keep_states: the FMUs' states may be set back to an earlier point (fmi2DoStep's
+    noSetFMUStatePriorToCurrentPoint = fmi2False)."""
     h = sc.step_size
     t0 = sc.start_time
     N = sc.n_steps
@@ -464,7 +508,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
         where = slice(a, a + len(idx)) if idx == list(range(a, a + len(idx))) else np.array(idx)
         abs_max = s.kind == "abs_max"
         stops.append((s, where, abs_max, s.limit if abs_max else s.limit ** 2 * (1.0 - 1e-9)))
-    one = ctypes.c_int(1)   # noSetFMUStatePriorToCurrentPoint = fmi2True
+    one = ctypes.c_int(0 if keep_states else 1)   # noSetFMUStatePriorToCurrentPoint
     do_steps = [(s, _raw(s.fn["fmi2DoStep"], s.pythonfmu), ctypes.c_void_p(s.c))
                 for s in slaves.values()]
     # flatten the schedule into closures-free tuples for speed
@@ -485,10 +529,12 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     c_double = ctypes.c_double
     hh = c_double(h)
     loop0 = _time.perf_counter()
-    k = 0
-    logged = -1
+    k = k0
+    logged = k0 - 1
     try:
-        for k in range(N + 1):
+        for k in range(k0, N + 1):
+            if k == k_stop:
+                return "paused", logged, _time.perf_counter() - loop0, "", t0 + k * h
             if stop_flag:
                 raise KeyboardInterrupt
             t = t0 + k * h                       # time from the step count, never t += h
