@@ -88,10 +88,7 @@ def _instance(sc, model):
 
 def _metrics(sc, res, wanted):
     """case_metrics of the run (a step or a motion scenario), flattened; (columns, note)."""
-    try:            # being moved out of cosim.bound (the bound/reproduce restructuring)
-        from .helpers import contact_flag, force_error
-    except ImportError:
-        from .bound import contact_flag, force_error
+    from .helpers import contact_flag, force_error
     from .metrics import case_metrics, step_timing
     arm = "arm1" if "arm1" in sc.instances else _instance(sc, "ArmController")
     if arm is None or len(res.time) < 2:
@@ -151,6 +148,58 @@ def _bound_point(task, sc):
             "bound.stable_side": r.stable_side, "bound.n_runs": len(r.runs)}
 
 
+def _run_row(sc, res, task, pred):
+    """The row of one finished run (run_point, run_group)."""
+    row = {"theory.spectral_radius": pred.get("spectral_radius"),
+           "theory.stable": pred.get("stable"),
+           "status": res.status, "message": res.message, "t_end": res.t_end}
+    if res.status == "failed":
+        row["error"] = res.message
+    if res.status != "interrupted":
+        cols, note = _metrics(sc, res, task.get("metrics"))
+        row.update(cols)
+        row["metrics_error"] = note
+    if task.get("mcap") and res.out:
+        row["mcap"] = str(res.out)
+    return row
+
+
+def _stamp(row, t0):
+    row["wall_time"] = time.perf_counter() - t0
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    slave = sys.modules.get("cosim.slave")
+    # how many FMU folders this process has extracted and FMU2Slave objects it has made, so
+    # far: constant after the first point if the FMUs are loaded once per worker
+    row["_fmu"] = ([len(slave._EXTRACTED), len(slave._LOADED)] if slave else [0, 0])
+    return row
+
+
+def run_group(task: dict) -> list:
+    """Points that differ only in what an event sets at task["at"]: the shared prefix runs
+    once on this worker and each point branches from its saved FMU states
+    (cosim/branch.py); each row equals the one of a run from t = 0 with that event.
+    Returns [(index, row), ...]; a failure of the group is every point's error."""
+    from .branch import run_branches, variant
+    t0 = time.perf_counter()
+    points = task["points"]
+    try:
+        sc = _base(task["scenario"], task["fixed"])
+        outs = [p.get("mcap") for p in points]
+        for out in filter(None, outs):
+            Path(out).parent.mkdir(parents=True, exist_ok=True)
+        scs = [variant(sc, task["at"], p["values"]) for p in points]
+        preds = [_predict(sc.with_values(p["values"])) for p in points]   # after the event
+        results = run_branches(sc, task["at"], [p["values"] for p in points], outs)
+        rows = [_run_row(s, r, {**task, "mcap": p.get("mcap")}, pr)
+                for s, r, p, pr in zip(scs, results, points, preds)]
+    except KeyboardInterrupt:
+        rows = [{"status": "interrupted"} for _ in points]
+    except Exception as e:  # noqa: BLE001 - the group's points are rows with the error
+        rows = [{"status": "error", "error": f"{type(e).__name__}: {e}"} for _ in points]
+    share = (time.perf_counter() - t0) / max(len(points), 1)
+    return [(p["index"], _stamp(row, time.perf_counter() - share)) for p, row in zip(points, rows)]
+
+
 def run_point(task: dict) -> dict:
     """One point on a worker: a plain dict row (values are added by the caller).
 
@@ -164,36 +213,20 @@ def run_point(task: dict) -> dict:
         # the theory before any FMU of this process starts: the project's controllers/ and
         # plant/ are then the modules in sys.modules (as `rifi run` does)
         pred = _predict(sc)
-        row["theory.spectral_radius"] = pred.get("spectral_radius")
-        row["theory.stable"] = pred.get("stable")
         if task.get("bound"):
-            row.update(_bound_point(task, sc))
+            row.update(_bound_point(task, sc), **{"theory.spectral_radius":
+                       pred.get("spectral_radius"), "theory.stable": pred.get("stable")})
         else:
             from .master import run
             out = task.get("mcap")
             if out:
                 Path(out).parent.mkdir(parents=True, exist_ok=True)
-            res = run(sc, out=out, theory=pred, history=True)
-            row.update(status=res.status, message=res.message, t_end=res.t_end)
-            if res.status == "failed":
-                row["error"] = res.message
-            if res.status != "interrupted":
-                cols, note = _metrics(sc, res, task.get("metrics"))
-                row.update(cols)
-                row["metrics_error"] = note
-            if out and res.out:
-                row["mcap"] = str(res.out)
+            row.update(_run_row(sc, run(sc, out=out, theory=pred, history=True), task, pred))
     except KeyboardInterrupt:
         row["status"] = "interrupted"
     except Exception as e:  # noqa: BLE001 - a failing point is a row, the sweep goes on
         row.update(status="error", error=f"{type(e).__name__}: {e}")
-    row["wall_time"] = time.perf_counter() - t0
-    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    slave = sys.modules.get("cosim.slave")
-    # how many FMU folders this process has extracted and FMU2Slave objects it has made, so
-    # far: constant after the first point if the FMUs are loaded once per worker
-    row["_fmu"] = ([len(slave._EXTRACTED), len(slave._LOADED)] if slave else [0, 0])
-    return row
+    return _stamp(row, t0)
 
 
 # --------------------------------------------------------------------------- the table
@@ -281,11 +314,23 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
                   "not points of this sweep or were lost: dropped / rerun", file=sys.stderr)
     todo = [i for i in range(len(points)) if i not in rows]
     mcap_dir = out_dir / "mcap"
-    tasks = [{"scenario": str(spec.scenario), "fixed": spec.fixed, "values": points[i],
-              "metrics": list(spec.metrics) if spec.metrics is not None else None,
-              "bound": spec.bound,
-              "mcap": str(mcap_dir / f"point_{i:04d}.mcap") if spec.keep_mcap else None}
-             for i in todo]
+    common = {"scenario": str(spec.scenario), "fixed": spec.fixed,
+              "metrics": list(spec.metrics) if spec.metrics is not None else None}
+
+    def mcap(i):
+        return str(mcap_dir / f"point_{i:04d}.mcap") if spec.keep_mcap else None
+    if spec.at is None:                 # one task a point
+        fn = run_point
+        groups = [[i] for i in todo]
+        tasks = [{**common, "values": points[i], "bound": spec.bound, "mcap": mcap(i)}
+                 for i in todo]
+    else:                               # one group a worker: its prefix runs once
+        fn = run_group
+        n = max(1, min(len(todo), executor.n_workers))
+        groups = [todo[g::n] for g in range(n)]
+        tasks = [{**common, "at": spec.at,
+                  "points": [{"index": i, "values": points[i], "mcap": mcap(i)} for i in grp]}
+                 for grp in groups]
     workers = {}
     bar = _bar(len(points), len(rows), progress)
     interrupted = None
@@ -294,23 +339,25 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
     t0 = time.perf_counter()
     last_save = -math.inf                 # the first finished point is saved at once
     try:
-        for j, outcome in executor.imap_unordered(run_point, tasks):
-            i = todo[j]
+        for j, outcome in executor.imap_unordered(fn, tasks):
             if isinstance(outcome, KeyboardInterrupt):
                 continue
             if isinstance(outcome, BaseException):        # the worker died, or was killed
-                outcome = {"status": "lost", "error": f"{type(outcome).__name__}: {outcome}"}
-            if outcome.get("status") == "interrupted":   # a worker got the signal first
-                continue
-            fmu = outcome.pop("_fmu", None)
-            w = workers.setdefault(outcome.get("worker", "?"), {"points": 0})
-            w["points"] += 1
-            if fmu:
-                w["fmu_extractions"], w["fmu_slaves"] = fmu
-            rows[i] = {"point": i, **{k: _cell(v) for k, v in points[i].items()}, **outcome,
-                       "key": keys[i]}
+                lost = {"status": "lost", "error": f"{type(outcome).__name__}: {outcome}"}
+                outcome = [(i, dict(lost)) for i in groups[j]]
+            for i, row in (outcome if isinstance(outcome, list) else [(groups[j][0], outcome)]):
+                if row.get("status") == "interrupted":   # a worker got the signal first
+                    continue
+                fmu = row.pop("_fmu", None)
+                w = workers.setdefault(row.get("worker", "?"), {"points": 0})
+                w["points"] += 1
+                if fmu:
+                    w["fmu_extractions"], w["fmu_slaves"] = fmu
+                rows[i] = {"point": i, **{k: _cell(v) for k, v in points[i].items()}, **row,
+                           "key": keys[i]}
+                if bar is not None:
+                    bar.update(1)
             if bar is not None:
-                bar.update(1)
                 bar.set_postfix(failed=sum(r.get("status") in FAILED for r in rows.values()),
                                 refresh=False)
             if time.perf_counter() - last_save > save_every:
@@ -335,7 +382,7 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
                          "workers": executor.n_workers,
                          "startup_time": round(executor.startup_time, 3)},
             "wall_time": round(time.perf_counter() - t0, 3), "workers": workers,
-            "interrupted": interrupted, "bound": spec.bound}
+            "interrupted": interrupted, "bound": spec.bound, "at": spec.at}
     if rows:
         write_table(rows, names, out_dir)
     (out_dir / META).write_text(json.dumps(meta, indent=1, default=str))

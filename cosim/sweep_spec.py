@@ -48,7 +48,7 @@ __all__ = ["SweepSpec", "SweepError", "load_sweep", "point_key", "METRIC_PARTS"]
 #: the parts of cosim.metrics.case_metrics a sweep can record
 METRIC_PARTS = ("pre_step_peak_force", "step", "stability", "tracking")
 TOP_KEYS = ("scenario", "description", "metrics", "keep_mcap", "plot", "set", "grid",
-            "random", "bound")
+            "random", "bound", "at")
 GRID_FORMS = ("linspace", "geomspace", "values")
 RANDOM_FORMS = ("uniform", "normal", "loguniform")
 BOUND_KEYS = ("param", "lo", "hi", "rtol", "atol", "horizon", "geometric", "max_runs")
@@ -84,6 +84,7 @@ class SweepSpec:
     keep_mcap: bool = False
     plot: str | None = None
     bound: dict | None = None
+    at: float | None = None     # the swept values are set at t = at by an event (branching)
 
     @property
     def swept(self) -> list:
@@ -283,11 +284,21 @@ def load_sweep(path) -> SweepSpec:
     if plot is not None and not isinstance(plot, str):
         raise SweepError(path, "plot", "a column name (e.g. 'stability.ratio')", plot)
     bound = _bound(path, raw["bound"]) if "bound" in raw else None
+    at = raw.get("at")
+    if at is not None:
+        if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) \
+                or at <= 0:
+            raise SweepError(path, "at", "a time > 0 (s) at which an event sets the swept "
+                             "values", at)
+        if bound is not None:
+            raise SweepError(path, "at", "no `at` with `bound` (a bisection's probes differ "
+                             "from t = 0)", at)
+        at = float(at)
     if bound is not None and (bound["param"] in grid or bound["param"] in rnd):
         raise SweepError(path, "bound.param", "a name that is not swept", bound["param"])
     spec = SweepSpec(path=path, scenario=scenario, description=str(raw.get("description", "")),
                      fixed=fixed, grid=grid, random=rnd, seed=seed or 0, n=n or 0,
-                     metrics=metrics, keep_mcap=keep, plot=plot, bound=bound)
+                     metrics=metrics, keep_mcap=keep, plot=plot, bound=bound, at=at)
     n_points = math.prod(len(v) for v in grid.values()) * (n or 1)
     if n_points > MAX_POINTS:
         raise SweepError(path, "grid", f"at most {MAX_POINTS} points", n_points)
@@ -318,3 +329,9 @@ def _check_names(spec):
             if str(e.key).startswith("--set"):
                 raise SweepError(spec.path, where, detail=str(e)) from None
             # a value the scenario refuses: that point fails and is recorded
+    if spec.at is not None:         # an event must be able to set every swept name at `at`
+        from .branch import variant
+        try:
+            variant(base, spec.at, first)
+        except ScenarioError as e:
+            raise SweepError(spec.path, "at", detail=str(e)) from None

@@ -256,3 +256,44 @@ bound = { param = "arm1.kappa", lo = 0.3, hi = 1.0, rtol = 0.1, horizon = 0.5 }
     assert row["status"] == "completed", row
     assert row["bound.lo"] <= 0.5 <= row["bound.hi"] and row["bound.n_runs"] >= 3
     assert row["theory.bound"] == pytest.approx(0.5, rel=0.1)
+
+
+def test_points_set_at_a_time_branch_from_one_prefix(tmp_path):
+    """`at = T`: the swept values are set by an event at T, so the points share [t0, T):
+    each worker runs that prefix once and branches (cosim/branch.py).  Every row equals the
+    row of the same point run from t = 0 with that event, on one worker and on two."""
+    from cosim.branch import variant
+    from cosim.master import run
+    from cosim.scenario import Scenario
+    from cosim.sweep import _metrics
+    body = """
+at = 0.3
+[set]
+stop_time = 0.8
+[grid]
+"arm1.kappa" = [0.3, 0.9, 2.0]
+"""
+    spec = load_sweep(sweep_file(tmp_path, body))
+    tables = {}
+    for n in (1, 2):
+        with ProcessExecutor(n) as ex:
+            res = run_sweep(spec, tmp_path / f"w{n}", ex, progress=False)
+        tables[n] = stable_rows(tmp_path / f"w{n}" / "sweep.parquet")
+        assert sum(w["points"] for w in res.meta["workers"].values()) == 3
+    def same(v):                     # NaN equals NaN here: both runs computed it
+        return "nan" if isinstance(v, float) and v != v else v
+    assert [{k: same(v) for k, v in r.items()} for r in tables[1]] == \
+        [{k: same(v) for k, v in r.items()} for r in tables[2]]
+    base = Scenario.load(SCEN).with_values({"stop_time": 0.8})
+    for row in tables[1]:
+        sc = variant(base, 0.3, {"arm1.kappa": row["arm1.kappa"]})
+        ref = run(sc)
+        assert row["status"] == ref.status and row["t_end"] == ref.t_end, row
+        cols, _ = _metrics(sc, ref, None)
+        for k, v in cols.items():
+            assert same(row[k]) == same(list(v) if isinstance(v, tuple) else v), k
+    assert [r["status"] for r in tables[1]] == ["diverged", "completed", "completed"]
+    # a name no event can set is refused with the file and key
+    bad = sweep_file(tmp_path, body.replace('"arm1.kappa"', '"arm1.D_bar[1]"').replace(
+        "[0.3, 0.9, 2.0]", "[1.0, 2.0]"), "bad.toml")
+    assert cli.main(["sweep", str(bad), "-o", str(tmp_path / "bad"), "--quiet"]) == 2
