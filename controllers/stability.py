@@ -572,7 +572,8 @@ class ContactLoopModel:
 
 
 def contact_loop_model(
-    J, D, D_bar, M, B, K, k_contact, c_contact, h, normal=(0.0, 0.0, 1.0), extra_delay=0, joint_damping=None
+    J, D, D_bar, M, B, K, k_contact, c_contact, h, normal=(0.0, 0.0, 1.0), extra_delay=0, joint_damping=None,
+    substeps=None, static_stiffness=None,
 ):
     """Exact sampled linearisation of one arm in compliant contact under law eq. 24.
 
@@ -620,6 +621,15 @@ def contact_loop_model(
     joint_damping : (6,) or (6, 6) array_like, optional
         F_v, the slope of the joint friction at rest (N m s/rad); None: frictionless, the
         rigid-body assumption of the theorems.
+    substeps : int, optional
+        None: the plant is discretised exactly (zero-order hold) and the sensor reads the wrench at
+        t_k. n: the plant as plant/surface_contact.py integrates it, n semi-implicit Euler sub-steps
+        of h / n, and the sensor reads the wrench of the LAST sub-step (computed from the state at
+        its start, a lag of h / n): the wrench is then a state of its own.
+    static_stiffness : (6, 6) array_like, optional
+        K_s = d/dq (g(q) - J^T f*) at the operating point (N m/rad): the gradient of gravity and of
+        the static contact force through the moving Jacobian, which the linearisation about a
+        static equilibrium leaves in (D dqdd = ... - K_s dq); None: left out.
 
     Returns
     -------
@@ -641,18 +651,23 @@ def contact_loop_model(
         Fv = np.asarray(joint_damping, dtype=float)
         Fv = _psd("joint_damping", np.diag(Fv) if Fv.shape == (6,) else Fv)
 
+    Ks = np.zeros((6, 6)) if static_stiffness is None else _matrix("static_stiffness", static_stiffness, (6, 6))
     # continuous plant x = [dq, dqd]: xdot = Ac x + Bc tau
     Dinv = np.linalg.inv(D)
     Ac = np.zeros((12, 12))
     Ac[:6, 6:] = np.eye(6)
-    Ac[6:, :6] = -Dinv @ J.T @ Kc @ J  # eq. 1 with f = K_c J dq + C_c J dqd
+    Ac[6:, :6] = -Dinv @ (J.T @ Kc @ J + Ks)  # eq. 1 with f = K_c J dq + C_c J dqd
     Ac[6:, 6:] = -Dinv @ (J.T @ Cc @ J + Fv)
     Bc = np.vstack([np.zeros((6, 6)), Dinv])
-    aug = np.zeros((18, 18))
-    aug[:12, :12] = Ac * h
-    aug[:12, 12:] = Bc * h
-    E = scipy.linalg.expm(aug)  # zero-order hold, exact
-    Ad, Bd = E[:12, :12], E[:12, 12:]
+    Cf = np.hstack([Kc @ J, Cc @ J])  # sensed wrench of a plant state
+    if substeps is None:
+        aug = np.zeros((18, 18))
+        aug[:12, :12] = Ac * h
+        aug[:12, 12:] = Bc * h
+        E = scipy.linalg.expm(aug)  # zero-order hold, exact
+        Ad, Bd = E[:12, :12], E[:12, 12:]
+    else:
+        Ad, Bd, Af, Bf = _euler_substeps(Ac, Bc, h, substeps)
 
     # controller: tau_k = Fq q_k + Fv v_k + Fq1 q_{k-1} + Fq2 q_{k-2} + tau_{k-1} + Ffd f_dk
     Kf = D_bar @ np.linalg.solve(J, np.linalg.inv(M))  # D_bar J^-1 M^-1 (eq. 24)
@@ -663,11 +678,17 @@ def contact_loop_model(
     Ffd = Kf
 
     L = max(1, e)
-    n = 24 + 6 * L
+    w = 0 if substeps is None else 6  # the sensor reading as a state
+    n = 24 + w + 6 * L
     iq, iv, iq1, iq2 = slice(0, 6), slice(6, 12), slice(12, 18), slice(18, 24)
-    it = [slice(24 + 6 * j, 30 + 6 * j) for j in range(L)]  # it[j] holds tau_{k-1-j}
+    iff = slice(24, 24 + w)
+    it = [slice(24 + w + 6 * j, 30 + w + 6 * j) for j in range(L)]  # it[j] holds tau_{k-1-j}
     Ctau = np.zeros((6, n))  # tau_k as a function of z_k
-    Ctau[:, iq], Ctau[:, iv], Ctau[:, iq1], Ctau[:, iq2] = Fq, Fv, Fq1, Fq2
+    if substeps is None:
+        Ctau[:, iq], Ctau[:, iv] = Fq, Fv
+    else:  # the sensed wrench is the state f_k, not K_c J dq_k + C_c J dqd_k
+        Ctau[:, iq], Ctau[:, iff] = Fq + Kf @ Kc @ J, -Kf
+    Ctau[:, iq1], Ctau[:, iq2] = Fq1, Fq2
     Ctau[:, it[0]] += np.eye(6)  # H_hat_k = tau_{k-1} - ... (eq. 8)
     if e == 0:
         Capp, Dapp = Ctau, Ffd  # applied torque = tau_k
@@ -681,6 +702,9 @@ def contact_loop_model(
     X[:6, iq], X[6:, iv] = np.eye(6), np.eye(6)
     Phi[:12] = Ad @ X + Bd @ Capp  # plant over [t_k, t_{k+1})
     Gam[:12] = Bd @ Dapp
+    if substeps is not None:  # f_{k+1}: the wrench of the state at the start of the last sub-step
+        Phi[iff] = Cf @ (Af @ X + Bf @ Capp)
+        Gam[iff] = Cf @ Bf @ Dapp
     Phi[iq1, iq] = np.eye(6)  # q_k -> q_{(k+1)-1}
     Phi[iq2, iq1] = np.eye(6)
     Phi[it[0]] = Ctau  # tau_k -> tau_{(k+1)-1}
@@ -688,12 +712,34 @@ def contact_loop_model(
     for j in range(1, L):
         Phi[it[j], it[j - 1]] = np.eye(6)
     C_force = np.zeros((6, n))
-    C_force[:, iq], C_force[:, iv] = Kc @ J, Cc @ J
+    if substeps is None:
+        C_force[:, iq], C_force[:, iv] = Kc @ J, Cc @ J
+    else:
+        C_force[:, iff] = np.eye(6)
     return ContactLoopModel(Phi=Phi, Gamma=Gam, C_force=C_force)
 
 
+def _euler_substeps(Ac, Bc, h, n):
+    """n semi-implicit Euler sub-steps of hs = h / n of x = [dq, dqd] with the input held, as the
+    plant integrates (v <- v + hs a(q, v); q <- q + hs v): (Ad, Bd) over h and (Af, Bf) up to
+    the start of the last sub-step."""
+    n = int(n)
+    if n < 1:
+        raise ControllerError(f"substeps must be an integer >= 1, got {n!r}")
+    hs = h / n
+    A21, A22, Bv = Ac[6:, :6], Ac[6:, 6:], Bc[6:]
+    I6 = np.eye(6)
+    S = np.block([[I6 + hs * hs * A21, hs * I6 + hs * hs * A22], [hs * A21, I6 + hs * A22]])
+    Bs = np.vstack([hs * hs * Bv, hs * Bv])
+    Ak, Bk = np.eye(12), np.zeros((12, Bc.shape[1]))
+    for _ in range(n - 1):
+        Ak, Bk = S @ Ak, S @ Bk + Bs
+    return S @ Ak, S @ Bk + Bs, Ak, Bk
+
+
 def contact_loop_matrix(
-    J, D, D_bar, M, B, K, k_contact, c_contact, h, normal=(0.0, 0.0, 1.0), extra_delay=0, joint_damping=None
+    J, D, D_bar, M, B, K, k_contact, c_contact, h, normal=(0.0, 0.0, 1.0), extra_delay=0, joint_damping=None,
+    substeps=None, static_stiffness=None,
 ):
     """State matrix Phi of :func:`contact_loop_model` (stable iff spectral radius < 1).
 
@@ -701,7 +747,8 @@ def contact_loop_matrix(
     -------
     ndarray
     """
-    return contact_loop_model(J, D, D_bar, M, B, K, k_contact, c_contact, h, normal, extra_delay, joint_damping).Phi
+    return contact_loop_model(J, D, D_bar, M, B, K, k_contact, c_contact, h, normal, extra_delay, joint_damping,
+                              substeps, static_stiffness).Phi
 
 
 def _least_stable_scale(radius, s0, rtol=1e-6):
@@ -734,7 +781,7 @@ def _least_stable_scale(radius, s0, rtol=1e-6):
 
 def compliant_kappa_bound(
     J, D, D_bar, k_contact, c_contact, h, b_ratio=62.9, k_ratio=631.0, normal=(0.0, 0.0, 1.0), extra_delay=0,
-    joint_damping=None,
+    joint_damping=None, substeps=None, static_stiffness=None,
 ):
     """Least kappa for M = kappa J^-T D_bar J^-1 with the compliant contact loop stable.
 
@@ -753,7 +800,8 @@ def compliant_kappa_bound(
     def radius(kappa):
         M = kappa * L
         return spectral_radius(
-            contact_loop_matrix(J, D, D_bar, M, b_ratio * M, k_ratio * M, k_contact, c_contact, h, normal, extra_delay, joint_damping)
+            contact_loop_matrix(J, D, D_bar, M, b_ratio * M, k_ratio * M, k_contact, c_contact, h, normal, extra_delay,
+                                joint_damping, substeps, static_stiffness)
         )
 
     return _least_stable_scale(radius, 2.0 * kappa_bound(extra_delay))
@@ -761,7 +809,7 @@ def compliant_kappa_bound(
 
 def compliant_diagonal_bound(
     J, D, D_bar, m_ray, k_contact, c_contact, h, b_ratio=62.9, k_ratio=631.0, normal=(0.0, 0.0, 1.0), extra_delay=0,
-    joint_damping=None,
+    joint_damping=None, substeps=None, static_stiffness=None,
 ):
     """Least s for M = s diag(m1 I3, m2 I3) with the compliant contact loop stable.
 
@@ -778,7 +826,8 @@ def compliant_diagonal_bound(
     def radius(s):
         M = s * M0
         return spectral_radius(
-            contact_loop_matrix(J, D, D_bar, M, b_ratio * M, k_ratio * M, k_contact, c_contact, h, normal, extra_delay, joint_damping)
+            contact_loop_matrix(J, D, D_bar, M, b_ratio * M, k_ratio * M, k_contact, c_contact, h, normal, extra_delay,
+                                joint_damping, substeps, static_stiffness)
         )
 
     return _least_stable_scale(radius, 2.0 * max(diagonal_bound(J, D_bar, m_ray, extra_delay), 1e-6))

@@ -18,6 +18,8 @@ THRESHOLDS = {
     "agree": 0.02,
     # compliant rows bisect to 2 %, and the linearised loop leaves out the contact's unilaterality
     "agree_compliant": 0.05,
+    # issue 16: the exact linearisation crosses 1 at the simulated bound within 2 % (the bisection's width)
+    "exact_vs_sim": 0.02,
     # the paper quotes its bounds to one or two digits ("approximately 0.8": +-0.05 is 6 %)
     "paper": 0.10,
     # N: a force below this before the step is rounding and sensor noise, not a start-up transient
@@ -118,6 +120,29 @@ def findings(results) -> list:
     out += _setup_findings(results.get("setup") or {})
     out += _run_findings(results.get("runs", []))
     out += _sweep_findings(results.get("bounds", []), bounds)
+    out += _linearisation_findings(results.get("bounds", []))
+    return out
+
+
+def _linearisation_findings(all_bounds) -> list:
+    """Single-arm compliant rows: exact linearisation against the simulation (2 %), the improved
+    analytic model against the exact linearisation and the simulation (5 %), and the old one."""
+    out = []
+    for (theorem, _), sweep in sweeps(all_bounds).items():
+        for r in sweep if theorem == 1 else []:
+            th = r.get("theory") or {}
+            exact = (th.get("exact") or {}).get("bound")
+            key = r["key"]
+            if exact is not None:
+                out.append({**_agree(f"{key}.exact_vs_sim", exact, _sim(r), "compliant", THRESHOLDS["exact_vs_sim"],
+                                     ("exact linearisation", "simulated")), "row": r["label"]})
+                out.append({**_agree(f"{key}.improved_vs_exact", th.get("bound"), exact, "compliant",
+                                     THRESHOLDS["agree_compliant"], ("improved prediction", "exact linearisation")),
+                            "row": r["label"]})
+            out.append({**_agree(f"{key}.improved_vs_sim", th.get("bound"), _sim(r), "compliant",
+                                 THRESHOLDS["agree_compliant"], ("improved prediction", "simulated")), "row": r["label"]})
+            out.append({**_agree(f"{key}.zoh_vs_sim", th.get("bound_zoh"), _sim(r), "compliant",
+                                 THRESHOLDS["agree_compliant"], ("old prediction (ZOH)", "simulated")), "row": r["label"]})
     return out
 
 

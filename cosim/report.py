@@ -325,21 +325,27 @@ def _compliant(results, w):
         return
     w("## Bound against contact / grasp stiffness (compliant models)\n")
     w("Single arm: `plant.contact_model = \"compliant\"` (unilateral spring-damper surface), two damping laws. Dual "
-      "arm: `plant.grasp_model = \"compliant\"`, the rod held (free). The prediction is "
-      "`stability.compliant_kappa_bound` (sampled linearisation with the estimator and the plant's friction "
-      "linearised at rest). *Around the bound*: verdicts at multiples of the final bracket's ends. A probe whose "
+      "arm: `plant.grasp_model = \"compliant\"`, the rod held (free). *Old prediction (ZOH)*: "
+      "`stability.compliant_kappa_bound` with the plant discretised exactly and the wrench read at t_k (estimator "
+      "and friction linearised at rest). *Improved prediction*: the same with the plant's own semi-implicit Euler "
+      "sub-steps and its sensor reading, the wrench of the last sub-step (a lag of one sub-step): the term the old "
+      "model left out. *Exact linearisation*: the kappa at which the spectral radius of one macro step of the "
+      "simulated loop, linearised numerically about its operating point (`cosim/linearise.py`), crosses 1 (empty "
+      "above `theory.EXACT_MAX_STIFFNESS`, where finite differences do not resolve the eigenvalues). *Around the bound*: verdicts at multiples of the final bracket's ends. A probe whose "
       "force exceeds the scenario's divergence stop ("
       + ", ".join(f"{fmt(x)} N" for x in sorted({x for b in results["bounds"] for x in b.get("stop_limits", [])}))
       + ") is unstable, also before the step (*pre-step stops*).\n")
     for (th, series), sweep in sw.items():
         w(f"**{'single' if th == 1 else 'dual'} arm, {series}**\n")
-        w("| stiffness (N/m) | damping c (N s/m) | simulated kappa* | around the bound | linearised prediction "
-          "| runs | pre-step stops |")
-        w("|---|---|---|---|---|---|---|")
+        w("| stiffness (N/m) | damping c (N s/m) | simulated kappa* | around the bound | old prediction (ZOH) "
+          "| exact linearisation | improved prediction | runs | pre-step stops |")
+        w("|---|---|---|---|---|---|---|---|---|")
         for b in sweep:
             sim, pred = b.get("simulated") or {}, b.get("theory") or {}
+            exact = (pred.get("exact") or {}).get("bound")
             w(f"| {fmt(b['stiffness'], 3)} | {fmt(pred.get('damping', b.get('damping')))} | {fmt(sim.get('bound'))} "
-              f"| {_verify_cell(b)} | {fmt(pred.get('bound'))} | {sim.get('n_runs', 0)} | {_pre_step_stops(b)} |")
+              f"| {_verify_cell(b)} | {fmt(pred.get('bound_zoh'))} | {fmt(exact)} | {fmt(pred.get('bound'))} "
+              f"| {sim.get('n_runs', 0)} | {_pre_step_stops(b)} |")
         w("")
     w("Rerun one row (bisection), and one probe around its bound (`rifi review` on its MCAP gives the verdict):\n")
     for sweep in sw.values():

@@ -8,14 +8,21 @@ MCAP `theory` metadata.  The master itself never imports it; the CLI passes
 The configuration is the scenario's own: D_bar, the impedance form and its parameters,
 the arms' Jacobians at the initial pose, and the extra loop delay e counted from the
 scenario (algorithm = "jacobi" adds one sample to every connection; every CommsDelay on
-a path adds its delay_samples).  Rigid-body theory only (weld / rigid grasp).
+a path adds its delay_samples).
+
+Which model (the record's "model"): "rigid" for the weld, the rigid point contact and the dual
+plants (Theorems 1 and 2; a compliant grasp is not covered and the record says so);
+"compliant-linearised" for a single arm on the compliant surface: the sampled linearisation of
+stability.contact_loop_model with the plant's own sub-steps and sensor timing, its friction and
+the loop's extra delay on the torque path; "numerical" where that closed form does not hold (a
+sensor filter or a delay on the sensor path): the exact linearisation of cosim.linearise.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["predict", "segments", "format_text", "loop_delays", "puma", "normal_mass", "joint_damping",
+__all__ = ["predict", "segments", "compliant_record", "plant_substeps", "format_text", "loop_delays", "puma", "normal_mass", "joint_damping",
            "compliant_prediction", "free_space_radius", "point_contact_prediction", "configuration_bounds",
            "POINT_LIMIT_STIFFNESS"]
 
@@ -142,10 +149,13 @@ def predict(sc):
     arms = _arms(sc)
     plant = _plant(sc)
     delays = loop_delays(sc)
-    rec = {"available": True, "rigid_theory": True, "algorithm": sc.algorithm,
+    rec = {"available": True, "rigid_theory": True, "model": "rigid", "algorithm": sc.algorithm,
            "delays": delays, "arms": {}}
     if not arms or plant is None:
         return {"available": False, "reason": "no ArmController / plant instance"}
+    pm = sc.instances[plant].model.model_name
+    if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "compliant":
+        return compliant_record(sc)
     data = {}
     for arm in arms:
         D_bar = _vec(sc, f"{arm}.D_bar")
@@ -186,9 +196,90 @@ def predict(sc):
     else:
         s = st.diagonal_bound(data[arm][2], data[arm][3], ray, e)
     rec["diagonal_bound"] = {"ray": list(ray), "scale": s, "m_trans": s * ray[0], "m_rot": s * ray[1]}
+    form = rec["arms"][arms[0]]["impedance_form"]
+    rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
+                    {"form": form, "scale": s, "ray": list(ray)} if form == "diagonal" else {"form": form})
+    notes = []
     if any(d["peer"] for d in delays.values()):
-        rec["note"] = ("a delay on the peer path is not covered by Theorem 2's rigid model; "
-                       "the bound shown is for the own-force loop delay only")
+        notes.append("a delay on the peer path is not covered by Theorem 2's rigid model; "
+                     "the bound shown is for the own-force loop delay only")
+    if pm == "DualArmObjectPlant" and sc.value(f"{plant}.grasp_model") == "compliant":
+        notes.append("compliant grasp: not covered (no linearised dual-arm model yet); the rigid "
+                     "Theorem 2 result is shown")
+    if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "point":
+        notes.append("point contact: Theorem 1 assumes the 6-D weld; the normal-only limit is "
+                     "point_contact_prediction")
+    if notes:
+        rec["note"] = "; ".join(notes)
+    return rec
+
+
+def plant_substeps(sc) -> int:
+    """Sub-steps per macro step of the scenario's SurfaceContactPlant (the plant's own choice)."""
+    from fmus.surface_contact_plant import VARIABLES, params_from_values
+    from plant.surface_contact import SurfaceContact
+
+    from .linearise import _value_fn
+    plant = SurfaceContact(params_from_values(_value_fn(sc, _plant(sc), VARIABLES)))
+    return int(plant._division(sc.step_size)[1])
+
+
+def _numerical_reason(sc):
+    """Why the closed-form contact loop does not hold for the scenario (None: it does)."""
+    plant = _plant(sc)
+    d = loop_delays(sc)[_arms(sc)[0]]
+    if float(sc.value(f"{plant}.ft_cutoff_hz")) > 0.0:
+        return "the wrench sensor's low-pass filter"
+    if d["sensor"] > 0 or sc.algorithm == "jacobi":
+        return "a delay on the sensor path (the estimator sees delayed encoders)"
+    return None
+
+
+def compliant_record(sc) -> dict:
+    """predict() for a single arm on the compliant surface (see the module docstring)."""
+    from controllers import stability as st
+    arm, plant = _arms(sc)[0], _plant(sc)
+    delays = loop_delays(sc)
+    robot, q0, J, D, n = _single(sc)
+    D_bar, b_r, k_r = _arm_setup(sc)
+    form, M, imp = _impedance(sc, arm, J, D_bar)
+    k = float(sc.value(f"{plant}.contact_stiffness"))
+    c = float(sc.value(f"{plant}.contact_damping"))
+    e = delays[arm]["loop"]
+    ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
+    rec = {"available": True, "rigid_theory": False, "theorem": 1, "algorithm": sc.algorithm,
+           "delays": delays, "extra_delay": e, "contact": {"stiffness": k, "damping": c},
+           "arms": {arm: {"impedance_form": form, **imp, "q": q0.tolist(), "D_bar": D_bar.tolist()}},
+           "kappa_bound_rigid": st.kappa_bound(e)}
+    reason = _numerical_reason(sc)
+    if reason is not None:
+        from .linearise import build_loop, linearise, radius_bound
+        rec["model"], rec["why_numerical"] = "numerical", reason
+        lin = linearise(build_loop(sc))
+        rec["spectral_radius"] = lin.radius
+        rec["eigenvalues"] = lin.record()["eigenvalues"]
+        rec["fd_agreement"] = lin.agreement
+        kb = radius_bound(sc, 0.5 * st.kappa_bound(e), 4.0 * st.kappa_bound(e), rtol=5e-3)["bound"]
+        rec["kappa_bound"] = kb if kb is not None else float("inf")
+        rec["stable"] = lin.radius < 1.0
+        rec["bound"] = {"form": "kappa", "kappa": rec["kappa_bound"]}
+        return rec
+    nsub = plant_substeps(sc)
+    kw = dict(normal=tuple(n), extra_delay=e, joint_damping=joint_damping(sc), substeps=nsub)
+    Phi = st.contact_loop_matrix(J, D, D_bar, M, b_r * M, k_r * M, k, c, sc.step_size, **kw)
+    ev = np.linalg.eigvals(Phi)
+    rec["model"], rec["substeps"] = "compliant-linearised", nsub
+    rec["spectral_radius"] = float(np.abs(ev).max())
+    rec["stable"] = rec["spectral_radius"] < 1.0
+    rec["eigenvalues"] = _cplx(sorted(ev, key=lambda z: -abs(z))[:6])
+    kb = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, b_r, k_r, **kw)
+    rec["kappa_bound"] = float(kb)
+    s = st.compliant_diagonal_bound(J, D, D_bar, ray, k, c, sc.step_size, b_r, k_r, **kw)
+    rec["diagonal_bound"] = {"ray": list(ray), "scale": float(s), "m_trans": s * ray[0], "m_rot": s * ray[1]}
+    rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
+                    {"form": form, "scale": float(s), "ray": list(ray)} if form == "diagonal" else {"form": form})
+    if delays[arm]["torque"] or e:
+        rec["note"] = "extra delay taken on the torque path (the estimator uses its own tau_{k-1})"
     return rec
 
 
@@ -269,26 +360,64 @@ def free_space_radius(sc, friction: bool, kappa: float = 2.0) -> float:
                                                            sc.step_size, normal=tuple(n), joint_damping=Fv)))
 
 
+#: N/m: above this stiffness the exact linearisation's eigenvalues are not resolved by finite
+#: differences in double precision (measured at 1e9 N/m, c = 650: spectral radius 0.945, 0.995,
+#: 1.024 at steps 5e-9, 1e-8, 2e-8 while the matrices agree to 2e-6): the wrench state is
+#: k J dq to ~1e-6, and the eigenvalue problem amplifies that error; the column is left empty.
+EXACT_MAX_STIFFNESS = 1e7
+
+
 def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
     """Least kappa (form "kappa") or scale s along ray (form "diagonal") that keeps the linearised
     single-arm contact loop stable (stability.compliant_kappa_bound / compliant_diagonal_bound) at the
     plant's q0, stiffness k and damping c (default: the scenario's), with the plant's friction.
-    {"bound": float or None (no value stabilises the loop), "stiffness", "damping", "note"}."""
+    {"bound": float or None (no value stabilises the loop), "stiffness", "damping", "note",
+    "bound_zoh", "substeps", "exact"}: "bound" with the plant's own sub-steps and sensor timing (the
+    improved model), "bound_zoh" the plant discretised exactly with the sensor read at t_k (the
+    model before issue 16), "exact" the bound of the exact linearisation (cosim.linearise; kappa
+    form up to EXACT_MAX_STIFFNESS only, else None)."""
     from controllers import stability as st
     plant = _plant(sc)
     _, _, J, D, n = _single(sc)
     D_bar, b_r, k_r = _arm_setup(sc)
     k = float(sc.value(f"{plant}.contact_stiffness")) if k is None else float(k)
     c = float(sc.value(f"{plant}.contact_damping")) if c is None else float(c)
+    at = sc.with_values({f"{plant}.contact_model": "compliant", f"{plant}.contact_stiffness": k,
+                         f"{plant}.contact_damping": c})
+    nsub = plant_substeps(at)
     kw = dict(b_ratio=b_r, k_ratio=k_r, normal=tuple(n), joint_damping=joint_damping(sc),
               extra_delay=max(d["loop"] for d in loop_delays(sc).values()))
-    if form == "kappa":
-        b = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, **kw)
-    else:
-        b = st.compliant_diagonal_bound(J, D, D_bar, tuple(ray), k, c, sc.step_size, **kw)
-    finite = bool(np.isfinite(b))
-    return {"bound": float(b) if finite else None, "stiffness": k, "damping": c,
-            "note": "" if finite else "no value stabilises the linearised loop"}
+    out = {}
+    for key, sub in (("bound", nsub), ("bound_zoh", None)):
+        if form == "kappa":
+            b = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, substeps=sub, **kw)
+        else:
+            b = st.compliant_diagonal_bound(J, D, D_bar, tuple(ray), k, c, sc.step_size, substeps=sub, **kw)
+        out[key] = float(b) if np.isfinite(b) else None
+    exact = None
+    if form == "kappa" and out["bound"] is not None and k <= EXACT_MAX_STIFFNESS:
+        exact = _exact_bound(at, out["bound"])
+    return {"bound": out["bound"], "bound_zoh": out["bound_zoh"], "substeps": nsub, "exact": exact,
+            "stiffness": k, "damping": c,
+            "note": "" if out["bound"] is not None else "no value stabilises the linearised loop"}
+
+
+_EXACT_CACHE = {}
+
+
+def _exact_bound(sc, guess):
+    """The exact linearisation's kappa bound (cosim.linearise.radius_bound) near guess (cached per
+    contact and delays: the figures of one set-up share it)."""
+    from .linearise import radius_bound
+    plant = _plant(sc)
+    key = (float(sc.value(f"{plant}.contact_stiffness")), float(sc.value(f"{plant}.contact_damping")),
+           sc.algorithm, str(loop_delays(sc)))
+    if key not in _EXACT_CACHE:
+        r = radius_bound(sc, 0.97 * guess, 1.03 * guess, rtol=2e-3)
+        _EXACT_CACHE[key] = {"bound": r["bound"], "bracket": r["bracket"], "fd_step": r["fd_step"],
+                             "fd_agreement": r["fd_agreement"], "radius_lo": r["radius_lo"],
+                             "radius_hi": r["radius_hi"], "probes": len(r["probes"])}
+    return dict(_EXACT_CACHE[key])
 
 
 def point_contact_prediction(sc, form="kappa", ray=None, zeta=0.5) -> dict:
@@ -322,6 +451,8 @@ def format_text(rec):
     """Human-readable summary of predict()."""
     if not rec.get("available"):
         return f"theory not available: {rec.get('reason')}"
+    if rec.get("model", "rigid") != "rigid":
+        return _format_compliant(rec)
     lines = [f"Theorem {rec['theorem']} (rigid), algorithm {rec['algorithm']}, "
              f"extra loop delay e = {rec['extra_delay']} sample(s)"]
     for arm, a in rec["arms"].items():
@@ -337,6 +468,30 @@ def format_text(rec):
     d = rec["diagonal_bound"]
     lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): "
                  f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
+    if "note" in rec:
+        lines.append(f"  note: {rec['note']}")
+    lines.append("  model: rigid")
+    return "\n".join(lines)
+
+
+def _format_compliant(rec):
+    c = rec["contact"]
+    how = (f"the plant's {rec['substeps']} sub-steps" if rec["model"] == "compliant-linearised"
+           else f"exact linearisation of the loop ({rec['why_numerical']})")
+    lines = [f"Theorem 1 set-up, compliant contact k = {c['stiffness']:g} N/m, c = {c['damping']:g} N s/m "
+             f"(model {rec['model']}: {how}), algorithm {rec['algorithm']}, extra loop delay e = "
+             f"{rec['extra_delay']} sample(s)"]
+    for arm, a in rec["arms"].items():
+        imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
+        lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
+    ev = ", ".join(f"{re:.4g}{im:+.3g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in rec["eigenvalues"])
+    lines.append(f"  largest eigenvalues of the sampled loop: {ev}")
+    lines.append(f"  spectral radius: {rec['spectral_radius']:.4f} -> {'stable' if rec['stable'] else 'UNSTABLE'}")
+    lines.append(f"  kappa* = {rec['kappa_bound']:.4f} (rigid Theorem 1: {rec['kappa_bound_rigid']:.4f})")
+    if "diagonal_bound" in rec:
+        d = rec["diagonal_bound"]
+        lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): "
+                     f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
     if "note" in rec:
         lines.append(f"  note: {rec['note']}")
     return "\n".join(lines)

@@ -160,7 +160,14 @@ def test_same_table_on_every_executor(tmp_path, scheduler):
     assert [(r["arm1.kappa"], r["plant.contact_stiffness"]) for r in rows] == \
         [(0.9, 1e5), (0.9, 1e6), (2.0, 1e5), (2.0, 1e6)]
     assert all(r["status"] == "completed" for r in rows)
-    assert rows[0]["theory.spectral_radius"] == pytest.approx(1 / 9)    # |1 - 1/kappa|
+    # the theory of the point's own scenario: the compliant contact's linearised loop
+    from cosim.scenario import Scenario
+    from cosim.theory import predict
+    pred = predict(Scenario.load(SCEN).with_values({
+        "plant.contact_model": "compliant", "stop_time": 0.3, "arm1.kappa": 0.9,
+        "plant.contact_stiffness": 1e5}))
+    assert pred["model"] == "compliant-linearised"
+    assert rows[0]["theory.spectral_radius"] == pytest.approx(pred["spectral_radius"])
     assert rows[0]["t_end"] == pytest.approx(0.3)
     assert tables["local2"] == rows
     assert tables["tcp"] == rows

@@ -1,0 +1,43 @@
+"""The exact linearisation of one macro step of the simulated single-arm loop (cosim.linearise)."""
+
+import numpy as np
+import pytest
+
+from cosim import linearise as L
+from cosim.experiments import SCENARIOS
+from cosim.scenario import Scenario
+from cosim.theory import predict
+
+ROW = {"plant.contact_model": "compliant", "plant.contact_stiffness": 1e6, "plant.contact_damping": 650.0}
+
+
+@pytest.fixture(scope="module")
+def loop():
+    return L.build_loop(Scenario.load(SCENARIOS / "single_arm_step.toml").with_values(ROW))
+
+
+def test_operating_point_is_a_fixed_point_and_steps_agree(loop):
+    loop.set_impedance(kappa=3.0)
+    lin = L.linearise(loop)
+    r = loop.F(lin.x) - lin.x
+    assert np.max(np.abs(r) / loop.scales()) < 1e-8
+    assert abs(lin.x[14] + 20.0) < 1.0                       # pushing ~20 N on the surface
+    assert lin.agreement < 1e-4                              # two step sizes agree
+    assert lin.radius < 1.0
+
+
+def test_radius_crosses_one_at_the_simulated_bound(loop):
+    """Simulated bound at this row: 2.675 (bisection on the FMUs, rtol 2 %, issue 16)."""
+    rho = {}
+    for kappa in (2.675 * 0.96, 2.675 * 1.06):
+        loop.set_impedance(kappa=kappa)
+        rho[kappa] = L.linearise(loop).radius
+    lo, hi = sorted(rho)
+    assert rho[lo] >= 1.0 > rho[hi], rho
+
+
+def test_exact_and_improved_analytic_radius_agree(loop):
+    sc = Scenario.load(SCENARIOS / "single_arm_step.toml").with_values({**ROW, "arm1.kappa": 2.0})
+    loop.set_impedance(kappa=2.0)
+    exact = L.linearise(loop).radius
+    assert predict(sc)["spectral_radius"] == pytest.approx(exact, rel=2e-3)
