@@ -253,7 +253,8 @@ def _segments(run, timing):
     out = []
     for i, sg in enumerate(segs):
         p = sg.get("prediction") or {}
-        t0, t1 = float(sg.get("t0", 0.0)), float(sg.get("t1", t_end))
+        # a run that ended early (diverged) ends its last segment where it ended
+        t0, t1 = float(sg.get("t0", 0.0)), min(float(sg.get("t1", t_end)), t_end)
         pred = {k: p.get(k) for k in ("available", "theorem", "stable", "spectral_radius",
                                      "kappa_bound", "reason") if k in p}
         row = {"t0": t0, "t1": t1, "changed": sg.get("changed", []), "predicted": pred}
