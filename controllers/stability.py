@@ -32,7 +32,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from controllers.errors import ControllerError  # one error module per package (contracts.md)
 from controllers.internal_force import object_jacobian_T  # eq. 16
@@ -664,6 +663,7 @@ def contact_loop_model(
         aug = np.zeros((18, 18))
         aug[:12, :12] = Ac * h
         aug[:12, 12:] = Bc * h
+        import scipy.linalg   # here, not at import: 0.3-0.5 s of `rifi run`'s start-up
         E = scipy.linalg.expm(aug)  # zero-order hold, exact
         Ad, Bd = E[:12, :12], E[:12, 12:]
     else:

@@ -1,16 +1,36 @@
 """PUMA 560 plant: arm model, the paper's two scenes (surface contact, dual arm + rod), sensors.
 
 Plain classes with a step-style API; no FMI code here (fmus/ adapts them).
+
+The names below are imported on first use (PEP 562): a module that needs plant.errors or
+plant.puma560 (the controllers) does not import both scenes with them (issue 18, start-up).
 """
 
-from .dual_arm_object import DualArmObject, DualArmObjectParams, DualOutputs
-from .errors import PlantError
-from .puma560 import PAPER_D_BAR, QN, QR, QS, QZ, TORQUE_LIMITS, Puma560, pose_to_se3, se3_to_pose
-from .sensors import Encoder, ForceTorqueSensor, SensorParams
-from .surface_contact import SurfaceContact, SurfaceContactParams, SurfaceOutputs
+import importlib
 
-__all__ = [
-    "PlantError", "Puma560", "QZ", "QR", "QS", "QN", "TORQUE_LIMITS", "PAPER_D_BAR", "pose_to_se3",
-    "se3_to_pose", "SensorParams", "ForceTorqueSensor", "Encoder", "SurfaceContactParams",
-    "SurfaceContact", "SurfaceOutputs", "DualArmObjectParams", "DualArmObject", "DualOutputs",
-]
+# name -> submodule that defines it (relative: the FMUs bundle this package under another name)
+_EXPORTS = {
+    "PlantError": "errors",
+    "Puma560": "puma560", "QZ": "puma560", "QR": "puma560", "QS": "puma560", "QN": "puma560",
+    "TORQUE_LIMITS": "puma560", "PAPER_D_BAR": "puma560", "pose_to_se3": "puma560",
+    "se3_to_pose": "puma560",
+    "SensorParams": "sensors", "ForceTorqueSensor": "sensors", "Encoder": "sensors",
+    "SurfaceContactParams": "surface_contact", "SurfaceContact": "surface_contact",
+    "SurfaceOutputs": "surface_contact",
+    "DualArmObjectParams": "dual_arm_object", "DualArmObject": "dual_arm_object",
+    "DualOutputs": "dual_arm_object",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

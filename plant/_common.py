@@ -110,9 +110,20 @@ def check_tau_pair(tau1, tau2):
 
     The fast path takes a 6-list or a (6,) array each (what the FMU and the in-process
     master pass); anything else, or a non-finite sum, goes through check_tau, which
-    converts or raises the error naming tau1 / tau2.
+    converts or raises the error naming tau1 / tau2. Two lists of floats (the FMU's value
+    lists, the usual case) are joined and converted by one np.array call, and their finite
+    test sums the lists themselves (~2 us instead of ~5: no empty array, slice copies, tolist).
     """
-    if _six(tau1) and _six(tau2):
+    if type(tau1) is list and type(tau2) is list and len(tau1) == 6 and len(tau2) == 6:
+        try:
+            finite = math.isfinite(sum(tau1) + sum(tau2))   # NaN or inf anywhere: not finite
+        except (TypeError, OverflowError):                  # not floats: check_tau says which
+            finite = False
+        if finite:
+            tau = np.array(tau1 + tau2, dtype=float)
+            if tau.shape == (12,):
+                return tau
+    elif _six(tau1) and _six(tau2):
         tau = np.empty(12)
         try:
             tau[:6] = tau1

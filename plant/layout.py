@@ -47,7 +47,6 @@ import math
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "BALL_TIP_LENGTH", "BALL_TIP_TOOL", "SURFACE_Q0", "OBJECT_POSE_41", "OBJECT_POSE_42",
@@ -62,9 +61,13 @@ SURFACE_Q0 = np.deg2rad(np.array([0.0, 40.0, -190.0, 0.0, -30.0, 0.0]))
 OBJECT_LENGTH = 0.38  # m
 # eq. 41: object frame in world, identity rotation
 OBJECT_POSE_41 = np.array([0.650, 0.150, 0.450, 0.0, 0.0, 0.0, 1.0])
-# eq. 42: rotation about y by asin(0.287) (the printed matrix, re-orthonormalised)
+# eq. 42: the printed matrix _R42 (not quite orthonormal) made a rotation: its nearest rotation,
+# about y by atan2(0.287, 0.958). The quaternion is written out as scipy's
+# Rotation.from_matrix(_R42).as_quat() gives it (to the bit; tests/test_startup.py checks both),
+# so that this module does not import scipy.spatial (0.15-0.4 s of every process's start-up).
 _R42 = np.array([[0.958, 0.0, 0.287], [0.0, 1.0, 0.0], [-0.287, 0.0, 0.958]])
-OBJECT_POSE_42 = np.concatenate([[0.800, 0.150, 0.250], Rotation.from_matrix(_R42).as_quat()])
+_QUAT_42 = (0.0, 0.14502361987954066, 0.0, 0.98942819328996)   # [x, y, z, w]
+OBJECT_POSE_42 = np.array([0.800, 0.150, 0.250, *_QUAT_42])
 
 BASE1 = pin.SE3.Identity()
 BASE2 = pin.SE3(pin.utils.rotate("z", math.pi), np.array([1.28, 0.50, 0.0]))  # facing arm 1

@@ -61,8 +61,10 @@ class ForceTorqueSensor:
     def measure(self, wrench, dt):
         """Update with the true wrench at the end of a step of length dt; return the reading."""
         if self.ideal:
+            # one copy, kept and returned: an ideal sensor never reads _y back (only
+            # get_state copies it), so the reading need not be a second copy (hot path)
             self._y = np.array(wrench, dtype=float)
-            return self._y.copy()
+            return self._y
         x = np.asarray(wrench, dtype=float) + self._bias
         if self.params.ft_noise_std > 0:
             x = x + self.params.ft_noise_std * self._rng.standard_normal(6)
