@@ -44,6 +44,7 @@ import fmus.dual_arm_object_plant  # noqa: E402,F401
 import fmus.surface_contact_plant  # noqa: E402,F401
 import plant.dual_arm_object  # noqa: E402,F401
 import plant.surface_contact  # noqa: E402,F401
+from cosim.linearise import adapter_values  # noqa: E402
 from cosim.master import Master  # noqa: E402
 from cosim.mcap_log import layout  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
@@ -51,21 +52,6 @@ from cosim.scenario import Scenario  # noqa: E402
 __all__ = ["run_inprocess", "main"]
 
 _INDEXED = re.compile(r"^(.+)\[(\d+)\]$")
-
-
-def _value_fn(sc, inst, table):
-    """value(name) of an instance as the FMU adapter sees it: the scenario's value, else the
-    start value of the adapter's variable table (exact; the XML start has 16 digits only)."""
-    starts = {row.name: row.start for row in table}
-    inst_ = sc.instances[inst]
-
-    def value(name):
-        names = inst_.model.expand(name)
-        if any(n in inst_.parameters or n in inst_.inputs for n in names):
-            return sc.value(f"{inst}.{name}")
-        v = starts[name]
-        return list(v) if isinstance(v, (list, tuple)) else v
-    return value
 
 
 def _inputs(sc, inst, names):
@@ -116,7 +102,7 @@ def run_inprocess(sc, link_poses=True):
     dual = models[plant_name] == "DualArmObjectPlant"
     if any(m == "CommsDelay" for m in models.values()):
         raise ValueError("in-process path: no CommsDelay")
-    ctrl = {a: ArmController(arm_params(_value_fn(sc, a, ARM_VARS))) for a in arms}
+    ctrl = {a: ArmController(arm_params(adapter_values(sc, a, ARM_VARS))) for a in arms}
     inputs = {a: _inputs(sc, a, ("xi", "setpoint")) for a in arms}
     h, N = sc.step_size, sc.n_steps
     rec = {k: [] for k in ("tau1", "tau2", "wrench1", "wrench2", "q1", "q2", "xi_measured1",
@@ -125,7 +111,7 @@ def run_inprocess(sc, link_poses=True):
         from fmus.dual_arm_object_plant import VARIABLES as PLANT_VARS
         from fmus.dual_arm_object_plant import params_from_values as plant_params
         from plant.dual_arm_object import DualArmObject
-        plant = DualArmObject(plant_params(_value_fn(sc, plant_name, PLANT_VARS)))
+        plant = DualArmObject(plant_params(adapter_values(sc, plant_name, PLANT_VARS)))
         y = plant.outputs_flat()
         c1, c2 = ctrl["arm1"], ctrl["arm2"]
         in1, in2 = inputs["arm1"], inputs["arm2"]
@@ -155,7 +141,7 @@ def run_inprocess(sc, link_poses=True):
         from fmus.surface_contact_plant import VARIABLES as PLANT_VARS
         from fmus.surface_contact_plant import params_from_values as plant_params
         from plant.surface_contact import SurfaceContact
-        plant = SurfaceContact(plant_params(_value_fn(sc, plant_name, PLANT_VARS)))
+        plant = SurfaceContact(plant_params(adapter_values(sc, plant_name, PLANT_VARS)))
         y = plant.outputs()
         c1 = ctrl["arm1"]
         in1 = inputs["arm1"]

@@ -36,7 +36,7 @@ SETTLE_TIME = 0.4
 SETTLE_KAPPA = 6.0
 
 
-def _value_fn(sc, inst, table):
+def adapter_values(sc, inst, table):
     """value(name) of an instance as its FMU adapter sees it: the scenario's value, else the
     start value of the adapter's table (the same values the FMU builds its library object from)."""
     starts = {row.name: row.start for row in table}
@@ -68,8 +68,8 @@ class Loop:
             raise ValueError("cosim.linearise: single-arm scenarios (one ArmController, a "
                              "SurfaceContactPlant) only")
         self.sc, self.arm, self.h = sc, arms[0], sc.step_size
-        self.plant = SurfaceContact(plant_params(_value_fn(sc, plant, PLANT_VARS)))
-        self.ctrl = ArmController(arm_params(_value_fn(sc, self.arm, ARM_VARS)))
+        self.plant = SurfaceContact(plant_params(adapter_values(sc, plant, PLANT_VARS)))
+        self.ctrl = ArmController(arm_params(adapter_values(sc, self.arm, ARM_VARS)))
         if self.plant.params.sensors.encoder_counts_per_rev:
             raise ValueError("cosim.linearise: quantised encoders have no linearisation "
                              "(set plant.encoder_counts_per_rev = 0)")

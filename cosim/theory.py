@@ -219,8 +219,8 @@ def plant_substeps(sc) -> int:
     from fmus.surface_contact_plant import VARIABLES, params_from_values
     from plant.surface_contact import SurfaceContact
 
-    from .linearise import _value_fn
-    plant = SurfaceContact(params_from_values(_value_fn(sc, _plant(sc), VARIABLES)))
+    from .linearise import adapter_values
+    plant = SurfaceContact(params_from_values(adapter_values(sc, _plant(sc), VARIABLES)))
     return int(plant._division(sc.step_size)[1])
 
 
