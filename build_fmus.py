@@ -297,6 +297,8 @@ def _finish(partial: Path, out: Path, model: str, loader: Path, python: dict) ->
             zout.writestr(zipfile.ZipInfo(name, item.date_time), zin.read(item),
                           zipfile.ZIP_DEFLATED)
         zout.write(loader, pythonfmu_so)
+        for name, data in _bytecode(zin, python["executable"]):
+            zout.writestr(name, data)
         record = _python_record(model, python)
         zout.writestr("resources/rifi_python.txt", record)
         stamp = json.loads(zin.read("resources/rifi_build.json"))
@@ -306,6 +308,37 @@ def _finish(partial: Path, out: Path, model: str, loader: Path, python: dict) ->
             packages, stamp["package"]))
     os.replace(tmp, out)
     partial.unlink()
+
+
+_COMPILE = """
+import compileall, py_compile, sys
+ok = compileall.compile_dir(sys.argv[1], ddir=sys.argv[2], quiet=1, workers=1,
+                            invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+sys.exit(0 if ok else 1)
+"""
+
+
+def _bytecode(zin: zipfile.ZipFile, executable: str):
+    """(zip name, bytes) of the bundled modules compiled by the FMU's own interpreter.
+
+    An FMU is extracted to a new folder in every process, so Python would compile its
+    bundled sources on every start (~0.1-0.3 s for controllers/, plant/, fmus/; pythonfmu
+    packs no __pycache__).  Unchecked-hash .pyc files are used as they are: the FMU's
+    sources never change after the build.  Another interpreter version ignores them."""
+    with tempfile.TemporaryDirectory(prefix="rifi_pyc_") as tmp:
+        root = Path(tmp)
+        for item in zin.infolist():
+            if item.filename.startswith("resources/") and item.filename.endswith(".py"):
+                f = root / item.filename
+                f.parent.mkdir(parents=True, exist_ok=True)
+                f.write_bytes(zin.read(item))
+        run = subprocess.run([executable, "-c", _COMPILE, str(root / "resources"), "resources"],
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            raise BuildError(f"compiling the bundled modules with {executable}: "
+                             f"{(run.stdout + run.stderr).strip()[-300:]}")
+        return [(str(f.relative_to(root)), f.read_bytes())
+                for f in sorted(root.rglob("__pycache__/*.pyc"))]
 
 
 def _worker(dest: Path, models: list[str], python: dict, loader: Path) -> None:

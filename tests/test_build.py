@@ -3,6 +3,7 @@
 import json
 import re
 import time
+import sys
 import zipfile
 import xml.etree.ElementTree as ET
 
@@ -206,3 +207,23 @@ def test_forced_build_into_another_folder(tmp_path):
     assert {m: manifest[m]["hash"] for m in MODELS} == {m: build_fmus.source_hash(m) for m in MODELS}
     assert not list(tmp_path.glob(".*.partial.fmu"))
     assert "up to date" in (build_fmus.build_all(tmp_path, log=said.append) and said[-1])
+
+
+def test_fmus_carry_bytecode_of_their_modules(dist):
+    """Every bundled module has an unchecked-hash .pyc for the build's interpreter, so an
+    FMU extracted afresh in each process does not compile its sources on every start."""
+    import importlib.util
+    tag = sys.implementation.cache_tag
+    for model, path in dist.items():
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+            assert sources
+            for src in sources:
+                folder, _, file = src.rpartition("/")
+                pyc = f"{folder}/__pycache__/{file[:-3]}.{tag}.pyc"
+                assert pyc in names, (model, src)
+            data = z.read(pyc)
+            flags = int.from_bytes(data[4:8], "little")
+            assert flags == 0b01, flags          # hash-based (bit 0), not checked (bit 1)
+            assert data[:4] == importlib.util.MAGIC_NUMBER
