@@ -344,3 +344,20 @@ def test_12_a_scenario_without_stop_gets_the_default_divergence_stop(tmp_path):
     assert res.status == "diverged" and "default stop" in res.message, res.message
     s.write_text("stop = []\n" + s.read_text())           # the opt-out
     assert Scenario.load(s).stops == []
+
+
+def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
+    """Any error rifi did not foresee: one line naming it, exit 1; --debug shows the
+    traceback (here the theory raising something that is not a bad value)."""
+    import cosim.theory
+    from cosim.cli import main
+
+    def boom(sc):
+        raise RuntimeError("boom in the theory")
+    monkeypatch.setattr(cosim.theory, "predict", boom)
+    assert main(["theory", str(SINGLE)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "RuntimeError: boom in the theory" in err
+    assert "--debug" in err
+    with pytest.raises(RuntimeError, match="boom"):
+        main(["theory", str(SINGLE), "--debug"])
