@@ -34,6 +34,7 @@ EXTENSIONS = {
     "sweep": "cosim.sweep",
     "export-ssp": "cosim.export_ssp",
     "urdf": "cosim.urdf",
+    "explain-bounds": "cosim.experimental_bounds",
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
