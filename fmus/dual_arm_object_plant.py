@@ -20,10 +20,12 @@ from plant.dual_arm_object import DualArmObject, DualArmObjectParams
 from plant.layout import grasp_frames
 from plant.puma560 import se3_to_pose
 from plant.sensors import SensorParams
+from plant.surface_contact import JOINT_DAMPING, JOINT_STIFFNESS
 
 __all__ = ["DualArmObjectPlant", "params_from_values"]
 
 _D = DualArmObjectParams()
+_JK, _JD = JOINT_STIFFNESS, JOINT_DAMPING   # the library's None defaults
 _G1, _G2 = grasp_frames(_D.object_length)
 _R = "Real"
 _P = lambda M: se3_to_pose(M).tolist()   # noqa: E731
@@ -104,6 +106,15 @@ VARIABLES = (
     Var("arm2_link_poses", _R, "output", "continuous", LINK_POSES_UNITS, "arm 2: poses in world "
         "of links 1..6 and the tool, row-major", size=49, labels=LINK_POSES_LABELS, depends=(),
         group="poses"),
+    # appended after the outputs, so that the value references of the rows above are unchanged
+    Var("joint_model", "String", "parameter", "fixed", "", "'rigid' (stiff joints, link-side "
+        "encoders) or 'flexible' (motor inertia G^2 Jm, spring and damper to the link, "
+        "motor-side encoders), both arms", _D.joint_model),
+    Var("joint_stiffness", _R, "parameter", "fixed", "N.m/rad", "joint (gear) stiffness, joint "
+        "side, both arms (flexible; defaults are estimates, see plant.surface_contact)",
+        list(_JK), 6, min=0.0, min_exclusive=True, labels=JOINT_LABELS),
+    Var("joint_damping", _R, "parameter", "fixed", "N.m.s/rad", "joint (gear) damping, joint "
+        "side, both arms (flexible)", list(_JD), 6, min=0.0, labels=JOINT_LABELS),
 )
 
 # the plant group in table order = the order of DualArmObject.outputs_flat()
@@ -130,7 +141,9 @@ def params_from_values(value) -> DualArmObjectParams:
         pedestal=value("pedestal"), friction=value("friction"),
         baumgarte=tuple(kp_kd) if any(kp_kd) else None, substep=value("substep") or None,
         sensors1=SensorParams(**sensor_kwargs(value, "arm1_")),
-        sensors2=SensorParams(**sensor_kwargs(value, "arm2_")))
+        sensors2=SensorParams(**sensor_kwargs(value, "arm2_")),
+        joint_model=value("joint_model"), joint_stiffness=tuple(value("joint_stiffness")),
+        joint_damping=tuple(value("joint_damping")))
 
 
 class DualArmObjectPlant(TableSlave):

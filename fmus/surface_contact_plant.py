@@ -5,7 +5,8 @@ plant.surface_contact.SurfaceContact.  doStep(t, h) integrates [t, t+h) with tau
 (the plant's own sub-steps); no output depends on the input at the same instant.
 Sentinels for the library's ``None`` defaults: substep = 0 (safe default from the
 stiffness), baumgarte = (0, 0) (critically damped default), use_surface_point = false
-(the plane passes through the tool point at q0).
+(the plane passes through the tool point at q0). joint_model 'flexible': q and qd are the
+motor-side encoder readings (in joint units), tip_position and link_poses the links'.
 """
 
 from __future__ import annotations
@@ -70,6 +71,15 @@ VARIABLES = (
     Var("link_poses", _R, "output", "continuous", LINK_POSES_UNITS, "poses in world of links 1..6 "
         "and the tool, row-major [px py pz qx qy qz qw]", size=49, labels=LINK_POSES_LABELS,
         depends=(), group="poses"),
+    # appended after the outputs, so that the value references of the rows above are unchanged
+    Var("joint_model", "String", "parameter", "fixed", "", "'rigid' (stiff joints, link-side "
+        "encoders) or 'flexible' (motor inertia G^2 Jm, spring and damper to the link, "
+        "motor-side encoders)", _D.joint_model),
+    Var("joint_stiffness", _R, "parameter", "fixed", "N.m/rad", "joint (gear) stiffness, joint "
+        "side (flexible; defaults are estimates, see plant.surface_contact)",
+        list(_D.joint_stiffness), 6, min=0.0, min_exclusive=True, labels=JOINT_LABELS),
+    Var("joint_damping", _R, "parameter", "fixed", "N.m.s/rad", "joint (gear) damping, joint "
+        "side (flexible)", list(_D.joint_damping), 6, min=0.0, labels=JOINT_LABELS),
 )
 
 
@@ -83,7 +93,8 @@ def params_from_values(value) -> SurfaceContactParams:
         friction=value("friction"), surface_normal=tuple(value("surface_normal")),
         surface_point=tuple(value("surface_point")) if value("use_surface_point") else None,
         substep=value("substep") or None, baumgarte=tuple(kp_kd) if any(kp_kd) else None,
-        sensors=SensorParams(**sensor_kwargs(value)))
+        sensors=SensorParams(**sensor_kwargs(value)), joint_model=value("joint_model"),
+        joint_stiffness=tuple(value("joint_stiffness")), joint_damping=tuple(value("joint_damping")))
 
 
 class SurfaceContactPlant(TableSlave):

@@ -32,6 +32,16 @@ twist sqrt(2 k_r / I_x); clamped: sqrt(k / m_t), m_t the smallest Cartesian mass
 point); pass substep = 0.2 / fastest_mode to resolve the sensor vibration itself (slow).
 Both default sub-steps also stay below the friction limit (_common.friction_substep).
 
+Joint models
+------------
+joint_model "rigid" (default) or "flexible", as in plant.surface_contact (see its docstring for
+the equations, the integration and the sources of the values): each joint of both arms a
+motor inertia G^2 Jm on a spring and damper (joint_stiffness, joint_damping, the same six
+values for both arms) to its link; tau and the friction act on the motors; q1/q2 and qd1/qd2
+are the motor-side encoder readings (joint units). The links' constrained mobility
+P = d(link accelerations)/d(spring torques) is taken once per macro step by differencing
+the (affine in the torques) link dynamics with unit torques, rigid or compliant grasp.
+
 FMU use: ``advance`` is ``step`` without building the outputs; ``outputs_flat`` and
 ``link_poses_flat`` give the same numbers as flat lists of floats (the FMU's value list).
 
@@ -53,12 +63,14 @@ import pinocchio as pin
 from . import _common as C
 from . import layout
 from .errors import PlantError
-from .puma560 import (FrictionModel, Puma560, add_arm, as_se3, frame_pose_list, frame_poses, pose_to_se3,
+from .puma560 import (ARMATURE, GEAR_RATIO, FrictionModel, Puma560, add_arm, as_se3, frame_pose_list, frame_poses, pose_to_se3,
                       se3_to_pose)
 from .sensors import Encoder, ForceTorqueSensor, SensorParams
 
 __all__ = ["DualArmObjectParams", "DualArmObject", "DualOutputs", "GRASP_MODELS", "OBJECT_CONSTRAINTS",
-           "ROD_RADIUS", "GRAVITY"]
+           "ROD_RADIUS", "GRAVITY", "JOINT_MODELS"]
+
+JOINT_MODELS = ("rigid", "flexible")
 
 GRASP_MODELS = ("rigid", "compliant")
 OBJECT_CONSTRAINTS = ("free", "clamped")
@@ -103,6 +115,9 @@ class DualArmObjectParams:
     substep: float = None
     sensors1: SensorParams = field(default_factory=SensorParams)
     sensors2: SensorParams = field(default_factory=SensorParams)
+    joint_model: str = "rigid"
+    joint_stiffness: tuple = None  # N m/rad; None: plant.surface_contact.JOINT_STIFFNESS
+    joint_damping: tuple = None  # N m s/rad; None: plant.surface_contact.JOINT_DAMPING
 
     def __post_init__(self):
         if self.grasp_model not in GRASP_MODELS:
@@ -124,6 +139,16 @@ class DualArmObjectParams:
             C.positive("substep", self.substep)
         if self.baumgarte is not None:
             C.baumgarte_gains(1.0, self.baumgarte)
+        if self.joint_model not in JOINT_MODELS:
+            raise PlantError(f"joint_model must be one of {JOINT_MODELS}, got {self.joint_model!r}")
+        if self.joint_stiffness is not None:
+            k = C.vector("joint_stiffness", self.joint_stiffness, 6)
+            for i in range(6):
+                C.positive(f"joint_stiffness[{i}]", k[i])
+        if self.joint_damping is not None:
+            d = C.vector("joint_damping", self.joint_damping, 6)
+            for i in range(6):
+                C.nonnegative(f"joint_damping[{i}]", d[i])
 
     @property
     def object_mass(self):
@@ -180,6 +205,11 @@ class DualArmObject:
             self._jo = jo
             self._grasp_fid = [model.addFrame(pin.Frame(f"grasp{i + 1}", jo, self.grasps[i].inverse(),
                                                         pin.FrameType.OP_FRAME)) for i in range(2)]
+        self._flex = p.joint_model == "flexible"
+        if self._flex:  # the links without the rotors: the motors are their own bodies
+            armature = model.armature.copy()
+            armature[:12] = 0.0
+            model.armature = armature
         self.model = model
         self.data = model.createData()
         self.nq, self.nv = model.nq, model.nv
@@ -203,8 +233,22 @@ class DualArmObject:
         self._c = c
         self._cr = c * ROT_STIFFNESS_RADIUS ** 2 if p.grasp_rot_stiffness is None else (
             c * self._kr / k)
-        D_diag = np.concatenate([np.diag(self.arms[i].inertia(qs[i])) for i in range(2)])
-        h_max = C.friction_substep(D_diag) if p.friction else np.inf
+        if self._flex:  # friction on the motors; resolve the fastest joint mode (accuracy)
+            from .surface_contact import JOINT_DAMPING, JOINT_STIFFNESS
+            kj = JOINT_STIFFNESS if p.joint_stiffness is None else p.joint_stiffness
+            dj = JOINT_DAMPING if p.joint_damping is None else p.joint_damping
+            self._Kj = np.tile(C.vector("joint_stiffness", kj, 6), 2)
+            self._Dj = np.tile(C.vector("joint_damping", dj, 6), 2)
+            self._Binv = 1.0 / np.tile(ARMATURE, 2)
+            self._enc_scale = np.abs(GEAR_RATIO)
+            Minv = pin.computeMinverse(model, self.data, q)
+            Minv = np.triu(Minv) + np.triu(Minv, 1).T
+            omega_j = np.sqrt(self._Kj * (self._Binv + np.diag(Minv)[:12]))
+            h_max = C.friction_substep(np.tile(ARMATURE, 2)) if p.friction else np.inf
+            h_max = min(h_max, C.OMEGA_H / float(omega_j.max()))
+        else:
+            D_diag = np.concatenate([np.diag(self.arms[i].inertia(qs[i])) for i in range(2)])
+            h_max = C.friction_substep(D_diag) if p.friction else np.inf
         if self.rigid:
             h_default = min(C.RIGID_SUBSTEP_MAX, h_max)
         else:
@@ -240,6 +284,7 @@ class DualArmObject:
         self._e = np.zeros(12)
         self._tril = np.tril_indices(self.nv, -1)
         self._friction = FrictionModel(2) if p.friction else None
+        self._lfric = None if self._flex else self._friction  # rigid joints: friction on the links
         self._tau_full = np.zeros(self.nv)
         self._tau_arms = self._tau_full[:12]   # view: the arms' joints
         self._ft = (ForceTorqueSensor(p.sensors1), ForceTorqueSensor(p.sensors2))
@@ -256,10 +301,15 @@ class DualArmObject:
         self._tau = np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w[i]
                                     for i in range(2)])
         self._steps = 0
+        s0 = self._tau
+        if self._flex:  # links at q0, springs pre-loaded by the static torques
+            self._theta = self._q[:12] + self._tau / self._Kj
+            self._w = np.zeros(12)
+            s0 = self._Kj * (self._theta - self._q[:12])
         if self.rigid:
-            self._accel(self._q, self._v, self._tau)
+            self._accel(self._q, self._v, s0)
         else:
-            self._compliant_dv(self._q, self._v, self._tau, self.substep)
+            self._compliant_dv(self._q, self._v, s0, self.substep)
         self._wrench_true = self._grasp_wrenches()
         self._wrench_meas = [self._ft[i].measure(self._wrench_true[i], 0.0) for i in range(2)]
 
@@ -280,8 +330,8 @@ class DualArmObject:
     def _accel(self, q, v, tau):
         """Rigid grasp: accelerations of one sub-step (hot loop), by constraint dynamics."""
         tau_full = self._tau_full
-        if self._friction is not None:
-            self._friction.subtract_from(tau, v[:12], self._tau_arms)   # tau - F(qd)
+        if self._lfric is not None:
+            self._lfric.subtract_from(tau, v[:12], self._tau_arms)   # tau - F(qd)
         else:
             tau_full[:12] = tau
         # eq. 1 for each arm, closed through the object (Newton-Euler of the free-flyer body)
@@ -304,7 +354,7 @@ class DualArmObject:
         """
         model, data = self.model, self.data
         tau_full = self._tau_full
-        tau_full[:12] = tau - self._friction(v[:12]) if self._friction is not None else tau
+        tau_full[:12] = tau - self._lfric(v[:12]) if self._lfric is not None else tau
         pin.computeAllTerms(model, data, q, v)  # D (upper triangle), nle = C qd + g, joint Jacobians
         M = data.M.copy()
         M[self._tril] = M.T[self._tril]
@@ -372,9 +422,20 @@ class DualArmObject:
         |log6(tool^-1 grasp)| (m and rad); for `compliant`, the sensor deflection."""
         q, v = self._q, self._v
         pose, lin, ang = self._object_motion()
+        if self._flex:
+            return DualOutputs(self._motor_q(0), self._w[0:6].copy(), self._wrench_meas[0].copy(),
+                               self._motor_q(1), self._w[6:12].copy(), self._wrench_meas[1].copy(),
+                               pose.copy(), np.concatenate((lin, ang)), self._drift())
         return DualOutputs(self._enc[0].measure(q[0:6]), v[0:6].copy(), self._wrench_meas[0].copy(),
                            self._enc[1].measure(q[6:12]), v[6:12].copy(), self._wrench_meas[1].copy(),
                            pose.copy(), np.concatenate((lin, ang)), self._drift())
+
+    def _motor_q(self, i):
+        """Flexible joints: arm i's motor-side encoder reading, joint units."""
+        th = self._theta[6 * i:6 * i + 6]
+        if not self._enc[i].resolution:
+            return th.copy()
+        return self._enc[i].measure(th * self._enc_scale) / self._enc_scale
 
     def outputs_flat(self):
         """outputs() as one list of 50 floats in DualOutputs order (the FMU's output values).
@@ -382,6 +443,13 @@ class DualArmObject:
         The same numbers; one list built from .tolist() pieces instead of nine arrays that
         the FMU would convert one by one (~3 us less per step).
         """
+        if self._flex:
+            o = self.outputs()
+            flat = []
+            for x in o[:8]:
+                flat += x.tolist()
+            flat.append(o.constraint_drift)
+            return flat
         q, v = self._q, self._v
         pose, lin, ang = self._object_motion()
         flat = self._enc[0].measure(q[0:6]).tolist()
@@ -405,6 +473,8 @@ class DualArmObject:
         """step() without building the outputs (the FMU reads outputs_flat() instead)."""
         tau = C.check_tau_pair(tau1, tau2)
         dt, n, h = self._division(dt)
+        if self._flex:
+            return self._advance_flexible(tau, dt, n, h)
         q, v = self._q.copy(), self._v.copy()
         model = self.model
         for _ in range(n):
@@ -424,6 +494,54 @@ class DualArmObject:
                              f"tau2={tau[6:].tolist()}, dt={dt}")
         self._q, self._v, self._tau = q, v, tau
         self._wrench_true = wrenches
+        self._wrench_meas = [self._ft[0].measure(wrenches[0], dt), self._ft[1].measure(wrenches[1], dt)]
+        self._steps += 1
+
+    def _link_accel(self, q, v, s, h):
+        """Accelerations (nv) of the links and the object with spring torques s on the arms."""
+        if self.rigid:
+            return self._accel(q, v, s).copy()
+        return self._compliant_dv(q, v, s, h) / h
+
+    def _advance_flexible(self, tau, dt, n, h):
+        """advance() with flexible joints: surface_contact's scheme, the springs implicit."""
+        q, v, th, w = self._q.copy(), self._v.copy(), self._theta.copy(), self._w.copy()
+        K, Dj, Binv = self._Kj, self._Dj, self._Binv
+        E = K * h + Dj
+        hE = h * E
+        s_exp = K * (th - q[:12]) + Dj * (w - v[:12])
+        a0 = self._link_accel(q, v, s_exp, h)
+        P = np.empty((self.nv, 12))
+        for j in range(12):  # the link dynamics are affine in s: unit differences are exact
+            e = s_exp.copy()
+            e[j] += 1.0
+            P[:, j] = self._link_accel(q, v, e, h) - a0
+        Parm = P[:12]
+        S = np.linalg.inv(np.eye(12) + h * E[:, None] * (np.diag(Binv) + Parm))
+        model = self.model
+        for i in range(n):
+            dq, du = th - q[:12], w - v[:12]
+            s_exp = K * dq + Dj * du
+            a0 = self._link_accel(q, v, s_exp, h)
+            tau_m = tau - self._friction(w) if self._friction is not None else tau
+            a_m0 = Binv * tau_m
+            s_new = S @ (K * dq + E * du + hE * (a_m0 - a0[:12] + Parm @ s_exp))
+            if i == n - 1:
+                a = self._link_accel(q, v, s_new, h)  # exact: also the last sub-step's wrenches
+            else:
+                a = a0 + P @ (s_new - s_exp)
+            v = v + h * a
+            w = w + h * (a_m0 - Binv * s_new)
+            q = pin.integrate(model, q, h * v) if self.free else q + h * v
+            th = th + h * w
+        wrenches = self._grasp_wrenches()
+        if not math.isfinite(sum(q.tolist()) + sum(v.tolist()) + sum(th.tolist()) + sum(w.tolist())
+                             + sum(wrenches[0].tolist()) + sum(wrenches[1].tolist())):
+            raise PlantError(f"step produced a non-finite state with tau1={tau[:6].tolist()}, "
+                             f"tau2={tau[6:].tolist()}, dt={dt}")
+        self._q, self._v, self._tau = q, v, tau
+        self._theta, self._w = th, w
+        self._wrench_true = [wrenches[0].copy(), wrenches[1].copy()]
         self._wrench_meas = [self._ft[0].measure(wrenches[0], dt), self._ft[1].measure(wrenches[1], dt)]
         self._steps += 1
 
@@ -454,15 +572,21 @@ class DualArmObject:
         return self._q.copy()
 
     def get_state(self):
-        """Deep copy of all internal state."""
-        return copy.deepcopy({
+        """Deep copy of all internal state (flexible joints: also theta, w of the motors)."""
+        state = {
             "q": self._q, "v": self._v, "tau": self._tau, "steps": self._steps,
             "wrench_true": self._wrench_true, "wrench_meas": self._wrench_meas,
             "spring": None if self.rigid else self._spring,
-            "ft": [s.get_state() for s in self._ft]})
+            "ft": [s.get_state() for s in self._ft]}
+        if self._flex:
+            state["theta"], state["w"] = self._theta, self._w
+        return copy.deepcopy(state)
 
     def set_state(self, state):
         s = copy.deepcopy(state)
+        if self._flex and ("theta" not in s or "w" not in s):  # checked before any change
+            raise PlantError("set_state: a flexible-joint plant needs the motor state "
+                             "(theta, w); this state is from a rigid-joint plant")
         self._q, self._v, self._tau = s["q"], s["v"], s["tau"]
         self._steps = s["steps"]
         self._wrench_true, self._wrench_meas = s["wrench_true"], s["wrench_meas"]
@@ -470,3 +594,5 @@ class DualArmObject:
             self._spring = s["spring"]
         for sensor, st in zip(self._ft, s["ft"]):
             sensor.set_state(st)
+        if self._flex:
+            self._theta, self._w = s["theta"], s["w"]
