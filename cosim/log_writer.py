@@ -116,7 +116,7 @@ def _writer(conn, result, claim, scenario, slots, compression):
         signal.signal(sig, signal.SIG_IGN)
     from .mcap_log import McapLogger
     logger = None
-    last_t = None
+    last_t, points = None, 0
     try:
         logger = McapLogger(claim.target, scenario, slots, compression=compression,
                             stream=claim.stream)
@@ -124,7 +124,7 @@ def _writer(conn, result, claim, scenario, slots, compression):
             try:
                 msg = conn.recv()
             except (EOFError, OSError):
-                _lost(logger, scenario, last_t)
+                _lost(logger, scenario, last_t, points)
                 claim.commit()
                 return 0
             kind = msg[0]
@@ -133,6 +133,7 @@ def _writer(conn, result, claim, scenario, slots, compression):
                 for t_ns, row in zip(msg[1], rows):
                     logger.step(t_ns, row)
                 last_t = msg[1][-1]
+                points += len(msg[1])
             elif kind == "metadata":
                 logger.metadata(msg[1], msg[2])
             elif kind == "attach":
@@ -153,16 +154,12 @@ def _writer(conn, result, claim, scenario, slots, compression):
         return 1
 
 
-def _lost(logger, scenario, last_t):
+def _lost(logger, scenario, last_t, points):
     """The simulator died: finish what is there, and say so."""
-    import json
+    from .records import run_record
     t = (last_t if last_t is not None else int(round(scenario.start_time * 1e9))) / 1e9
     message = f"lost the simulator at t = {t:.6g} s (the simulating process ended " \
               "without finishing the run)"
     logger.event(int(round(t * 1e9)), f"run lost: {message}", level="error")
-    logger.metadata("run", {"status": "lost", "message": message, "t_end": repr(t),
-                            "points": "", "algorithm": scenario.algorithm,
-                            "step_size": repr(scenario.step_size),
-                            "guids": json.dumps({n: i.model.guid
-                                                 for n, i in scenario.instances.items()})})
+    logger.metadata("run", run_record(scenario, "lost", message, t, points))
     logger.finish()

@@ -52,6 +52,13 @@ def _fmu_record(inst):
             "version": m.md.version, "generation_tool": m.generation_tool}
 
 
+def run_record(sc, status, message, t_end, points, **extra):
+    """The `run` metadata record of a log (README "MCAP logs"): how the run ended."""
+    return {"status": status, "message": message, "t_end": repr(t_end), "points": str(points),
+            "algorithm": sc.algorithm, "step_size": repr(sc.step_size),
+            "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}), **extra}
+
+
 def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
                 stop_flag, wall0, loop_time):
     """Close the run's log: the end event, the `run` record, the summary, then the rename
@@ -61,16 +68,12 @@ def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_d
         try:
             logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
                          level="info" if status == "completed" else "error")
-            logger.metadata("run", {
-                "status": status, "message": message, "t_end": repr(t_end),
-                "points": str(k_last + 1), "algorithm": sc.algorithm,
-                "step_size": repr(sc.step_size),
-                "signal": signal.Signals(stop_flag[0]).name if stop_flag else "",
-                "wall_time": repr(round(_time.perf_counter() - wall0, 6)),
-                "loop_time": repr(round(loop_time, 6)),
-                "versions": json_dumps(_versions()),
-                "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}),
-                "events": json_dumps(events_done)})
+            logger.metadata("run", run_record(
+                sc, status, message, t_end, k_last + 1,
+                signal=signal.Signals(stop_flag[0]).name if stop_flag else "",
+                wall_time=repr(round(_time.perf_counter() - wall0, 6)),
+                loop_time=repr(round(loop_time, 6)),
+                versions=json_dumps(_versions()), events=json_dumps(events_done)))
         finally:
             logger.finish()
         if getattr(logger, "commits", False):    # the writer process renamed the file

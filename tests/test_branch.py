@@ -15,10 +15,7 @@ from cosim.master import run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def fmus_built():
-    import build_fmus
-    build_fmus.build_all(log=lambda *a: None)
+pytestmark = pytest.mark.usefixtures("fmus_built")   # tests/conftest.py
 
 
 def _messages(path):

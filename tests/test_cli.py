@@ -17,11 +17,7 @@ SCEN = ROOT / "scenarios"
 SINGLE = str(SCEN / "single_arm_step.toml")
 
 
-@pytest.fixture(scope="session", autouse=True)
-def fmus_built():
-    """Build the FMUs once per session (build_all is idempotent: a no-op when up to date)."""
-    import build_fmus
-    build_fmus.build_all(log=lambda *a: None)
+pytestmark = pytest.mark.usefixtures("fmus_built")   # tests/conftest.py
 
 
 def _status(path):

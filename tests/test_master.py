@@ -23,11 +23,7 @@ from cosim.scenario import Scenario  # noqa: E402
 SCEN = ROOT / "scenarios"
 
 
-@pytest.fixture(scope="session", autouse=True)
-def fmus_built():
-    """Build the FMUs once per session (build_all is idempotent: a no-op when up to date)."""
-    import build_fmus
-    build_fmus.build_all(log=lambda *a: None)
+pytestmark = pytest.mark.usefixtures("fmus_built")   # tests/conftest.py
 
 
 def single(**values):

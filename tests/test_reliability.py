@@ -26,10 +26,7 @@ SINGLE = SCEN / "single_arm_step.toml"
 DUAL = SCEN / "dual_arm_motion.toml"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def fmus_built():
-    import build_fmus
-    build_fmus.build_all(log=lambda *a: None)
+pytestmark = pytest.mark.usefixtures("fmus_built")   # tests/conftest.py
 
 
 def rifi(*args, timeout=120):
@@ -135,6 +132,7 @@ def test_2_sigkill_of_the_simulator_the_writer_finishes_the_file(tmp_path):
     record, n = run_record(out)
     assert record["status"] == "lost" and "lost the simulator at t = " in record["message"]
     assert n > 100 and float(record["t_end"]) > 0 and not partial.exists()
+    assert 0 < int(record["points"]) < n          # the points the writer received
 
 
 def test_2_sigkill_of_both_leaves_a_readable_partial_and_the_old_file(tmp_path):

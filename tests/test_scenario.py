@@ -15,13 +15,7 @@ SHIPPED = ["single_arm_step", "single_arm_step_delay", "dual_arm_step", "dual_ar
            "dual_arm_motion", "dual_arm_motion_delay"]
 
 
-@pytest.fixture(scope="session", autouse=True)
-def fmus_built():
-    """Build the FMUs once per session (build_all is idempotent: a no-op when up to date)."""
-    import sys
-    sys.path.insert(0, str(ROOT))
-    import build_fmus
-    build_fmus.build_all(log=lambda *a: None)
+pytestmark = pytest.mark.usefixtures("fmus_built")   # tests/conftest.py
 
 
 def _write(tmp_path, text, name="s.toml"):

@@ -1,0 +1,18 @@
+"""Fixtures shared by the test files."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+@pytest.fixture(scope="session")
+def fmus_built():
+    """Build the FMUs once per session (build_all is idempotent: a no-op when up to date).
+    A test file that runs FMUs says `pytestmark = pytest.mark.usefixtures("fmus_built")`."""
+    import build_fmus
+    build_fmus.build_all(log=lambda *a: None)
