@@ -464,6 +464,11 @@ class ArmController:
                                                        self._grasp if self._dual else None)
         return s.row(self._k)
 
+    @property
+    def evaluated(self):
+        """True when this sample has been evaluated and not yet committed."""
+        return self._pending is not None
+
     def commit(self):
         """Advance one sample using the last evaluate(): q_k and tau_k become history."""
         pend = self._pending

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FMUError, ScenarioError
+from .errors import AlgebraicLoopError, FMUError, ScenarioError
 from .output import Claim
 from .output import claim as claim_output
 from .records import (_check_sizes, _drop_claim, _finish_log, _fmu_record,
@@ -191,8 +191,9 @@ class Master:
         fname = _GET[t] if kind == "get" else _SET[t]
         return (slave, slave.fn[fname], fname, vrs, len(names), buf, view, idx, direct)
 
-    def _compile(self, slaves, V, algorithm=None):
-        """The per-step list of operations: ('get'|'set', batch, source slots) in order."""
+    def _compile(self, slaves, V, algorithm=None, calls=None):
+        """The per-step list of operations: ('get'|'set', batch, source slots) in order.
+        calls: another feedthrough order than the run's (initialization mode's)."""
         sc = self.scenario
         algorithm = algorithm or sc.algorithm
         src_of = {(di, dv): self.slot[si, sv] for si, sv, di, dv in sc.connections}
@@ -207,7 +208,7 @@ class Master:
             sets = [s for lay in layers for s in lay[1]]
             layers = [(gets0, sets), (later, [])]
         if algorithm != "jacobi":
-            for kind, iname, t, ns in self.calls:
+            for kind, iname, t, ns in calls or self.calls:
                 if kind == "get":
                     steps.append(("get", self._batch(slaves[iname], ns, t, "get", V), None))
                 else:
@@ -248,25 +249,20 @@ def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
 
 
 def _exit_init(master, slaves, V):
-    """Propagate the outputs valid in initialisation mode, then exit it.
+    """Propagate every connection once in initialisation mode, in feedthrough order, then exit.
 
-    Outputs that no connected input feeds (plant states, a CommsDelay with N >= 1) are
-    read, and the inputs they feed are set, before fmi2ExitInitializationMode: an FMU that
-    latches its inputs at initialisation (CommsDelay pre-fills its buffer with u) then starts
-    from the connected values y(t_0), not from start values.  Feedthrough outputs (a
-    controller's tau) are not evaluated before the first communication point.
+    Each FMU then starts from the connected values at t_0, not from start values: an FMU
+    that latches its inputs at initialisation (CommsDelay pre-fills its delay line with u)
+    holds the peers' real initial data, as in any engine that propagates initial values
+    (OSP libcosim does).  A controller's tau is evaluated here from its inputs at t_0; the
+    first communication point sets the same inputs again (same values, same sample).
     """
-    first = set(master.layers[0][0]) if master.layers else set()
-    src_slot = {}
-    for si, sv, di, dv in master.scenario.connections:
-        if (si, sv) in first:
-            src_slot[di, dv] = master.slot[si, sv]
-    ops = [("get", master._batch(slaves[iname], ns, t, "get", V), None)
-           for iname, t, ns in master._grouped(sorted(first))]
-    for iname, t, ns in master._grouped(sorted(src_slot)):
-        ops.append(("set", master._batch(slaves[iname], ns, t, "set", V),
-                    np.array([src_slot[iname, n] for n in ns], dtype=np.intp)))
-    for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops:
+    try:     # the declared dependencies: a CommsDelay's y follows u there for any N
+        calls = call_order(master.scenario, master.extra, initial=True)
+    except AlgebraicLoopError:    # a delay of N >= 1 breaks a loop: its stepping order
+        calls = master.calls
+    for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in \
+            master._compile(slaves, V, "feedthrough", calls):
         if kind == "set":
             view[:] = V[src]
             if not direct:

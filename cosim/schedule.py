@@ -26,8 +26,10 @@ def _needed_outputs(scenario, extra):
     return need
 
 
-def _graph(scenario, extra):
-    """Variable nodes ('o'|'i', instance, name) and direct-feedthrough edges."""
+def _graph(scenario, extra, initial=False):
+    """Variable nodes ('o'|'i', instance, name) and direct-feedthrough edges.  initial: the
+    dependencies of initialization mode, the declared ones for every instance (a CommsDelay's
+    y follows u there for any N; the vendor annotation drops them only while stepping)."""
     outs = _needed_outputs(scenario, extra)
     ins = {(di, dv) for _, _, di, dv in scenario.connections}
     nodes = [("o",) + o for o in sorted(outs)] + [("i",) + i for i in sorted(ins)]
@@ -42,7 +44,7 @@ def _graph(scenario, extra):
         edge(("o", si, sv), ("i", di, dv))
     for iname, y in outs:
         inst = scenario.instances[iname]
-        if not inst.model.has_feedthrough(inst.parameters):
+        if not initial and not inst.model.has_feedthrough(inst.parameters):
             continue                          # e.g. CommsDelay with delay_samples >= 1
         ft = inst.model.feedthrough.get(y, [])
         for u in ft:
@@ -51,13 +53,13 @@ def _graph(scenario, extra):
     return nodes, succ, indeg
 
 
-def schedule(scenario, extra=()):
+def schedule(scenario, extra=(), initial=False):
     """Layers of variable nodes in direct-feedthrough order.
 
     Returns a list of layers; a layer is (gets, sets) with gets: list of (instance, output)
     and sets: list of (instance, input).  Raises AlgebraicLoopError on a cycle.
     """
-    nodes, succ, indeg = _graph(scenario, extra)
+    nodes, succ, indeg = _graph(scenario, extra, initial)
     indeg = dict(indeg)
     layers = []
     ready = [n for n in nodes if indeg[n] == 0]
@@ -79,7 +81,7 @@ def schedule(scenario, extra=()):
     return layers
 
 
-def call_order(scenario, extra=(), max_states=20000):
+def call_order(scenario, extra=(), max_states=20000, initial=False):
     """The feedthrough schedule as the fewest fmi2Get/fmi2Set calls: a list of
     ('get'|'set', instance, FMI type, [names]) in an order that respects every
     direct-feedthrough dependency.
@@ -91,11 +93,12 @@ def call_order(scenario, extra=(), max_states=20000):
     fmi2SetReal and all its outputs in one fmi2GetReal when an order allows it.  The order
     changes no value: every input is still set from its source after the source's own
     inputs.  Beyond ``max_states`` explored, the layer order of :func:`schedule` is used.
-    Raises AlgebraicLoopError on a cycle.
+    Raises AlgebraicLoopError on a cycle.  initial: the order of initialization mode (see
+    :func:`_graph`).
     """
     import heapq
-    layers = schedule(scenario, extra)          # refuses algebraic loops
-    nodes, succ, _ = _graph(scenario, extra)
+    layers = schedule(scenario, extra, initial)          # refuses algebraic loops
+    nodes, succ, _ = _graph(scenario, extra, initial)
     index = {n: i for i, n in enumerate(nodes)}
     preds = [0] * len(nodes)                    # bit masks of predecessors
     for a, bs in succ.items():

@@ -388,8 +388,21 @@ class TableSlave(Fmi2Slave):
                         self._sync_tunables()
                     self._refresh(group)
                 except Exception as exc:
-                    self._fail(f"computing {group} outputs", exc)
+                    if self._initialized or self._core is None:   # a bad parameter, or stepping
+                        self._fail(f"computing {group} outputs", exc)
+                    self._not_yet(group, exc)
+                    continue
                 stale.discard(group)
+
+    def _not_yet(self, group, exc) -> None:
+        """Initialization mode: the outputs of ``group`` cannot be computed from the inputs
+        as they stand.  An engine that propagates initial values may read them before it has
+        set every input (OSP libcosim reads a controller fed by a delay line while the line
+        still holds its start values): they hold their values, stay stale, and the warning
+        says why; the next read retries, and fmi2DoStep fails if the inputs still forbid it."""
+        self.log(f"{self.instance_name}: {group} outputs not computed yet in initialization "
+                 f"mode ({exc}); they hold their values until the inputs allow it",
+                 Fmi2Status.warning)
 
     def _refresh_for(self, vrs) -> None:
         """Recompute the stale groups that own any of ``vrs`` (used by adapters)."""

@@ -1,11 +1,20 @@
 """ArmController FMU: the robust internal-force impedance law of one arm (controllers/).
 
 Adapter only: the variables below, ControllerParams from their values, and calls of
-controllers.impedance.ArmController.  Timing at communication point t_k (contract):
-the master sets the inputs and reads tau, which is computed lazily by ``evaluate`` from
-the current inputs and cached until an input changes; ``doStep(t_k, h)`` then commits the
-sample (``commit``), so the plant holds tau_k over [t_k, t_k+1): the one-sample delay of
-eqs. 27 and 31.  ``h`` must equal ``sample_period``.
+controllers.impedance.ArmController.
+
+A sampled controller that holds its output, for any calling order of a host:
+
+* after ``doStep(t_k, h)`` the outputs (tau and the diagnostics) hold sample k until an
+  input or a tunable parameter is set: a get with the inputs unchanged returns tau_k;
+* setting an input makes the next get evaluate sample k+1 from the inputs as they are
+  (lazily, once per change);
+* ``doStep(t_k+1, h)`` commits sample k+1: evaluated from the inputs it holds if nobody read
+  it since the last input change.
+
+So rifi's master (set inputs at t_k, read tau, doStep) gives the paper's one-sample delay of
+eqs. 27 and 31, and a Jacobi engine (doStep, get, set; OSP libcosim) one sample more, the
+same run as rifi's ``algorithm = "jacobi"``.  ``h`` must equal ``sample_period``.
 
 share_wrench (= the own sensor wrench) and share_ee_pose (nominal forward kinematics) are
 a separate lazy group that depends on q and wrench only, so the master can pass them to
@@ -193,9 +202,9 @@ class ArmController(TableSlave):
         if abs(step_size - period) > 1e-9 * period:
             raise FmuError(f"sample_period = {period!r} s differs from the communication step "
                            f"size {step_size!r} s")
-        if "law" in self._stale:
-            self._refresh("law")          # tau_k from the inputs at t_k, if nobody read it
+        law = self._core
+        if "law" in self._stale or not law.evaluated:
+            self._refresh("law")          # sample k from the inputs held at t_k, if nobody read it
             self._stale.discard("law")
-        self._core.commit()               # q_k, tau_k become history (eq. 8)
-        self._stale.add("law")            # the next sample needs a new evaluation
-        return True
+        law.commit()                      # q_k, tau_k become history (eq. 8); the outputs hold
+        return True                       # tau_k until an input is set (module docstring)

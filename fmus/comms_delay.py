@@ -6,6 +6,9 @@ share_ee_pose[1..7], u[14..26] = arm 2's.  At communication point t_k::
     y(t_k) = u(t_{k-N})         for k >= N
     y(t_k) = u at the end of initialization mode   for k < N   (buffer pre-filled)
 
+so in initialization mode y follows u for every N (y(t_0) = u(t_0)): a host that propagates
+initial values through the link (rifi, OSP libcosim) starts the peers from the real data.
+
 N = 0 is direct feedthrough (y = u, read lazily after u is set).
 
 Dependencies.  modelDescription.xml is static but N is a parameter, so the XML declares the
@@ -85,8 +88,10 @@ class CommsDelay(TableSlave):
 
     def _refresh(self, group):
         self._ensure_core()
-        if self._core.delay_samples == 0:
-            self._rv[self._y] = self._rv[self._u]       # N = 0: y(t_k) = u(t_k)
+        if self._core.delay_samples == 0 or not self._initialized:
+            # N = 0: y(t_k) = u(t_k).  Initialization mode, any N: the line will be pre-filled
+            # with u, so y(t_0) = u: a host that propagates initial values sees them through
+            self._rv[self._y] = self._rv[self._u]
 
     def _step(self, current_time, step_size):
         if self._core.delay_samples:
