@@ -751,7 +751,7 @@ def contact_loop_matrix(
                               substeps, static_stiffness).Phi
 
 
-def _least_stable_scale(radius, s0, rtol=1e-6):
+def least_stable_scale(radius, s0, rtol=1e-6):
     """Least s with radius(s) < 1, assuming stability for every larger s (bisection in log s).
 
     inf when no s up to s0 * 2^30 is stable (e.g. an unstable free-space or estimator mode).
@@ -804,7 +804,7 @@ def compliant_kappa_bound(
                                 joint_damping, substeps, static_stiffness)
         )
 
-    return _least_stable_scale(radius, 2.0 * kappa_bound(extra_delay))
+    return least_stable_scale(radius, 2.0 * kappa_bound(extra_delay))
 
 
 def compliant_diagonal_bound(
@@ -830,4 +830,4 @@ def compliant_diagonal_bound(
                                 joint_damping, substeps, static_stiffness)
         )
 
-    return _least_stable_scale(radius, 2.0 * max(diagonal_bound(J, D_bar, m_ray, extra_delay), 1e-6))
+    return least_stable_scale(radius, 2.0 * max(diagonal_bound(J, D_bar, m_ray, extra_delay), 1e-6))

@@ -173,6 +173,7 @@ class BoundSpec:
     geometric: bool = False
     criterion: StabilityCriterion = StabilityCriterion()
     expand: int = 0  # widenings of a bracket whose ends agree (bisect's expand; --expand)
+    engine: str = "rifi"   # what steps the FMUs: rifi's master or OSP libcosim (--engine)
 
     def __post_init__(self):
         if not self.params:
@@ -202,6 +203,8 @@ class BoundSpec:
             parts += ["--horizon", f"{self.horizon:g}"]
         if self.rtol != 0.005:
             parts += ["--rtol", f"{self.rtol:g}"]
+        if self.engine != "rifi":
+            parts += ["--engine", self.engine]
         if self.geometric:
             parts.append("--geometric")
         if self.max_runs != 40:
@@ -236,6 +239,9 @@ def load_base(spec: BoundSpec):
     sc = Scenario.load(spec.scenario)
     if spec.overrides:
         sc = sc.with_values(dict(spec.overrides))
+    if spec.engine != "rifi":      # refuses what the engine cannot run (a bad input)
+        from .libcosim import engine_scenario
+        sc, _note = engine_scenario(sc, spec.engine)
     ts = step_time(sc)
     n = int(math.ceil((ts + spec.horizon - sc.start_time) / sc.step_size - 1e-9))
     sc = sc.with_values({"stop_time": sc.start_time + n * sc.step_size})
@@ -248,7 +254,7 @@ def probe_run(base, spec: BoundSpec, s: float, out=None):
     """One probe: run the scenario at scale s through the FMUs; (verdict, RunResult)."""
     from .master import run
     sc = base.with_values(spec.values(s))
-    res = run(sc, out=out)
+    res = run(sc, out=out, engine=spec.engine)
     if res.status == "interrupted":
         raise KeyboardInterrupt
     ts = step_time(sc)
@@ -339,6 +345,9 @@ def add_arguments(p: argparse.ArgumentParser):
     add_executor_options(p)      # --jobs N | --dask ADDRESS: the bracket ends in parallel
     p.add_argument("--json", action="store_true", help="print the bound, bracket and runs as JSON")
     p.add_argument("--quiet", action="store_true", help="no per-probe lines on stderr")
+    p.add_argument("--engine", choices=("rifi", "libcosim"), default="rifi",
+                   help="what steps the FMUs of each probe: rifi's own master (default) or OSP "
+                   "libcosim (Jacobi only: the scenario's algorithm = \"jacobi\" run)")
     return p
 
 
@@ -355,7 +364,8 @@ def spec_from_args(a) -> BoundSpec:
     ray = _floats(a.ray, "--ray") if a.ray else None
     return BoundSpec(scenario=a.scenario, params=params, lo=a.lo, hi=a.hi, ray=ray,
                      overrides=overrides, horizon=a.horizon, rtol=a.rtol,
-                     max_runs=a.max_runs, geometric=a.geometric, expand=a.expand)
+                     max_runs=a.max_runs, geometric=a.geometric, expand=a.expand,
+                     engine=a.engine)
 
 
 def command(a) -> int:

@@ -120,10 +120,28 @@ def _theory_fn():
     return lambda sc: segments(sc, safe)
 
 
+def _engine(sc, args, command):
+    """The scenario as --engine runs it (cosim/libcosim.py), the note said once on stderr."""
+    if args.engine == "rifi":
+        return sc
+    from .libcosim import engine_scenario
+    sc, note = engine_scenario(sc, args.engine)
+    if note and not getattr(args, "quiet", False):
+        print(f"rifi {command}: {note}", file=sys.stderr)
+    return sc
+
+
+def _add_engine(p, what):
+    p.add_argument("--engine", choices=("rifi", "libcosim"), default="rifi",
+                   help=f"{what}: rifi's own master (default) or OSP libcosim (libcosimpy), "
+                   "which steps every FMU in parallel (Jacobi only: the scenario's "
+                   "algorithm = \"jacobi\" run)")
+
+
 def _cmd_run(args):
     from .master import Master
     from .output import check_target
-    sc = load_scenario(args.scenario, args.set)
+    sc = _engine(load_scenario(args.scenario, args.set), args, "run")
     master = Master(sc)                        # algebraic loops are refused here
     out = None
     if not args.no_log and sc.log_mcap:
@@ -135,10 +153,11 @@ def _cmd_run(args):
     theory = _theory_fn()(sc) if out is not None else None
     # no history: memory stays flat in run length, the MCAP file is the record
     res = master.run(out, progress=_progress_factory(args.quiet), theory=theory,
-                     history=False, log_process=True)
+                     history=False, log_process=True, engine=args.engine)
     if not args.quiet:
         rt = res.realtime_factor
-        print(f"{sc.path.name}: {res.status}: {res.message}")
+        by = " (OSP libcosim)" if args.engine == "libcosim" else ""
+        print(f"{sc.path.name}{by}: {res.status}: {res.message}")
         print(f"  {res.points} points, loop {res.loop_time:.3f} s"
               + (f" ({rt:.1f}x real time)" if rt is not None else "")
               + f", total {res.wall_time:.3f} s"
@@ -151,7 +170,7 @@ def _cmd_run(args):
 
 
 def _cmd_theory(args):
-    sc = load_scenario(args.scenario, args.set)
+    sc = _engine(load_scenario(args.scenario, args.set), args, "theory")
     from .master import schedule
     schedule(sc)                               # refuse an algebraic loop here too
     try:
@@ -202,11 +221,13 @@ def _parser(command=None):
     _add_set(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     r.add_argument("--no-log", action="store_true", help="write no MCAP file")
+    _add_engine(r, "what steps the FMUs")
     r.set_defaults(func=_cmd_run)
     t = sub.add_parser("theory", help="predicted eigenvalues and bounds for the scenario")
     t.add_argument("scenario")
     _add_set(t)
     t.add_argument("--json", action="store_true", help="print JSON")
+    _add_engine(t, "predict for the run of this engine")
     t.set_defaults(func=_cmd_theory)
     for name, module in EXTENSIONS.items():
         if command is not None and command != name:

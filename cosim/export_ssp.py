@@ -9,6 +9,14 @@ semantics (rifi's ``algorithm``) and what SSP 1.0 cannot express (timed events, 
 conditions, the log), an annotation ``org.rifi.cosim`` of the DefaultExperiment, and the
 command prints them.
 
+Timed events travel beside the archive, as an OSP scenario file (``SYSTEM.scenario.json``,
+OSP libcosim's format: ``{"events": [{"time", "model", "variable", "action": "override",
+"value"}], "end"}``, times relative to the start), which libcosim's scenario manager loads
+(``CosimExecution.load_scenario``).  An event at t_0 is a start value: it is written into
+the instance's ``.ssv``.  Every event is carried: events set only unconnected inputs and
+tunable parameters, and an override holds its value for the rest of the run as rifi's
+event does.
+
 SSP says nothing of how a master orders the calls of one step.  rifi's runs are
 Gauss-Seidel along the direct feedthrough (the paper's one-sample delay) by default; an SSP
 tool that steps every FMU from the outputs of the previous point (Jacobi) adds one sample to
@@ -25,7 +33,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-__all__ = ["export_ssp", "HELP", "configure", "main"]
+__all__ = ["export_ssp", "osp_scenario", "scenario_path", "HELP", "configure", "main"]
 
 HELP = "write the scenario as an SSP 1.0 archive (FMUs, SystemStructure.ssd, .ssv values)"
 
@@ -54,12 +62,43 @@ def _typed(parent, prefix, vtype, value=None):
     return el
 
 
+def scenario_path(out) -> Path:
+    """The OSP scenario file written beside the archive ``out`` (SYSTEM.scenario.json)."""
+    return Path(out).with_suffix(".scenario.json")
+
+
+def osp_scenario(sc) -> dict:
+    """The scenario's timed events after t_0 as an OSP libcosim scenario (a dict for JSON).
+    Every event is expressible: a scenario's events set only unconnected inputs and tunable
+    parameters (its validation refuses the rest), which an override sets and holds."""
+    events = []
+    for ev in sc.events:
+        if ev.k == 0:
+            continue                         # a start value, in the .ssv
+        for iname, n, v in ev.sets:
+            var = sc.instances[iname].model.vars[n]
+            value = (float(v) if var.type == "Real" else bool(v) if var.type == "Boolean"
+                     else int(v) if var.type in ("Integer", "Enumeration") else str(v))
+            events.append({"time": ev.k * sc.step_size, "model": iname, "variable": n,
+                           "action": "override", "value": value})
+    doc = {"description": f"rifi: the timed events of {sc.path.name} (times from the start, "
+                          f"t_0 = {sc.start_time:g} s)",
+           # libcosim's scenario manager resets every override once its scenario ends (at
+           # "end", or without one at the step after the last event): one step past the stop
+           # time, the values hold to the last point (and through a step taken there)
+           "events": events, "end": sc.stop_time - sc.start_time + sc.step_size}
+    return doc
+
+
+def _start_events(sc, inst):
+    """Values that events at t_0 give the instance: start values of the archive."""
+    return {n: v for ev in sc.events if ev.k == 0 for i, n, v in ev.sets if i == inst.name}
+
+
 def not_carried(sc) -> list[str]:
-    """What of the scenario an SSP 1.0 archive cannot express (said by the command)."""
+    """What of the scenario an SSP 1.0 archive with its OSP scenario file cannot express
+    (said by the command)."""
     out = []
-    if sc.events:
-        out.append(f"{len(sc.events)} timed event(s) (" + "; ".join(
-            f"t = {e.t:g} s: {e.message}" for e in sc.events[:3]) + (" ..." if len(sc.events) > 3 else "") + ")")
     if sc.stops:
         out.append(f"{len(sc.stops)} stop condition(s) (" + ", ".join(s.key for s in sc.stops) + ")")
     out.append(f"the master's call order (algorithm = {sc.algorithm!r}; recorded as an annotation)")
@@ -67,10 +106,11 @@ def not_carried(sc) -> list[str]:
     return out
 
 
-def _ssv(inst) -> bytes:
+def _ssv(inst, at_start=None) -> bytes:
     root = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": inst.name})
     params = ET.SubElement(root, _q("ssv", "Parameters"))
-    for name, value in list(inst.parameters.items()) + list(inst.inputs.items()):
+    values = {**inst.parameters, **inst.inputs, **(at_start or {})}
+    for name, value in values.items():
         var = inst.model.vars[name]
         if var.type == "Real" and not math.isfinite(float(value)):
             continue
@@ -98,7 +138,7 @@ def _ssd(sc, sources) -> bytes:
                                      key=lambda kv: inst.model.vars[kv[0]].vr):
             c = ET.SubElement(cons, _q("ssd", "Connector"), {"name": var_name, "kind": kind})
             _typed(c, "ssc", inst.model.vars[var_name].type)
-        if inst.parameters or inst.inputs:
+        if inst.parameters or inst.inputs or _start_events(sc, inst):
             binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
             ET.SubElement(binds, _q("ssd", "ParameterBinding"),
                           {"source": f"resources/{iname}.ssv"})
@@ -117,7 +157,9 @@ def _ssd(sc, sources) -> bytes:
 
 
 def export_ssp(sc, out) -> Path:
-    """Write ``sc`` as an SSP archive at ``out`` (atomically); return the path."""
+    """Write ``sc`` as an SSP archive at ``out`` (atomically), and its timed events as the
+    OSP scenario file :func:`scenario_path` beside it (when it has any after t_0);
+    return the archive's path."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     sources, fmus = {}, {}
@@ -135,12 +177,22 @@ def export_ssp(sc, out) -> Path:
             for arc, path in fmus.items():
                 z.write(path, arc, compress_type=zipfile.ZIP_STORED)   # already compressed
             for iname, inst in sc.instances.items():
-                if inst.parameters or inst.inputs:
-                    z.writestr(f"resources/{iname}.ssv", _ssv(inst))
+                at_start = _start_events(sc, inst)
+                if inst.parameters or inst.inputs or at_start:
+                    z.writestr(f"resources/{iname}.ssv", _ssv(inst, at_start))
         os.replace(tmp, out)
     except BaseException:
         os.unlink(tmp)
         raise
+    doc = osp_scenario(sc)
+    events = scenario_path(out)
+    if doc["events"]:
+        import json
+        tmp = events.with_name(f".{events.name}.tmp")
+        tmp.write_text(json.dumps(doc, indent=1) + "\n")
+        os.replace(tmp, events)
+    elif events.exists():
+        events.unlink()           # a stale file of an earlier export would be wrong
     return out
 
 
@@ -164,7 +216,11 @@ def main(args) -> int:
     n = len(sc.connections)
     print(f"{out}: {len(sc.instances)} components, {n} scalar connections, "
           f"step {sc.step_size:g} s, {sc.start_time:g}..{sc.stop_time:g} s")
-    print("not carried by SSP 1.0 (a tool running the archive does without them):")
+    doc = osp_scenario(sc)
+    if doc["events"]:
+        print(f"{scenario_path(out)}: {len(doc['events'])} timed override(s) in OSP libcosim's "
+              "scenario format (CosimExecution.load_scenario)")
+    print("not carried (a tool running the archive does without them):")
     for line in not_carried(sc):
         print(f"  - {line}")
     if sc.algorithm != "jacobi":

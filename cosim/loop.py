@@ -15,7 +15,7 @@ import numpy as np
 from .errors import FMUError
 from .slave import _raw, _signal_text
 
-__all__ = ["_loop", "_apply_event"]
+__all__ = ["_loop", "_apply_event", "stop_tests", "check_stops"]
 
 
 def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag,
@@ -32,16 +32,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     for ev in sc.events:
         events[ev.k].append(ev)
     slot = master.slot
-    # stop conditions: a view of V where the slots are contiguous (the usual case), else
-    # index arrays; a cheap test first (norms squared, against a threshold a little below
-    # limit^2), then the exact one
-    stops = []
-    for s in sc.stops:
-        idx = [slot[s.instance, n] for n in s.names]
-        a = idx[0]
-        where = slice(a, a + len(idx)) if idx == list(range(a, a + len(idx))) else np.array(idx)
-        abs_max = s.kind == "abs_max"
-        stops.append((s, where, abs_max, s.limit if abs_max else s.limit ** 2 * (1.0 - 1e-9)))
+    stops = stop_tests(master, sc)
     one = ctypes.c_int(0 if keep_states else 1)   # noSetFMUStatePriorToCurrentPoint
     do_steps = [(s, _raw(s.fn["fmi2DoStep"], s.pythonfmu), ctypes.c_void_p(s.c))
                 for s in slaves.values()]
@@ -108,16 +99,9 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                 bad = [f"{i}.{n}" for (i, n), s in slot.items() if not math.isfinite(V[s])]
                 return ("diverged", k, _time.perf_counter() - loop0,
                         f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}", t)
-            for s, where, abs_max, limit in stops:
-                x = V[where]
-                if not (max(map(abs, x.tolist())) if abs_max else x.dot(x)) > limit:
-                    continue
-                val = float(np.abs(x).max()) if abs_max else math.sqrt(x.dot(x))
-                if val > s.limit:
-                    what = "|x|max" if abs_max else "norm"
-                    return ("diverged", k, _time.perf_counter() - loop0,
-                            f"diverged at t = {t:.6g} s: {what} of {s.signal} = {val:.6g} "
-                            f"> {s.limit:g} ({s.key})", t)
+            why = check_stops(stops, V, t) if stops else None
+            if why:
+                return "diverged", k, _time.perf_counter() - loop0, why, t
             if k == N:
                 break
             tk = c_double(t)
@@ -140,6 +124,34 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
                 f"interrupted by {_signal_text(stop_flag)} at t = {t:.6g} s", t)
     return ("completed", N, _time.perf_counter() - loop0,
             f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
+
+
+def stop_tests(master, sc):
+    """The scenario's stop conditions as (stop, where in V, abs_max, cheap threshold): a view
+    of V where the slots are contiguous (the usual case), else index arrays; a cheap test
+    first (norms squared, against a threshold a little below limit^2), then the exact one."""
+    stops = []
+    for s in sc.stops:
+        idx = [master.slot[s.instance, n] for n in s.names]
+        a = idx[0]
+        where = slice(a, a + len(idx)) if idx == list(range(a, a + len(idx))) else np.array(idx)
+        abs_max = s.kind == "abs_max"
+        stops.append((s, where, abs_max, s.limit if abs_max else s.limit ** 2 * (1.0 - 1e-9)))
+    return stops
+
+
+def check_stops(stops, V, t):
+    """The message of the first stop condition V meets at t, else None."""
+    for s, where, abs_max, limit in stops:
+        x = V[where]
+        if not (max(map(abs, x.tolist())) if abs_max else x.dot(x)) > limit:
+            continue
+        val = float(np.abs(x).max()) if abs_max else math.sqrt(x.dot(x))
+        if val > s.limit:
+            what = "|x|max" if abs_max else "norm"
+            return (f"diverged at t = {t:.6g} s: {what} of {s.signal} = {val:.6g} "
+                    f"> {s.limit:g} ({s.key})")
+    return None
 
 
 def _apply_event(master, slaves, V, ev):

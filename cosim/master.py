@@ -224,10 +224,10 @@ class Master:
         return steps
 
     def run(self, out=None, *, progress=None, theory=None, log=True, callback=None,
-            history=True, log_process=False):
+            history=True, log_process=False, engine="rifi"):
         """Run the scenario; see :func:`run`."""
         return _run(self, out, progress=progress, theory=theory, log=log, callback=callback,
-                    history=history, log_process=log_process)
+                    history=history, log_process=log_process, engine=engine)
 
 
 def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
@@ -278,7 +278,7 @@ def _exit_init(master, slaves, V):
 
 
 def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=None,
-        signals=(), history=True, log_process=False):
+        signals=(), history=True, log_process=False, engine="rifi"):
     """Run a scenario through its FMUs.
 
     Parameters
@@ -295,6 +295,9 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
         `rifi run` uses it, pools of runs (which already use every core) do not
     history : keep every point in memory for the RunResult (n_steps x values x 8 bytes,
         refused above MEMORY_BUDGET); False: memory stays flat, the MCAP is the record
+    engine : "rifi" (this master) or "libcosim" (OSP libcosim steps the FMUs from the
+        scenario's SSP archive, Jacobi only: cosim/libcosim.py); the scenario is first made
+        what the engine runs (libcosim: its algorithm = "jacobi" variant)
 
     Returns
     -------
@@ -304,13 +307,16 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
     """
     if not isinstance(scenario, Scenario):
         scenario = Scenario.load(scenario)
+    if engine != "rifi":
+        from .libcosim import engine_scenario
+        scenario, _note = engine_scenario(scenario, engine)
     return Master(scenario, signals=signals).run(out, progress=progress, theory=theory,
                                                  log=log, callback=callback, history=history,
-                                                 log_process=log_process)
+                                                 log_process=log_process, engine=engine)
 
 
 def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False,
-         session=None, start=None):
+         session=None, start=None, engine="rifi"):
     """One run (see :func:`run`).  session: FMU instances already made and initialised by
     :func:`open_session` (kept open: the caller closes them); start: a :class:`Branch`
     to go on from, its states restored into the session's instances."""
@@ -332,8 +338,7 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
         # bad input, and a second run on the same file is refused here
         if out is not None:
             claim = out if isinstance(out, Claim) else claim_output(out, protect=[sc.path])
-        session = session or open_session(master, stop_flag)
-        slaves, V, steps = session.slaves, session.V, session.steps
+        session = session or open_session(master, stop_flag, engine)
         k0 = 0
         if start is not None:
             k0 = start.restore(session, H, events_done)
@@ -364,9 +369,8 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
         if progress is not None:
             bar = progress(total=sc.n_steps)
         cpu0 = _time.process_time()
-        status, k_last, loop_time, message, t_end = _loop(
-            master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag, k0,
-            keep_states=not own)
+        status, k_last, loop_time, message, t_end = session.loop(
+            H, logger, callback, bar, events_done, stop_flag, k0, keep_states=not own)
         if logger is not None:     # the steps' messages still batched belong to the loop's time
             t_flush = _time.perf_counter()
             logger.flush()
@@ -375,7 +379,7 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
     except BaseException as e:
         if logger is None:              # nothing written: no FMU ran a step
             if own and session is not None:
-                _close_all(session.slaves)
+                session.close()
             _restore_signals(old_handlers)
             if claim is not None and claim is not out:
                 _drop_claim(claim)
@@ -392,14 +396,14 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
     finally:
         if bar is not None:
             bar.close()
-    close_errors = _close_all(session.slaves) if own else []
+    close_errors = session.close() if own else []
     _restore_signals(old_handlers)          # no FMU code runs after this point
     if close_errors and status == "completed":
         status, message = "failed", "; ".join(close_errors)
     partial = None
     if logger is not None:
         partial = _finish_log(logger, claim, out, sc, status, message, t_end, k_last,
-                              events_done, stop_flag, wall0, loop_time)
+                              events_done, stop_flag, wall0, loop_time, engine=engine)
     n = k_last + 1
     signals = {}
     time_ = np.empty(0)
@@ -436,11 +440,20 @@ class Session:
     def close(self):
         return _close_all(self.slaves)
 
+    def loop(self, H, logger, callback, bar, events_done, stop_flag, k0=0, keep_states=False):
+        """The stepping loop over the points k0 .. N (cosim/loop.py)."""
+        return _loop(self.master, self.master.scenario, self.slaves, self.steps, self.V, H,
+                     logger, callback, bar, events_done, stop_flag, k0, keep_states=keep_states)
 
-def open_session(master, stop_flag=()):
+
+def open_session(master, stop_flag=(), engine="rifi"):
     """Instantiate, set up and initialise every FMU of master's scenario.  Raises
     FMUParameterError (a bad input naming file and key) when an FMU refuses its values,
-    KeyboardInterrupt when a stop signal came meanwhile; frees what it made either way."""
+    KeyboardInterrupt when a stop signal came meanwhile; frees what it made either way.
+    engine "libcosim": the FMUs in one OSP libcosim execution (cosim/libcosim.py)."""
+    if engine == "libcosim":
+        from .libcosim import open_libcosim_session
+        return open_libcosim_session(master, stop_flag)
     logs, slaves = {}, {}
     callbacks, _keep = _make_callbacks(logs)
     try:

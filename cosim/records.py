@@ -60,7 +60,7 @@ def run_record(sc, status, message, t_end, points, **extra):
 
 
 def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
-                stop_flag, wall0, loop_time):
+                stop_flag, wall0, loop_time, engine="rifi"):
     """Close the run's log: the end event, the `run` record, the summary, then the rename
     onto the target.  Returns None, or (the .partial left, why) when that failed (a full
     disk): the previous target file is then untouched."""
@@ -72,7 +72,8 @@ def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_d
                 sc, status, message, t_end, k_last + 1,
                 signal=signal.Signals(stop_flag[0]).name if stop_flag else "",
                 wall_time=repr(round(_time.perf_counter() - wall0, 6)),
-                loop_time=repr(round(loop_time, 6)),
+                loop_time=repr(round(loop_time, 6)), engine=engine,
+                engine_version=_engine_version(engine),
                 versions=json_dumps(_versions()), events=json_dumps(events_done)))
         finally:
             logger.finish()
@@ -113,6 +114,14 @@ def _parameter_error(sc, e):
     if ref is not None:
         key = f"{key} (override {ref})"
     return FMUParameterError(sc.path, key, e)
+
+
+def _engine_version(engine):
+    """What stepped the FMUs: rifi's master (rifi's version) or libcosimpy's."""
+    if engine == "libcosim":
+        from .libcosim import version
+        return version()
+    return _versions().get("rifi", "rifi")
 
 
 def _versions():

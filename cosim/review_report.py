@@ -130,6 +130,8 @@ def summary(run, topics=None) -> dict:
         "steps": rec.get("points", len(run.time)),
         "step_size": res.get("step_size"),
         "algorithm": res.get("algorithm"),
+        "engine": rec.get("engine", "rifi"),
+        "engine_version": rec.get("engine_version"),
         "wall_time": rec.get("wall_time"),
         "window": {"from": run.window[0], "to": run.window[1]},
         "points_in_window": len(run.time),

@@ -84,6 +84,8 @@ def format_text(rep) -> str:
         wt = f", wall time {_n(s['wall_time'], ' s')}" if s["wall_time"] is not None else ", wall time not recorded"
         w(f"  simulated {_n(s['simulated']['start'])}..{_n(s['simulated']['end'])} s, {s['steps']} points "
           f"of {_n(s['step_size'])} s ({s['algorithm']}){wt}")
+        if s.get("engine") not in (None, "rifi"):
+            w(f"  stepped by {s['engine']} ({s.get('engine_version') or 'version not recorded'})")
         if s["window"]["from"] is not None or s["window"]["to"] is not None:
             w(f"  window --from {_n(s['window']['from'])} --to {_n(s['window']['to'])}: "
               f"{s['points_in_window']} points")

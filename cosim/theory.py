@@ -195,17 +195,26 @@ def predict(sc, numerical=True):
         rec["theorem"] = 1
         rec["Phi_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
     g = np.linalg.eigvals(G)
+    # the peer's wrench later than the own (a Jacobi master, a delay on the link): eq. 31
+    # with both delays (controllers/peer_delay.py); p = 0 is Theorem 2 as it stands
+    peer = max(d["peer"] for d in delays.values()) if dual else 0
     rec["extra_delay"] = e
+    rec["peer_delay"] = peer
     rec["loop_gain_eigenvalues"] = _cplx(g)
     rec["spectral_radius_e0"] = float(np.abs(1.0 - g).max())
     rec["spectral_radius"] = max(st.delay_loop_radius(x, e) for x in g)   # z^e (z-1) + g = 0
-    rec["stable"] = rec["spectral_radius"] < 1.0
     rec["kappa_bound"] = st.kappa_bound(e)
+    if peer:
+        from controllers import peer_delay as pd
+        rec["spectral_radius"] = pd.theorem2_delayed_radius(J1, J2, D1, D2, M1, M2, p1, p2, e, peer)
+        rec["kappa_bound"] = pd.peer_delay_kappa_bound(e, peer)
+    rec["stable"] = rec["spectral_radius"] < 1.0
     rec["kappa_bound_e0"] = st.kappa_bound(0)
     arm = arms[0]
     ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
-    if dual:
-        (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = data[arms[0]], data[arms[1]]
+    if dual and peer:
+        s = pd.peer_delay_diagonal_bound(J1, J2, D1, D2, ray, p1, p2, e, peer)
+    elif dual:
         s = st.diagonal_bound(J1, D1, ray, e, J2=J2, D_bar2=D2, p1=p1, p2=p2)
     else:
         s = st.diagonal_bound(data[arm][2], data[arm][3], ray, e)
@@ -214,9 +223,9 @@ def predict(sc, numerical=True):
     rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
                     {"form": form, "scale": s, "ray": list(ray)} if form == "diagonal" else {"form": form})
     notes = []
-    if any(d["peer"] for d in delays.values()):
-        notes.append("a delay on the peer path is not covered by Theorem 2's rigid model; "
-                     "the bound shown is for the own-force loop delay only")
+    if dual and len({d["peer"] for d in delays.values()}) > 1:
+        notes.append("the arms' peer delays differ; the bound shown is for the larger one, "
+                     f"{peer} sample(s), on both")
     if dual and any(float(sc.value(f"{plant}.{c}")) > 0.0 for c in ("arm1_ft_cutoff_hz", "arm2_ft_cutoff_hz")):
         notes.append("the wrench filter is left out: with the rod clamped the loop's unreachable part "
                      "sits at 1 (eq. 37), so only Theorem 2's reachable part gives a bound")
@@ -484,16 +493,20 @@ def format_text(rec):
         return format_numerical(rec)
     if rec.get("model", "rigid") != "rigid":
         return _format_compliant(rec)
+    peer = rec.get("peer_delay", 0)
     lines = [f"Theorem {rec['theorem']} (rigid), algorithm {rec['algorithm']}, "
-             f"extra loop delay e = {rec['extra_delay']} sample(s)"]
+             f"extra loop delay e = {rec['extra_delay']} sample(s)"
+             + (f", the peer's wrench p = {peer} sample(s) later (controllers/peer_delay.py)"
+                if peer else "")]
     for arm, a in rec["arms"].items():
         imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
         lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
     key = "Phi_eigenvalues" if rec["theorem"] == 1 else "A11_eigenvalues"
     lines.append(f"  eig({'Phi_cl' if rec['theorem'] == 1 else 'A11'}) = {eig_text(rec[key])}")
-    lines.append(f"  spectral radius with e = {rec['extra_delay']}: {rec['spectral_radius']:.4f}"
+    ep = f"e = {rec['extra_delay']}" + (f", p = {peer}" if peer else "")
+    lines.append(f"  spectral radius with {ep}: {rec['spectral_radius']:.4f}"
                  f" -> {'stable' if rec['stable'] else 'UNSTABLE'}")
-    lines.append(f"  kappa* = {rec['kappa_bound']:.4f} (e = {rec['extra_delay']}; "
+    lines.append(f"  kappa* = {rec['kappa_bound']:.4f} ({ep}; "
                  f"{rec['kappa_bound_e0']:.3f} for e = 0)")
     d = rec["diagonal_bound"]
     lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): "

@@ -180,5 +180,6 @@ def test_cli_prints_what_ssp_cannot_carry(tmp_path, capsys):
     out = tmp_path / "s.ssp"
     assert main(["export-ssp", str(SCEN / "dual_arm_step.toml"), "-o", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "timed event(s)" in text and "stop condition(s)" in text and out.exists()
+    assert "s.scenario.json: 12 timed override(s)" in text and "stop condition(s)" in text
+    assert out.exists() and (tmp_path / "s.scenario.json").exists()
     assert main(["export-ssp", str(SCEN / "dual_arm_step.toml"), "-o", str(tmp_path / "s.zip")]) == 2
