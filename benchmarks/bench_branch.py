@@ -1,4 +1,4 @@
-"""What branching from a saved FMU state saves (cosim/branch.py), and why not in reproduce.
+"""What branching from a saved FMU state saves (cosim/sim/branch.py), and why not in reproduce.
 
     python benchmarks/bench_branch.py [--variants 6] [--repeat 3]
 
@@ -24,8 +24,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.bench_cosim import machine_reference  # noqa: E402
-from cosim.branch import run_branches, variant  # noqa: E402
-from cosim.master import run  # noqa: E402
+from cosim.sim.branch import run_branches, variant  # noqa: E402
+from cosim.sim.master import run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 

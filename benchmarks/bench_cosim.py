@@ -54,9 +54,9 @@ import fmus.dual_arm_object_plant  # noqa: E402,F401
 import fmus.surface_contact_plant  # noqa: E402,F401
 import plant.dual_arm_object  # noqa: E402,F401
 import plant.surface_contact  # noqa: E402,F401
-from cosim.linearise import adapter_values  # noqa: E402
-from cosim.master import Master  # noqa: E402
-from cosim.mcap_log import layout  # noqa: E402
+from cosim.theory.linearise import adapter_values  # noqa: E402
+from cosim.sim.master import Master  # noqa: E402
+from cosim.log.mcap import layout  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 __all__ = ["run_inprocess", "main"]
@@ -241,7 +241,7 @@ def run_adapters_direct(master):
     C++ and no ctypes.  This path minus :func:`run_inprocess` is the adapters' own share of
     the FMI cost.  Returns (loop time in seconds, the values of every slot at every step:
     the master's RunResult columns)."""
-    from cosim.master import _start_vector
+    from cosim.sim.master import _start_vector
 
     adapters, calls = _adapters(master)
     def fn(a, is_get, typ):      # the typed getter or setter (in_contact is a Boolean)
@@ -296,7 +296,7 @@ class _TypedRelay:
 
 class PythonfmuFloor:
     """Do-nothing pythonfmu FMUs (floor_fmu.py), one per scenario instance, stepped with the
-    master's per-step calls through the loop's raw entry points (cosim.slave._raw).
+    master's per-step calls through the loop's raw entry points (cosim.sim.slave._raw).
 
     :meth:`time_per_step`: the calls alone, pythonfmu's floor.  :meth:`run_relayed`: the
     calls relayed to fresh adapter objects, the direct path with pythonfmu in between.
@@ -312,7 +312,7 @@ class PythonfmuFloor:
         from pythonfmu import FmuBuilder
 
         from benchmarks.floor_fmu import N_VALUES
-        from cosim.slave import _raw
+        from cosim.sim.slave import _raw
 
         self._master = master
         self._tmp = tempfile.TemporaryDirectory(prefix="rifi_floor_")
@@ -363,7 +363,7 @@ class PythonfmuFloor:
         fresh adapter object.  Returns what it returns."""
         import ctypes
 
-        from cosim.master import _start_vector
+        from cosim.sim.master import _start_vector
 
         adapters, calls = _adapters(self._master)
         types = {}
@@ -404,7 +404,7 @@ class PythonfmuFloor:
                 s.relay = None
 
     def close(self):
-        from cosim.slave import _drop_pythonfmu_state
+        from cosim.sim.slave import _drop_pythonfmu_state
         for f in self._fmus.values():
             # before freeInstance, which closes the library: else pythonfmu 0.7.0 corrupts
             # the heap at exit (the instance keeps its own reference to the state until freed)
@@ -619,7 +619,7 @@ import json, sys, time
 t0 = time.perf_counter()
 sys.path.insert(0, {root!r})
 import cosim.cli as cli
-from cosim.master import Master
+from cosim.sim.master import Master
 t1 = time.perf_counter()
 sc = cli.load_scenario({scenario!r})
 t2 = time.perf_counter()

@@ -41,7 +41,7 @@ sys.stderr.write(p.stderr[-2000:])
 _API = """
 import sys
 sys.path.insert(0, {root!r})
-from cosim.master import Master
+from cosim.sim.master import Master
 from cosim.scenario import Scenario
 sc = Scenario.load({scenario!r}).with_values({{"stop_time": float(sys.argv[1])}})
 m = Master(sc)

@@ -4,7 +4,7 @@
 
 The same sweep (default: the 40-point example) on --jobs 1, --jobs 2 and --dask local:2, side
 by side in one process, and the same points run one after the other in this process through
-cosim.sweep.run_point with warm FMUs (no executor: the floor).  Printed per executor:
+cosim.studies.sweep.run_point with warm FMUs (no executor: the floor).  Printed per executor:
 
 * start-up: constructor to workers ready (pool spawned / cluster up), s;
 * points/s of the sweep (start-up excluded) and with start-up, and that figure normalised by
@@ -33,9 +33,9 @@ for p in (ROOT, ROOT / "benchmarks"):
 
 from bench_cosim import machine_reference  # noqa: E402  (the project's reference workload)
 
-from cosim.executor import DaskExecutor, ProcessExecutor  # noqa: E402
-from cosim.sweep import run_point, run_sweep  # noqa: E402
-from cosim.sweep_spec import load_sweep  # noqa: E402
+from cosim.studies.executor import DaskExecutor, ProcessExecutor  # noqa: E402
+from cosim.studies.sweep import run_point, run_sweep  # noqa: E402
+from cosim.studies.sweep_spec import load_sweep  # noqa: E402
 
 EXECUTORS = (("--jobs 1", lambda: ProcessExecutor(1)), ("--jobs 2", lambda: ProcessExecutor(2)),
              ("--dask local:2", lambda: DaskExecutor("local:2")))

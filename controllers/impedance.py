@@ -46,7 +46,7 @@ lists the default among its set-up choices and deviations.
 
 With the paper's D_bar the linearised free-space law (no contact, kappa = 2) is stable only
 with the plant's joint friction: spectral radius 0.945 with it, 1.093 without
-(cosim.theory.free_space_radius; the report's finding ``free_space.*``).
+(cosim.theory.predict.free_space_radius; the report's finding ``free_space.*``).
 
 Diagnostics in single mode: ``internal_wrench`` is the measured wrench f, ``internal_wrench_desired``
 is f_d (= xi), ``xi_measured`` is f (world axes), ``force_error`` is f - f_d.

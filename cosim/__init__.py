@@ -3,8 +3,8 @@
 cosim/ knows the FMUs only through fmpy and their modelDescription.xml.
 """
 
-from .errors import AlgebraicLoopError, FMUError, ScenarioError
-from .master import RunResult, run
-from .scenario import Scenario
+from cosim.errors import AlgebraicLoopError, FMUError, ScenarioError
+from cosim.sim.master import RunResult, run
+from cosim.scenario import Scenario
 
 __all__ = ["Scenario", "RunResult", "run", "ScenarioError", "AlgebraicLoopError", "FMUError"]

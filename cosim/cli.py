@@ -22,19 +22,19 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import BoundError, FMUError, OutputError, ScenarioError
+from cosim.errors import BoundError, FMUError, OutputError, ScenarioError
 
 __all__ = ["main", "EXTENSIONS", "load_scenario"]
 
 #: subcommand -> module implementing configure(parser) and main(args) -> int
 EXTENSIONS = {
-    "bound": "cosim.bound",
-    "reproduce": "cosim.reproduce",
-    "review": "cosim.review",
-    "sweep": "cosim.sweep",
-    "export-ssp": "cosim.export_ssp",
-    "urdf": "cosim.urdf",
-    "explain-bounds": "cosim.experimental_bounds",
+    "bound": "cosim.studies.bound",
+    "reproduce": "cosim.reproduce.runner",
+    "review": "cosim.review.load",
+    "sweep": "cosim.studies.sweep",
+    "export-ssp": "cosim.export.ssp",
+    "urdf": "cosim.export.urdf",
+    "explain-bounds": "cosim.studies.explain",
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -42,7 +42,7 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 def _parse_set(items):
     """['arm1.kappa=0.9', 'arm1.xi=[20,0,0,0,0,0]'] -> {'arm1.kappa': 0.9, ...}."""
-    from .scenario import parse_value
+    from cosim.scenario import parse_value
     out = {}
     for it in items or ():
         key, eq, text = it.partition("=")
@@ -54,7 +54,7 @@ def _parse_set(items):
 
 def load_scenario(path, sets=()):
     """Scenario.load(path).with_values(--set items); raises ScenarioError."""
-    from .scenario import Scenario
+    from cosim.scenario import Scenario
     sc = Scenario.load(path)
     values = _parse_set(sets)
     sc = sc.with_values(values) if values else sc
@@ -104,12 +104,12 @@ def _progress_factory(quiet):
 
 def _theory_fn():
     """scenario -> the theory record per segment between parameter-changing events
-    (cosim.theory.segments), if cosim.theory can be imported (it needs controllers/,
+    (cosim.theory.predict.segments), if cosim.theory.predict can be imported (it needs controllers/,
     plant/); a prediction that fails is recorded as unavailable, with the reason."""
     try:
-        from .theory import predict, segments
+        from cosim.theory.predict import predict, segments
     except ImportError as e:
-        reason = f"cosim.theory: {e}"   # e is unbound once the except block ends
+        reason = f"cosim.theory.predict: {e}"   # e is unbound once the except block ends
         return lambda sc: {"available": False, "reason": reason}
 
     def safe(sc):
@@ -121,10 +121,10 @@ def _theory_fn():
 
 
 def _engine(sc, args, command):
-    """The scenario as --engine runs it (cosim/libcosim.py), the note said once on stderr."""
+    """The scenario as --engine runs it (cosim/sim/libcosim.py), the note said once on stderr."""
     if args.engine == "rifi":
         return sc
-    from .libcosim import engine_scenario
+    from cosim.sim.libcosim import engine_scenario
     sc, note = engine_scenario(sc, args.engine)
     if note and not getattr(args, "quiet", False):
         print(f"rifi {command}: {note}", file=sys.stderr)
@@ -139,8 +139,8 @@ def _add_engine(p, what):
 
 
 def _cmd_run(args):
-    from .master import Master
-    from .output import check_target
+    from cosim.sim.master import Master
+    from cosim.sim.output import check_target
     sc = _engine(load_scenario(args.scenario, args.set), args, "run")
     master = Master(sc)                        # algebraic loops are refused here
     out = None
@@ -171,10 +171,10 @@ def _cmd_run(args):
 
 def _cmd_theory(args):
     sc = _engine(load_scenario(args.scenario, args.set), args, "theory")
-    from .master import schedule
+    from cosim.sim.master import schedule
     schedule(sc)                               # refuse an algebraic loop here too
     try:
-        from .theory import predict
+        from cosim.theory.predict import predict
     except ImportError as e:
         print(f"rifi theory: the theory module needs controllers/ and plant/: {e}",
               file=sys.stderr)
@@ -187,7 +187,7 @@ def _cmd_theory(args):
     if args.json:
         print(json.dumps(data, indent=2, default=str))
     else:
-        from .theory import format_text
+        from cosim.theory.predict import format_text
         print(format_text(data))
     return EXIT_OK
 

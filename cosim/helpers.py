@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from .errors import BoundError
+from cosim.errors import BoundError
 
 __all__ = ["jsonable", "toml_value", "force_error", "step_time", "contact_flag", "is_dual", "main_arm"]
 

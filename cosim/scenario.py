@@ -17,10 +17,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import ScenarioError
-from .fmu_info import ModelInfo, VarInfo, file_key, model_info  # noqa: F401 - re-exported
-from .fmu_info import closest as _closest
-from .fmu_info import start_value as _start
+from cosim.errors import ScenarioError
+from cosim.fmu.info import ModelInfo, VarInfo, file_key, model_info  # noqa: F401 - re-exported
+from cosim.fmu.info import closest as _closest
+from cosim.fmu.info import start_value as _start
 
 __all__ = ["Scenario", "Instance", "ModelInfo", "Event", "Stop", "model_info",
            "parse_value", "default_fmu_dir", "ALGORITHMS"]
@@ -447,7 +447,7 @@ class Scenario:
                             self.log_compression)
         self.log_topics = log.get("topics")
         if self.log_topics is not None:
-            from .mcap_log import TOPIC_NAMES, topic_known
+            from cosim.log.mcap import TOPIC_NAMES, topic_known
             if not isinstance(self.log_topics, list) or any(
                     not isinstance(t, str) or not topic_known(t)
                     for t in self.log_topics):

@@ -3,14 +3,14 @@
 A graph of (instance, output) and (instance, input) variable nodes with the connections and
 each FMU's ModelStructure/Outputs dependencies as edges; :func:`schedule` sorts it in layers
 (a cycle is an algebraic loop: AlgebraicLoopError names it), :func:`call_order` turns it
-into the fewest fmi2Get/fmi2Set calls.  See cosim/master.py for how a step uses them.
+into the fewest fmi2Get/fmi2Set calls.  See cosim/sim/master.py for how a step uses them.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
 
-from .errors import AlgebraicLoopError
+from cosim.errors import AlgebraicLoopError
 
 __all__ = ["schedule", "call_order"]
 

@@ -28,7 +28,7 @@ the loop with the time-delay estimator is linearly unstable at every kappa (exac
 2026-12-22: spectral radius 1.18 at kappa = 0.5, 1.12 at 5, on the weld); it diverges with
 joint_stiffness 1e5 or 1e6 on all joints at the default damping; dual_arm_step.toml diverges at
 kappa = 2 with the defaults and completes at kappa = 5. Dampers at a damping ratio of 0.1 or more
-of the motor-side mode make it stable (cosim/experimental_bounds_dual.py).
+of the motor-side mode make it stable (cosim/studies/explain_dual.py).
 
 Integration (:meth:`FlexibleJoints.advance`): the joint springs and dampers are implicit
 (linearly implicit Euler on the spring torques), with the links' constrained mobility

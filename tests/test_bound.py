@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.bound import BoundError, bisect
-from cosim.metrics import (StabilityCriterion, assess_stability, half_cycle_peaks, step_metrics,
+from cosim.studies.bound import BoundError, bisect
+from cosim.review.metrics import (StabilityCriterion, assess_stability, half_cycle_peaks, step_metrics,
                            tracking_metrics)
 
 H = 0.005  # s, the paper's sample period
@@ -150,7 +150,7 @@ needs_fmus = pytest.mark.skipif(
 
 
 def _rigid_spec(theorem):
-    from cosim.bound import BoundSpec
+    from cosim.studies.bound import BoundSpec
     if theorem == 1:
         return BoundSpec(str(ROOT / "scenarios" / "single_arm_step.toml"), ("arm1.kappa",), 0.3, 1.2,
                          overrides={"plant.contact_model": "weld", "arm1.impedance_form": "kappa"},
@@ -167,7 +167,7 @@ def test_rigid_kappa_bound_matches_theorem(theorem):
     """Bisection on the FMUs (weld / rigid grasp of a clamped rod) finds kappa* of Theorems 1
     and 2 (stability.kappa_bound = 0.5, eqs. 28 and 37) within 2 %."""
     from controllers.stability import kappa_bound
-    from cosim.bound import find_bound
+    from cosim.studies.bound import find_bound
     res = find_bound(_rigid_spec(theorem))
     assert res.converged and res.stable_side == "above"
     assert abs(res.bound - kappa_bound(0)) / kappa_bound(0) < 0.02, res.as_dict()
@@ -195,7 +195,7 @@ def test_bound_cli_json_and_exit_codes(capsys):
 
 @needs_fmus
 def test_bound_on_every_executor_gives_the_same_bound(capsys):
-    """`rifi bound` takes the executor options of `rifi sweep` (cosim/executor.py): the two
+    """`rifi bound` takes the executor options of `rifi sweep` (cosim/studies/executor.py): the two
     bracket ends probed on local processes or a Dask LocalCluster, the same runs as in one
     process (the bisection is deterministic)."""
     import json
@@ -218,7 +218,7 @@ def test_expand_is_a_bound_option():
     import argparse
     import shlex
 
-    from cosim.bound import BoundSpec, add_arguments, spec_from_args
+    from cosim.studies.bound import BoundSpec, add_arguments, spec_from_args
     spec = BoundSpec(str(ROOT / "scenarios" / "single_arm_step.toml"), ("arm1.m_trans", "arm1.m_rot"), 0.5, 1.0,
                      ray=(36.0, 1.3), overrides={"plant.contact_model": "point"}, rtol=0.02, expand=2)
     cmd = spec.command()

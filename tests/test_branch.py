@@ -1,4 +1,4 @@
-"""Branching from a saved FMU state (cosim/branch.py): value for value a run from t = 0."""
+"""Branching from a saved FMU state (cosim/sim/branch.py): value for value a run from t = 0."""
 
 import sys
 from pathlib import Path
@@ -10,8 +10,8 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim.branch import run_branches, variant  # noqa: E402
-from cosim.master import run  # noqa: E402
+from cosim.sim.branch import run_branches, variant  # noqa: E402
+from cosim.sim.master import run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 

@@ -120,9 +120,9 @@ def test_console_entry_exit_status(tmp_path):
 
 
 def test_theory_unavailable_is_recorded_not_raised(monkeypatch):
-    """Without cosim.theory (controllers/ missing), runs record why in the theory record."""
+    """Without cosim.theory.predict (controllers/ missing), runs record why in the theory record."""
     import cosim.cli as cli
-    monkeypatch.setitem(sys.modules, "cosim.theory", None)   # the import then fails
+    monkeypatch.setitem(sys.modules, "cosim.theory.predict", None)   # the import then fails
     theory = cli._theory_fn()
     got = theory(None)
-    assert got["available"] is False and got["reason"].startswith("cosim.theory: ")
+    assert got["available"] is False and got["reason"].startswith("cosim.theory.predict: ")

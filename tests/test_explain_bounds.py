@@ -1,4 +1,4 @@
-"""cosim.experimental_bounds (issue 16 item 4, single arm): the map, the objective, the verdict."""
+"""cosim.studies.explain (issue 16 item 4, single arm): the map, the objective, the verdict."""
 import argparse
 import json
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim import experimental_bounds as E
+from cosim.studies import explain as E
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def test_map_on_a_tiny_grid(S, tiny):
     # damping axis: c = 2 zeta sqrt(k m_n)
     assert tiny["c"][1, 0] == pytest.approx(2 * 1.0 * math.sqrt(1e5 * S.m_n))
     # each entry is bounds_at at that point, and bounds_at is compliant_prediction's improved "bound"
-    from cosim.theory import compliant_prediction
+    from cosim.theory.predict import compliant_prediction
     kb, sb = E.bounds_at(S, 1e8, tiny["c"][0, 1])
     assert (kb, sb) == (tiny["kappa"][0, 1], tiny["scale"][0, 1])
     assert compliant_prediction(S.sc, "kappa", k=1e8, c=tiny["c"][0, 1])["bound"] == pytest.approx(kb, rel=1e-9)

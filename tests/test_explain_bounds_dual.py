@@ -1,4 +1,4 @@
-"""cosim.experimental_bounds_dual (issue 16 item 4, both set-ups, flexible joints): the points'
+"""cosim.studies.explain_dual (issue 16 item 4, both set-ups, flexible joints): the points'
 scenario values, the axes chosen from the data, the verdicts, the command (the bounds stubbed:
 a real dual point costs ~25 s; the exact linearisation itself is tested in test_linearise*.py)."""
 import argparse
@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from cosim import experimental_bounds as E
-from cosim import experimental_bounds_dual as D
+from cosim.studies import explain as E
+from cosim.studies import explain_dual as D
 
 
 def test_overrides_are_one_plant_set_per_point():
@@ -79,8 +79,8 @@ def test_bad_joint_scales_are_one_line_exit_2(bad, capsys):
 def test_one_real_point_is_the_analytic_contact_model():
     """bounds() on a real single-arm point with rigid joints (no stub): the exact linearisation
     of the searched loop agrees with the improved analytic contact model of the same scenario
-    (cosim.theory.compliant_prediction) within the bisection's 2 % (measured 0.2 % and 0.7 %)."""
-    from cosim.theory import compliant_prediction
+    (cosim.theory.predict.compliant_prediction) within the bisection's 2 % (measured 0.2 % and 0.7 %)."""
+    from cosim.theory.predict import compliant_prediction
     values = {"contact_stiffness": 1e6, "contact_zeta": 0.5, "joint_scale": D.RIGID, "joint_zeta": 0.5}
     b = D.bounds("single", values)
     sc = D._scenario("single").with_values(D.overrides("single", values))

@@ -1,5 +1,5 @@
 """rifi export-ssp: the archive is read by fmpy.ssp and, run Jacobi-style from what it holds
-alone (a small master below, on fmpy, that never imports cosim.master), equals rifi's
+alone (a small master below, on fmpy, that never imports cosim.sim.master), equals rifi's
 algorithm = "jacobi" run of the same scenario."""
 
 import zipfile
@@ -14,8 +14,8 @@ from fmpy.ssp.ssd import find_components, get_connections, read_ssd
 
 import build_fmus
 from cosim.cli import main
-from cosim.export_ssp import export_ssp
-from cosim.master import run
+from cosim.export.ssp import export_ssp
+from cosim.sim.master import run
 from cosim.scenario import Scenario
 
 SCEN = Path(__file__).resolve().parent.parent / "scenarios"

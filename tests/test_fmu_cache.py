@@ -1,4 +1,4 @@
-"""The per-user FMU cache (cosim/fmu_cache.py): a second process reuses the extracted folder
+"""The per-user FMU cache (cosim/fmu/cache.py): a second process reuses the extracted folder
 and the parsed model description of the same FMU bytes, a changed FMU gets its own entry, a
 damaged entry is only a miss, and RIFI_CACHE_DIR=off restores per-process extraction."""
 
@@ -16,7 +16,8 @@ pytestmark = pytest.mark.usefixtures("fmus_built")
 PROBE = """
 import sys, json
 sys.path.insert(0, {root!r})
-from cosim import slave, fmu_info as scenario
+from cosim.sim import slave
+from cosim.fmu import info as scenario
 info = scenario.model_info({fmu!r})
 d = slave._unzip({fmu!r})
 print(json.dumps({{"dir": d, "owned": slave._EXTRACTED[scenario.file_key({fmu!r})][1],

@@ -93,7 +93,7 @@ class Fmu:
         return [m for status, m in self.log if status >= 3]
 
     def free(self):
-        # fmi2FreeInstance only: the shared library stays loaded (as in cosim.master), since
+        # fmi2FreeInstance only: the shared library stays loaded (as in cosim.sim.master), since
         # unloading pythonfmu's binary while Python still holds its objects is unsafe
         self.s.fmi2FreeInstance(self.s.component)
         _LOADED.append(self.s)

@@ -1,4 +1,4 @@
-"""cosim/foxglove.py: /scene geometry on the /tf frames, vendored schemas, layouts."""
+"""cosim/log/foxglove.py: /scene geometry on the /tf frames, vendored schemas, layouts."""
 
 import json
 import re
@@ -13,10 +13,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cosim import foxglove as fx
-from cosim import mcap_log
+from cosim.log import foxglove as fx
+from cosim.log import mcap as mcap_log
 from cosim.scenario import Scenario
-from cosim.urdf import arm_specs
+from cosim.export.urdf import arm_specs
 from plant.dual_arm_object import ROD_RADIUS
 from plant.puma560 import Puma560, pose_to_se3
 from plant.surface_contact import SurfaceContact, SurfaceContactParams
@@ -249,7 +249,7 @@ def test_every_foxglove_message_of_a_real_log_validates(tmp_path, kind):
     as published on npm (the vendored copy, checked against npm above); /scene is published
     once at t0; the layout for the run's kind is attached."""
     from mcap.reader import make_reader
-    from cosim.master import run
+    from cosim.sim.master import run
     sc = Scenario.load(SCENARIOS[kind]).with_values({"stop_time": 0.05})
     out = tmp_path / "run.mcap"
     assert run(sc, out, history=False).ok

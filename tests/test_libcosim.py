@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.export_ssp import export_ssp, scenario_path
-from cosim.master import run
+from cosim.export.ssp import export_ssp, scenario_path
+from cosim.sim.master import run
 from cosim.scenario import Scenario
 
 pytestmark = pytest.mark.usefixtures("fmus_built")
@@ -137,7 +137,7 @@ def test_the_osp_scenario_file_carries_the_events(tmp_path):
 
 
 def _bound_spec(theorem, engine):
-    from cosim.bound import BoundSpec
+    from cosim.studies.bound import BoundSpec
     if theorem == 1:
         return BoundSpec(str(SCEN / "single_arm_step.toml"), ("arm1.kappa",), 0.7, 1.6,
                          overrides={"plant.contact_model": "weld", "arm1.impedance_form": "kappa"},
@@ -152,8 +152,8 @@ def _bound_spec(theorem, engine):
 def test_kappa_bound_bisected_in_libcosim_meets_the_jacobi_theory(theorem):
     """Theorem 1's weld: kappa* = 1.0 (e = 1); Theorem 2's clamped rod: 1.207 (e = 1, the
     peer's wrench one more sample late: controllers/peer_delay.py), within 2 %."""
-    from cosim.bound import find_bound, load_base
-    from cosim.theory import predict
+    from cosim.studies.bound import find_bound, load_base
+    from cosim.theory.predict import predict
     spec = _bound_spec(theorem, "libcosim")
     theory = predict(load_base(spec))
     assert theory["algorithm"] == "jacobi" and theory["theorem"] == theorem
@@ -166,7 +166,7 @@ def test_kappa_bound_bisected_in_libcosim_meets_the_jacobi_theory(theorem):
 
 def test_cli_run_engine_libcosim_and_review(tmp_path, capsys):
     from cosim.cli import main
-    from cosim.review import load
+    from cosim.review.load import load
     out = tmp_path / "d.mcap"
     assert main(["run", "--engine", "libcosim", str(SCEN / "dual_arm_step.toml"), "-o", str(out),
                  "--quiet"]) == 0

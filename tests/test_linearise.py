@@ -1,12 +1,12 @@
-"""The exact linearisation of one macro step of the simulated single-arm loop (cosim.linearise)."""
+"""The exact linearisation of one macro step of the simulated single-arm loop (cosim.theory.linearise)."""
 
 import numpy as np
 import pytest
 
-from cosim import linearise as L
-from cosim.experiments import SCENARIOS
+from cosim.theory import linearise as L
+from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
-from cosim.theory import predict
+from cosim.theory.predict import predict
 
 ROW = {"plant.contact_model": "compliant", "plant.contact_stiffness": 1e6, "plant.contact_damping": 650.0}
 

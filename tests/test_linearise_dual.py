@@ -1,14 +1,14 @@
-"""The exact linearisation of the dual-arm loop (cosim.linearise_dual): its radius crosses 1 at the
+"""The exact linearisation of the dual-arm loop (cosim.theory.linearise_dual): its radius crosses 1 at the
 bound the FMUs give for the compliant-grasp sweep (issue 16, item 2)."""
 
 import pytest
 
-from cosim import linearise as L
-from cosim.experiments import SCENARIOS
+from cosim.theory import linearise as L
+from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
-from cosim.theory import numerical_reason
+from cosim.theory.predict import numerical_reason
 
-#: T2_kappa_k1e+06 of cosim.experiments (compliant grasp, held rod); FMU bisection (rifi bound, rtol
+#: T2_kappa_k1e+06 of cosim.reproduce.experiments (compliant grasp, held rod); FMU bisection (rifi bound, rtol
 #: 1 %, 2026-12-22): 0.4738, bracket [0.4725, 0.4750]
 ROW = {"plant.grasp_model": "compliant", "plant.grasp_stiffness": 1e6, "plant.object_constraint": "free",
        "arm1.impedance_form": "kappa", "arm2.impedance_form": "kappa"}

@@ -1,4 +1,4 @@
-"""The writer process (cosim/log_writer.py) writes the file the in-process logger writes."""
+"""The writer process (cosim/log/writer.py) writes the file the in-process logger writes."""
 
 import sys
 from pathlib import Path
@@ -9,7 +9,7 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim.master import run  # noqa: E402
+from cosim.sim.master import run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 

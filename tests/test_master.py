@@ -1,4 +1,4 @@
-"""The co-simulation master (cosim/master.py) with the built FMUs."""
+"""The co-simulation master (cosim/sim/master.py) with the built FMUs."""
 
 import importlib.util
 import sys
@@ -17,7 +17,7 @@ bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
 from cosim.errors import FMUError, ScenarioError  # noqa: E402
-from cosim.master import Master, run  # noqa: E402
+from cosim.sim.master import Master, run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 SCEN = ROOT / "scenarios"
@@ -139,7 +139,7 @@ def test_time_grid_from_step_count():
 def test_repeated_runs_reuse_the_loaded_fmus_and_repeat_exactly():
     """A second run instantiates the FMUs again on the FMU2Slave objects of the first (no
     new library bindings) and gives the same numbers: nothing of a run leaks into the next."""
-    import cosim.slave as cm
+    import cosim.sim.slave as cm
     m = Master(single(stop_time=0.1))
     r1 = m.run(None)
     n_loaded = len(cm._LOADED)
@@ -154,7 +154,7 @@ def test_the_gil_is_held_only_in_calls_into_pythonfmu_fmus():
     FMU with it released, so that one logging from a worker thread cannot deadlock."""
     import ctypes
     import ctypes.util
-    import cosim.slave as cm
+    import cosim.sim.slave as cm
     libc = ctypes.CDLL(ctypes.util.find_library("c"))
     released, held = cm._raw(libc.abs), cm._raw(libc.abs, hold_gil=True)
     assert not released._flags_ & ctypes._FUNCFLAG_PYTHONAPI
@@ -285,7 +285,7 @@ def test_dual_clamped_rod_bound_is_half(kappa, stable):
 _CTRL_C_IN_MODEL = r"""
 import os, signal, sys, threading, time
 sys.path.insert(0, sys.argv[1])
-from cosim.master import run
+from cosim.sim.master import run
 from cosim.scenario import Scenario
 sc = Scenario.load(sys.argv[2]).with_values({"stop_time": 0.2})
 targets = [("/controllers/", 3), ("/plant/", 5), ("/controllers/", 200),
@@ -325,7 +325,7 @@ def test_ctrl_c_inside_model_code_exits_cleanly():
     """Regression: exit status 0, never SIGABRT/SIGSEGV at interpreter exit (4 processes).
 
     Also guards the exit-time use-after-free of pythonfmu's static PyState (see
-    cosim.slave._drop_pythonfmu_state): without that fix about half of the processes,
+    cosim.sim.slave._drop_pythonfmu_state): without that fix about half of the processes,
     interrupted or not, aborted at exit ("corrupted double-linked list" in libgfortran's
     fini) when stdout/stderr are pipes, as here."""
     import os

@@ -1,4 +1,4 @@
-"""MCAP logs (cosim/mcap_log.py) read back with the mcap reader."""
+"""MCAP logs (cosim/log/mcap.py) read back with the mcap reader."""
 
 import json
 import sys
@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim.master import run  # noqa: E402
+from cosim.sim.master import run  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 SCEN = ROOT / "scenarios"
@@ -42,7 +42,7 @@ def read(path):
 def single_run(tmp_path_factory):
     """61 steps written in batches of 7 into chunks of 16 kB: the batches, the chunks that
     close mid-run and the event at t = 0.1 s between batches are all in the file."""
-    from cosim.mcap_log import McapLogger
+    from cosim.log.mcap import McapLogger
     out = tmp_path_factory.mktemp("mcap") / "single.mcap"
     sc = Scenario.load(SCEN / "single_arm_step.toml").with_values({"stop_time": 0.3})
     with pytest.MonkeyPatch.context() as mp:
@@ -109,7 +109,7 @@ def test_values_equal_run_result_single(single_run):
 def test_writer_fallback_writes_the_same_messages(single_run, tmp_path, monkeypatch):
     """Without the chunk appender (other mcap internals) every message goes through
     Writer.add_message: the same messages at the same log times."""
-    import cosim.mcap_log as ml
+    import cosim.log.mcap as ml
     monkeypatch.setattr(ml._ChunkAppender, "of", classmethod(lambda cls, writer: None))
     r, out = single_run
     run(r.scenario, out=tmp_path / "fallback.mcap", theory={"kappa_bound": 0.5})
@@ -130,7 +130,7 @@ def test_other_compressions_write_the_same_messages(single_run, tmp_path, compre
 
 def test_without_orjson_the_same_values(single_run, tmp_path, monkeypatch):
     """The '%.17g' fallback (orjson not installed) writes the same values: exact round trip."""
-    import cosim.mcap_log as ml
+    import cosim.log.mcap as ml
     monkeypatch.setattr(ml, "_orjson", None)
     r, out = single_run
     run(r.scenario, out=tmp_path / "g17.mcap", theory={"kappa_bound": 0.5})
@@ -187,7 +187,7 @@ def test_diverged_run_leaves_readable_file_with_status(tmp_path):
 def test_a_logging_error_fails_the_run_and_still_finishes_the_file(tmp_path, monkeypatch):
     """Writing a batch fails (say, the disk is full) in the middle of a run: the run ends
     'failed' with the error, and the file is still finished and readable, with the status."""
-    from cosim.mcap_log import McapLogger
+    from cosim.log.mcap import McapLogger
     monkeypatch.setattr(McapLogger, "BATCH", 5)
     write, calls = McapLogger._write, []
 
@@ -223,9 +223,9 @@ def test_interrupted_run_leaves_readable_file_with_status(tmp_path):
 
 @pytest.mark.parametrize("orjson", [True, False], ids=["orjson", "g17"])
 def test_non_finite_values_are_written_as_null(tmp_path, monkeypatch, orjson):
-    import cosim.mcap_log as ml
-    from cosim.mcap_log import McapLogger
-    from cosim.master import Master
+    import cosim.log.mcap as ml
+    from cosim.log.mcap import McapLogger
+    from cosim.sim.master import Master
     if not orjson:
         monkeypatch.setattr(ml, "_orjson", None)
     sc = Scenario.load(SCEN / "single_arm_step.toml").with_values({"stop_time": 0.05})

@@ -6,7 +6,7 @@ three kinds of scenario, shortened: single_arm_step 1 s, dual_arm_step 1 s, dual
 2.5 s (the whole motion). Per scenario it holds
 
 * ``fmu/<instance.variable>``: every signal the master records in a run through the FMUs
-  (cosim.master.run, history=True: connections, logged topics incl. the link poses of /tf)
+  (cosim.sim.master.run, history=True: connections, logged topics incl. the link poses of /tf)
   plus every output of every ArmController (H_hat, xi_measured, ...);
 * ``inprocess/<key>``: benchmarks.bench_cosim.run_inprocess, the models stepped without FMI.
 
@@ -63,7 +63,7 @@ def compute(name, ulp=False):
     """{key: array} of one scenario: the FMU run's signals and the in-process path; ulp:
     with arm1.kappa one ulp larger (the round-off floor, see the module docstring)."""
     from benchmarks.bench_cosim import run_inprocess
-    from cosim.master import run
+    from cosim.sim.master import run
     sc = _scenario(name)
     if ulp:
         kappa = float(sc.value("arm1.kappa"))

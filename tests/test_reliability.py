@@ -117,7 +117,7 @@ def test_2_signals_finish_the_file(tmp_path, sig, code):
 
 
 def test_2_sigkill_of_the_simulator_the_writer_finishes_the_file(tmp_path):
-    """SIGKILL of the simulating process alone: its log writer process (cosim/log_writer.py)
+    """SIGKILL of the simulating process alone: its log writer process (cosim/log/writer.py)
     sees the pipe close, writes what it has, a `run` record of status lost, the summary,
     and renames the file into place."""
     out = tmp_path / "w.mcap"
@@ -293,13 +293,13 @@ def test_10_theory_with_a_bad_value():
 
 # 11 ----------------------------------------------------------------------------------------
 def test_11_history_is_optional_and_bounded(tmp_path, monkeypatch):
-    from cosim import master
+    from cosim.sim import master
     sc = Scenario.load(SINGLE).with_values({"stop_time": 0.2})
     out = tmp_path / "h.mcap"
     res = master.run(sc, out, history=False)
     assert res.ok and res.points == 41 and len(res.time) == 0 and res.signals == {}
     assert run_record(out)[0]["points"] == "41"
-    from cosim import records
+    from cosim.sim import records
     monkeypatch.setattr(records, "MEMORY_BUDGET", 1000)
     with pytest.raises(ScenarioError, match="memory budget"):
         master.run(sc)
@@ -333,7 +333,7 @@ def test_12_failure_before_the_first_step_reports_no_speed(tmp_path):
 
 
 def test_12_a_scenario_without_stop_gets_the_default_divergence_stop(tmp_path):
-    from cosim import master
+    from cosim.sim import master
     from cosim.scenario import DEFAULT_STOP_NORM
     s = scenario_file(tmp_path, single_text(drop_stop=True))
     sc = Scenario.load(s).with_values({"arm1.kappa": 0.3, "stop_time": 3.0})
@@ -347,12 +347,12 @@ def test_12_a_scenario_without_stop_gets_the_default_divergence_stop(tmp_path):
 def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
     """Any error rifi did not foresee: one line naming it, exit 1; --debug shows the
     traceback (here the theory raising something that is not a bad value)."""
-    import cosim.theory
+    import cosim.theory.predict
     from cosim.cli import main
 
     def boom(sc):
         raise RuntimeError("boom in the theory")
-    monkeypatch.setattr(cosim.theory, "predict", boom)
+    monkeypatch.setattr(cosim.theory.predict, "predict", boom)
     assert main(["theory", str(SINGLE)]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "RuntimeError: boom in the theory" in err

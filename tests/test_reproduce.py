@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.metrics import step_metrics
+from cosim.review.metrics import step_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus" / "dist"
@@ -32,8 +32,8 @@ pytestmark = pytest.mark.skipif(
 def subset(tmp_path_factory):
     from dataclasses import replace
 
-    from cosim import experiments as X
-    from cosim import reproduce as R
+    from cosim.reproduce import experiments as X
+    from cosim.reproduce import runner as R
     out = tmp_path_factory.mktemp("reproduce")
     cases = [c for c in X.figure_cases(stop_time=0.6, motion_stop_time=2.2) if c.key in ("fig07", "fig19")]
     bounds = {b.key: b for b in X.bound_cases(horizon=0.8, rtol=0.01, compliant=False)}
@@ -77,7 +77,7 @@ def test_fig19_tracking_claims(subset):
 
 
 def test_rigid_bound_row(subset):
-    from cosim.report import bound_row, fmt
+    from cosim.reproduce.report import bound_row, fmt
     out, res = subset
     b = next(b for b in res["bounds"] if b["key"] == "T1_kappa")
     assert abs(b["simulated"]["bound"] - 0.5) / 0.5 < 0.02  # Theorem 1, kappa* = 0.5
@@ -97,7 +97,7 @@ def test_oscillation_row_from_mcap(subset):
     """The Fig. 7 row equals the record, and the record equals the metrics of the MCAP read back."""
     from mcap.reader import make_reader
 
-    from cosim.report import fmt
+    from cosim.reproduce.report import fmt
     out, res = subset
     r = next(r for r in res["runs"] if r["key"] == "fig07")
     t, fz = [], []
@@ -120,7 +120,7 @@ def test_oscillation_row_from_mcap(subset):
 
 
 def test_tracking_row(subset):
-    from cosim.report import fmt
+    from cosim.reproduce.report import fmt
     out, res = subset
     r = next(r for r in res["runs"] if r["key"] == "fig19")
     rows = _table_rows((out / "report.md").read_text(), "| figure | link")
@@ -133,8 +133,8 @@ def test_tracking_row(subset):
 
 def test_report_numbers_follow_the_records(subset):
     """Change a record, and the report changes with it: the tables are generated, not typed."""
-    from cosim.findings import findings
-    from cosim.report import render_report
+    from cosim.reproduce.findings import findings
+    from cosim.reproduce.report import render_report
     _, res = subset
     res2 = json.loads(json.dumps(res))
     b = next(b for b in res2["bounds"] if b["key"] == "T1_kappa")
@@ -156,7 +156,7 @@ def test_report_numbers_follow_the_records(subset):
 
 def test_every_finding_flips(subset):
     """Each finding's sentence is in the report; with its outcome flipped the report says the opposite."""
-    from cosim.report import render_report, sentence
+    from cosim.reproduce.report import render_report, sentence
     out, res = subset
     md = (out / "report.md").read_text()
     names = {f["name"] for f in res["findings"]}
@@ -183,7 +183,7 @@ def _cli(command, *extra):
 
 def test_rerun_commands_rerun_their_rows(subset, tmp_path, monkeypatch, capsys):
     """One command of each shape, through the CLI, gives the number of its record."""
-    from cosim import review
+    from cosim.review import load as review
     out, res = subset
     monkeypatch.chdir(ROOT)
     by = {b["key"]: b for b in res["bounds"]}
@@ -226,7 +226,7 @@ def test_setup_alternatives_are_computed(subset):
 def test_exit_status_names_the_failed_row(tmp_path, monkeypatch, capsys):
     from dataclasses import replace
 
-    from cosim import experiments as X
+    from cosim.reproduce import experiments as X
     from cosim.cli import main
     b = next(b for b in X.bound_cases(horizon=0.6, compliant=False) if b.key == "T1_kappa")
     bad = replace(b, key="T1_kappa_bad", spec=replace(b.spec, lo=1.0, hi=1.2))  # both ends stable
@@ -243,9 +243,9 @@ def test_experimental_sets_are_verified_rows_and_findings():
     of each set-up is decided by those rows' bounds against the paper's experiment (10 %)."""
     import tomllib
 
-    import cosim.experiments as X
-    from cosim.findings import findings
-    from cosim.report import render_report, sentence
+    import cosim.reproduce.experiments as X
+    from cosim.reproduce.findings import findings
+    from cosim.reproduce.report import render_report, sentence
     sets = tomllib.loads(X.EXPERIMENTAL_SETS.read_text())
     cases = {c.key: c for c in X.experimental_set_cases()}
     assert set(cases) == {"E1_kappa_set", "E1_diagonal_set", "E2_kappa_set", "E2_diagonal_set"}

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from cosim import review
+from cosim.review import load as review
 from cosim.helpers import contact_flag, force_error, jsonable, step_time
-from cosim.master import run as master_run
-from cosim.metrics import case_metrics, step_timing
+from cosim.sim.master import run as master_run
+from cosim.review.metrics import case_metrics, step_timing
 from cosim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,7 +26,7 @@ RIFI = [sys.executable, "-m", "cosim.cli"]
 
 
 def _theory(sc):
-    from cosim.theory import predict
+    from cosim.theory.predict import predict
     return predict(sc)
 
 
@@ -85,7 +85,7 @@ def test_round_trip_equals_run_result(runs, tmp_path):
     seg, = m["segments"]                   # no theory_segments record: one segment, whole run
     assert seg["predicted"]["stable"] is True and seg["measured"]["stable"] is True and seg["agrees"]
     # CSV: time first, measured[1]..measured[6], values exact
-    from cosim.review_report import write_csv
+    from cosim.review.report import write_csv
     files = write_csv(run, tmp_path / "csv")
     assert {f.name for f in files} >= {"arm1_wrench.csv", "arm1_joints.csv", "tf.csv", "events.csv"}
     with open(tmp_path / "csv" / "arm1_wrench.csv") as f:
@@ -98,7 +98,7 @@ def test_round_trip_equals_run_result(runs, tmp_path):
 
 def test_reproduce_row_equals_review(tmp_path):
     """The numbers of a `rifi reproduce` run equal what review computes from its MCAP."""
-    from cosim.reproduce import figure_cases, run_case
+    from cosim.reproduce.runner import figure_cases, run_case
     cases = {c.key: c for c in figure_cases(stop_time=0.5, motion_stop_time=0.4)}
     for key, parts in (("fig07", ("pre_step_peak_force", "step", "stability")), ("fig19", ("tracking",))):
         rec = run_case(cases[key], str(tmp_path))
@@ -122,13 +122,13 @@ def test_compare_two_runs_labels_and_plot(runs, tmp_path):
 
 
 def test_plot_one_run_draws_noise_as_zero(runs, tmp_path):
-    from cosim.review_plot import NOISE_FLOOR, _floor
+    from cosim.review.plot import NOISE_FLOOR, _floor
     y, note = _floor(np.array([1e-15, -2e-15]), 1.0, "mx", "N m")
     assert not y.any() and note.startswith(" = 0 (|mx| < 1e-09 N m") and "2e-15" in note
     y, note = _floor(np.array([0.0, 3.0]), 1e3, "ex", "m")
     assert note == "" and y[1] == 3000.0
     assert NOISE_FLOOR == 1e-9
-    from cosim.review_plot import plot
+    from cosim.review.plot import plot
     out = plot([review.load(runs[0.9][1])], tmp_path / "one.png")
     assert out.read_bytes()[:4] == b"\x89PNG"
 
@@ -225,7 +225,7 @@ def test_sigkilled_run_reviewed_and_recovered(tmp_path):
 
 def test_theory_segments_of_a_run_whose_event_lowers_kappa(tmp_path):
     """A real run: kappa = 2 (stable), then an event sets 0.3, below the bound 0.5.  The log
-    records one prediction per segment (cosim.theory.segments), and review sets each
+    records one prediction per segment (cosim.theory.predict.segments), and review sets each
     beside what was measured in it: stable then unstable, both agreeing."""
     from cosim.cli import _theory_fn
     text = SINGLE.read_text().replace("stop_time = 1.0", "stop_time = 2.0") + (

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import AlgebraicLoopError, ScenarioError
-from cosim.master import schedule
+from cosim.sim.master import schedule
 from cosim.scenario import Scenario, parse_value
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -206,10 +206,10 @@ def test_sensor_state_round_trip_and_errors():
 
 @pytest.mark.parametrize("scenario,k", [("single_arm_step", 1e7), ("dual_arm_step", 1e8)])
 def test_fmu_accepts_the_sensor_stiffness(scenario, k):
-    """Through the built FMUs (cosim.master.run): plant.sensor_stiffness runs, and moves the
+    """Through the built FMUs (cosim.sim.master.run): plant.sensor_stiffness runs, and moves the
     wrench a little from the rigid sensor's. (dual_arm_step at kappa = 2 diverges with 1e7 on
     each sensor, as it does with today's compliant grasp at 1e7.)"""
-    from cosim.master import run
+    from cosim.sim.master import run
     from cosim.scenario import Scenario
     sc = Scenario.load(ROOT / "scenarios" / f"{scenario}.toml").with_values({"stop_time": 0.2})
     key = "plant.wrench" if scenario.startswith("single") else "plant.wrench1"

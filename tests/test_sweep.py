@@ -25,9 +25,9 @@ pytestmark = pytest.mark.skipif(not (FMUS / "ArmController.fmu").is_file()
                                 reason="FMUs not built (rifi build)")
 
 from cosim import cli  # noqa: E402
-from cosim.executor import DaskExecutor, ExecutorError, ProcessExecutor  # noqa: E402
-from cosim.sweep import read_table, run_sweep  # noqa: E402
-from cosim.sweep_spec import load_sweep  # noqa: E402
+from cosim.studies.executor import DaskExecutor, ExecutorError, ProcessExecutor  # noqa: E402
+from cosim.studies.sweep import read_table, run_sweep  # noqa: E402
+from cosim.studies.sweep_spec import load_sweep  # noqa: E402
 
 #: columns that legitimately differ between executors and runs
 VOLATILE = {"wall_time", "worker", "mcap"}
@@ -162,7 +162,7 @@ def test_same_table_on_every_executor(tmp_path, scheduler):
     assert all(r["status"] == "completed" for r in rows)
     # the theory of the point's own scenario: the compliant contact's linearised loop
     from cosim.scenario import Scenario
-    from cosim.theory import predict
+    from cosim.theory.predict import predict
     pred = predict(Scenario.load(SCEN).with_values({
         "plant.contact_model": "compliant", "stop_time": 0.3, "arm1.kappa": 0.9,
         "plant.contact_stiffness": 1e5}))
@@ -216,7 +216,7 @@ stop_time = 0.45
     res = run_sweep(spec, out, one_worker, resume=True, progress=False)
     assert res.meta["n_run_now"] == 1 and res.meta["n_done"] == 3
     assert stable_rows(out / "sweep.parquet") == full
-    from cosim.sweep_plot import plot_sweep
+    from cosim.studies.sweep_plot import plot_sweep
     (png,) = plot_sweep(spec, read_table(out / "sweep.parquet"), out)
     assert png.name == "line.png" and png.read_bytes()[:4] == b"\x89PNG"
 
@@ -250,7 +250,7 @@ def test_interrupt_saves_finished_points_then_resume(tmp_path):
 
 
 def test_bound_per_point_uses_bisection_of_cosim_bound(tmp_path, one_worker):
-    """bound = {...}: each point is a cosim.bound.find_bound bisection; the theory's bound
+    """bound = {...}: each point is a cosim.studies.bound.find_bound bisection; the theory's bound
     on the same bracket is beside it (rigid weld contact: kappa* = 0.5, Theorem 1)."""
     body = """
 bound = { param = "arm1.kappa", lo = 0.3, hi = 1.0, rtol = 0.1, horizon = 0.5 }
@@ -267,12 +267,12 @@ bound = { param = "arm1.kappa", lo = 0.3, hi = 1.0, rtol = 0.1, horizon = 0.5 }
 
 def test_points_set_at_a_time_branch_from_one_prefix(tmp_path):
     """`at = T`: the swept values are set by an event at T, so the points share [t0, T):
-    each worker runs that prefix once and branches (cosim/branch.py).  Every row equals the
+    each worker runs that prefix once and branches (cosim/sim/branch.py).  Every row equals the
     row of the same point run from t = 0 with that event, on one worker and on two."""
-    from cosim.branch import variant
-    from cosim.master import run
+    from cosim.sim.branch import variant
+    from cosim.sim.master import run
     from cosim.scenario import Scenario
-    from cosim.sweep import _metrics
+    from cosim.studies.sweep import _metrics
     body = """
 at = 0.3
 [set]

@@ -3,10 +3,10 @@ and its bound agrees with a bisection on the built FMUs (issue 16, item 1)."""
 
 import pytest
 
-from cosim.bound import BoundSpec, find_bound
-from cosim.experiments import SCENARIOS
+from cosim.studies.bound import BoundSpec, find_bound
+from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
-from cosim.theory import compliant_prediction, format_text, predict
+from cosim.theory.predict import compliant_prediction, format_text, predict
 
 SINGLE = SCENARIOS / "single_arm_step.toml"
 ROW = {"plant.contact_model": "compliant", "plant.contact_stiffness": 1e5, "plant.contact_damping": 650.0}

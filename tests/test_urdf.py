@@ -1,4 +1,4 @@
-"""cosim/urdf.py: the URDF loads back (Pinocchio) to plant/puma560.py's arm, and `rifi urdf`."""
+"""cosim/export/urdf.py: the URDF loads back (Pinocchio) to plant/puma560.py's arm, and `rifi urdf`."""
 
 from pathlib import Path
 
@@ -8,7 +8,7 @@ import pytest
 
 from cosim import cli
 from cosim.scenario import Scenario
-from cosim.urdf import ArmSpec, arm_specs, default_arm_specs, urdf
+from cosim.export.urdf import ArmSpec, arm_specs, default_arm_specs, urdf
 from plant.puma560 import ARMATURE, VISCOUS, Puma560, pose_to_se3
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,0 +1,1 @@
+"""The MCAP log: topics and their messages, the writer (in process or a writer process), Foxglove's scene."""

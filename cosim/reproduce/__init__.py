@@ -1,0 +1,1 @@
+"""The paper's experiments as data, their runner, findings, report and figures."""

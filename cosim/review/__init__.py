@@ -1,0 +1,1 @@
+"""Reading a run back: the MCAP log as tables, metrics, text, plots, recovery of a cut log."""

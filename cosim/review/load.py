@@ -1,0 +1,451 @@
+"""Reviewing logged runs: ``rifi review RUN.mcap [RUN2.mcap ...]`` and ``cosim.review.load``.
+
+A log is read record by record with mcap's stream reader (chunk CRCs checked), so a file
+that a SIGKILL cut short (no summary, no footer) is reviewed as far as it goes, and a corrupt
+chunk or a file that is not an MCAP is refused with a message naming the file.
+
+    run = load("run.mcap")
+    run.time                            # (N,) s, the logged communication points
+    run["/arm1/wrench"]["measured"]     # (N, 6); a scalar field is (N,)
+    run.status, run.events, run.metadata, run.scenario, run.metrics()
+
+The metrics are cosim.review.metrics.case_metrics over the logged topics: the glue `rifi reproduce`
+uses for its report rows (review_report.py); the figure is review_plot.py.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import EndOfFile, InvalidMagic
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+try:
+    from orjson import loads as _loads
+except ImportError:  # pragma: no cover
+    _loads = json.loads
+
+__all__ = ["ReviewError", "Topic", "Run", "load", "recover", "HELP", "configure", "main"]
+
+#: one line for `rifi --help`
+HELP = "summary, metrics, plots, CSV and comparison of logged runs (MCAP); --recover a cut-short log"
+
+#: topics that are not tables of numbers (kept as decoded messages in Run.raw)
+_TF, _EVENTS = "/tf", "/events"
+_LEVELS = {0: "unknown", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
+
+
+class ReviewError(ValueError):
+    """A log cannot be reviewed: the message names the file and what is wrong."""
+
+
+class Topic(Mapping):
+    """One logged topic: field name -> array (N, size); a scalar field is (N,); ``time`` (N,) s."""
+
+    def __init__(self, name, schema, time, fields):
+        self.name, self.schema, self.time, self.fields = name, schema, time, fields
+
+    def __getitem__(self, field):
+        try:
+            return self.fields[field]
+        except KeyError:
+            raise KeyError(f"{self.name} has no field {field!r} (fields: {', '.join(self.fields)})") from None
+
+    def __iter__(self):
+        return iter(self.fields)
+
+    def __len__(self):
+        return len(self.fields)
+
+    def __repr__(self):
+        return f"Topic({self.name!r}, {len(self.time)} messages, fields={list(self.fields)})"
+
+
+class Run(Mapping):
+    """One logged run (see the module docstring). Mapping: topic name -> :class:`Topic`."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.topics = {}          # name -> Topic (tabular topics that were decoded)
+        self.raw = {}             # name -> [(t, decoded message)] of non-tabular topics
+        self.counts = {}          # topic -> messages in the file (within --from/--to)
+        self.schemas = {}         # topic -> schema name
+        self.metadata = {}        # record name -> {key: value, JSON-decoded where it parses}
+        self.metadata_raw = {}    # record name -> {key: str} exactly as written
+        self.attachments = []     # [(name, media_type, bytes)]
+        self.events = []          # [{"t", "level", "message", "name"}]
+        self.finished = False     # the file has its summary and footer
+        self.last_time = None     # s, the last message's log time
+        self.compression = None   # of the first chunk
+        self.window = (None, None)
+        self._scenario = None
+        self._metrics = None
+        self.time = np.zeros(0)
+
+    # -- Mapping --------------------------------------------------------------------
+    def __getitem__(self, topic):
+        try:
+            return self.topics[topic]
+        except KeyError:
+            raise KeyError(f"{self.path}: topic {topic} is not in the log "
+                           f"(logged: {', '.join(self.counts) or 'none'})") from None
+
+    def __iter__(self):
+        return iter(self.topics)
+
+    def __len__(self):
+        return len(self.topics)
+
+    def __repr__(self):
+        return f"Run({str(self.path)!r}, status={self.status!r}, {len(self.time)} points)"
+
+    # -- what the run was -----------------------------------------------------------
+    @property
+    def resolved(self) -> dict:
+        """The resolved scenario the master recorded (`scenario` metadata), or {}."""
+        v = self.metadata.get("scenario", {}).get("json")
+        return v if isinstance(v, dict) else {}
+
+    @property
+    def theory(self) -> dict:
+        v = self.metadata.get("theory", {}).get("json")
+        return v if isinstance(v, dict) else {}
+
+    @property
+    def record(self) -> dict:
+        """The `run` metadata (status, message, t_end, versions, guids), or {}."""
+        return self.metadata.get("run", {})
+
+    @property
+    def status(self) -> str:
+        """'completed' | 'diverged' | 'failed' | 'interrupted' from the `run` record;
+        'lost' when the file has no `run` record (cut short: the run was killed)."""
+        return str(self.record.get("status", "lost"))
+
+    @property
+    def message(self) -> str:
+        if "message" in self.record:
+            return str(self.record["message"])
+        return (f"the file ends without a summary at t = {self.last_time:.6g} s"
+                if self.last_time is not None else "the file ends without a summary, no message")
+
+    @property
+    def scenario_text(self):
+        """The attached scenario TOML (text), or None."""
+        for name, media, data in self.attachments:
+            if media == "application/toml" or name.endswith(".toml"):
+                return data.decode()
+        return None
+
+    @property
+    def overrides(self) -> dict:
+        """Values of the run that differ from its scenario file (the --set overrides)."""
+        from cosim.review.report import overrides
+        return overrides(self)
+
+    @property
+    def scenario(self):
+        """The scenario as run: the attached TOML (cosim.scenario.Scenario) with the overrides.
+
+        The FMUs are those the log names (their recorded paths); raises ScenarioError when they
+        are gone, ReviewError when the log has no scenario attached."""
+        if self._scenario is None:
+            from cosim.scenario import Scenario
+            text = self.scenario_text
+            if text is None:
+                raise ReviewError(f"{self.path}: no scenario TOML attached")
+            raw = tomllib.loads(text)
+            for name, inst in self.resolved.get("instances", {}).items():
+                spec = raw.get("instances", {}).get(name)
+                if isinstance(spec, dict) and inst.get("fmu"):
+                    spec["fmu"] = inst["fmu"]          # absolute: independent of the cwd
+            raw.pop("fmu_dir", None)
+            path = Path(self.resolved.get("file") or self.metadata_raw.get("scenario", {}).get("file", "scenario.toml"))
+            sc = Scenario(raw, path, text)
+            ov = self.overrides
+            self._scenario = sc.with_values(ov) if ov else sc
+        return self._scenario
+
+    def metrics(self) -> dict:
+        """Stability, step, tracking metrics and theory segments (review_report.metrics)."""
+        if self._metrics is None:
+            from cosim.review.report import metrics
+            self._metrics = metrics(self)
+        return self._metrics
+
+    def summary(self) -> dict:
+        from cosim.review.report import summary
+        return summary(self)
+
+
+# --------------------------------------------------------------------------- reading
+def _records(path, f):
+    """MCAP records of an open file in order, chunks opened and CRC-checked.
+
+    Yields records; returns True when the file ends cleanly (footer), False when it is cut
+    short. Raises ReviewError for a non-MCAP or a corrupt record."""
+    size = os.fstat(f.fileno()).st_size
+    if size < 8:
+        raise ReviewError(f"{path}: not an MCAP file ({size} bytes, shorter than the MCAP magic)")
+    reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=size)
+    n_chunk = 0
+    it = reader.records
+    while True:
+        pos = f.tell()
+        try:
+            rec = next(it)
+        except StopIteration:
+            return True
+        except Exception as e:  # noqa: BLE001 - sorted below: not an MCAP, cut short, corrupt
+            f.seek(0)
+            if f.read(8) != _MAGIC:
+                raise ReviewError(f"{path}: not an MCAP file (no MCAP magic at its start)") from None
+            if isinstance(e, InvalidMagic):
+                raise ReviewError(f"{path}: corrupt: bad MCAP magic after the footer") from None
+            if _incomplete(f, pos, size) or isinstance(e, EndOfFile):
+                return False                 # the last record was being written: cut short
+            raise ReviewError(f"{path}: corrupt record at byte {pos}: {type(e).__name__}: {e}") from None
+        if isinstance(rec, Chunk):
+            n_chunk += 1
+            try:
+                inner = breakup_chunk(rec, validate_crc=True)
+            except Exception as e:  # noqa: BLE001 - CRC mismatch, a bad LZ4/zstd frame
+                raise ReviewError(
+                    f"{path}: corrupt chunk {n_chunk} (bytes {pos}..{f.tell()}, messages "
+                    f"{rec.message_start_time / 1e9:.6g}..{rec.message_end_time / 1e9:.6g} s): "
+                    f"{type(e).__name__}: {e}") from None
+            yield ("chunk", rec)
+            yield from inner
+        else:
+            yield rec
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _incomplete(f, pos, size):
+    """True when the record starting at pos runs past the end of the file (a cut-short tail)."""
+    if pos == 0:
+        pos = 8                              # the magic
+    if size - pos < 9:
+        return True
+    f.seek(pos + 1)
+    length = int.from_bytes(f.read(8), "little")
+    return pos + 9 + length > size
+
+
+def _decode(v):
+    try:
+        return json.loads(v)
+    except ValueError:
+        return v
+
+
+def _snap(t_ns, resolved):
+    """Log times (ns) -> s; on the master's grid t0 + k h exactly where they round to it."""
+    t = np.asarray(t_ns, dtype=np.int64) * 1e-9
+    h, t0 = resolved.get("step_size"), resolved.get("start_time", 0.0)
+    if isinstance(h, (int, float)) and h > 0 and t.size:
+        grid = t0 + np.rint((t - t0) / h) * h
+        near = np.abs(grid - t) < 1e-9
+        t = np.where(near, grid, t)
+    return t
+
+
+def _table(name, schema, times, msgs):
+    """A Topic from decoded messages, or None when the messages are not flat numbers."""
+    if name == _TF:
+        frames = [tr["child_frame_id"] for tr in msgs[0].get("transforms", [])] if msgs else []
+        fields = {}
+        for j, fr in enumerate(frames):
+            rows = [[tr["translation"][k] for k in "xyz"] + [tr["rotation"][k] for k in "xyzw"]
+                    for tr in (m["transforms"][j] for m in msgs)]
+            fields[fr] = np.array(rows, dtype=float).reshape(len(msgs), 7)
+        return Topic(name, schema, times, fields)
+    if not msgs or not all(isinstance(m, dict) for m in msgs):
+        return None
+    keys = list(msgs[0])
+    fields = {}
+    for k in keys:
+        col = [m.get(k) for m in msgs]
+        x = col[0]
+        if isinstance(x, (bool, int, float)) or x is None:
+            if any(isinstance(v, (dict, list, str)) for v in col):
+                return None
+            fields[k] = np.array([np.nan if v is None else float(v) for v in col], dtype=float)
+        elif isinstance(x, list) and all(isinstance(v, (int, float)) or v is None for v in x):
+            try:
+                fields[k] = np.array(col, dtype=float).reshape(len(msgs), len(x))
+            except (ValueError, TypeError):
+                return None
+        else:
+            return None
+    return Topic(name, schema, times, fields)
+
+
+def load(path, topics=None, t_from=None, t_to=None) -> Run:
+    """Read one MCAP log (finished or cut short) into a :class:`Run`.
+
+    topics : iterable of topic names to decode (None: all); the others are only counted.
+    t_from, t_to : keep the messages with t_from <= t <= t_to (s).
+    Raises ReviewError (names the file) for a missing file, a non-MCAP or a corrupt chunk.
+    """
+    path = Path(path)
+    run = Run(path)
+    run.window = (t_from, t_to)
+    want = None if topics is None else set(topics) | {_EVENTS}
+    lo = -np.inf if t_from is None else round(t_from * 1e9) - 1
+    hi = np.inf if t_to is None else round(t_to * 1e9) + 1
+    schemas, channels, data = {}, {}, {}
+    try:
+        f = open(path, "rb")
+    except OSError as e:
+        raise ReviewError(f"{path}: cannot be read: {e.strerror or e}") from None
+    with f:
+        gen = _records(path, f)
+        while True:
+            try:
+                rec = next(gen)
+            except StopIteration as stop:
+                run.finished = bool(stop.value)
+                break
+            if isinstance(rec, tuple):          # ("chunk", Chunk)
+                run.compression = run.compression if run.compression is not None else rec[1].compression
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    raise ReviewError(f"{path}: corrupt: a message on channel {rec.channel_id}, "
+                                      "which no channel record defines")
+                t = rec.log_time
+                run.last_time = t * 1e-9 if run.last_time is None else max(run.last_time, t * 1e-9)
+                if lo <= t <= hi:
+                    run.counts[ch.topic] = run.counts.get(ch.topic, 0) + 1
+                    if want is None or ch.topic in want:
+                        data.setdefault(ch.topic, []).append((t, rec.data))
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+                sch = schemas.get(rec.schema_id)
+                run.schemas[rec.topic] = sch.name if sch else ""
+                run.counts.setdefault(rec.topic, 0)
+            elif isinstance(rec, Metadata):
+                run.metadata_raw[rec.name] = dict(rec.metadata)
+                run.metadata[rec.name] = {k: _decode(v) for k, v in rec.metadata.items()}
+            elif isinstance(rec, Attachment):
+                run.attachments.append((rec.name, rec.media_type, rec.data))
+    if "scenario" not in run.metadata and not data:
+        raise ReviewError(f"{path}: an MCAP file, but not a rifi run log: no `scenario` metadata "
+                          "and no messages")
+    res = run.resolved
+    steps = set()
+    for topic, items in data.items():
+        items.sort(key=lambda x: x[0])
+        t_ns = [t for t, _ in items]
+        try:
+            msgs = [_loads(d) for _, d in items]
+        except ValueError as e:
+            raise ReviewError(f"{path}: topic {topic}: a message is not valid JSON: {e}") from None
+        times = _snap(t_ns, res)
+        if topic == _EVENTS:
+            run.events = [{"t": float(t), "level": _LEVELS.get(m.get("level"), str(m.get("level"))),
+                           "message": m.get("message", ""), "name": m.get("name", "")}
+                          for t, m in zip(times, msgs)]
+            continue
+        table = _table(topic, run.schemas.get(topic, ""), times, msgs)
+        if table is None:
+            run.raw[topic] = list(zip(times.tolist(), msgs))
+        else:
+            run.topics[topic] = table
+            steps.update(t_ns)
+    run.time = _snap(sorted(steps), res)
+    return run
+
+
+def recover(src, dst) -> Run:
+    """Rewrite a (cut-short) log as a finished, indexed MCAP (see cosim.review.recover)."""
+    from cosim.review.recover import recover as _recover
+    return _recover(src, dst)
+
+
+# --------------------------------------------------------------------------- CLI
+def configure(p) -> None:
+    p.add_argument("runs", nargs="+", metavar="RUN.mcap", help="MCAP logs of `rifi run`")
+    p.add_argument("--json", action="store_true", help="print everything as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="the paper's figure layout (several runs overlaid)")
+    p.add_argument("--csv", metavar="DIR", help="one CSV per topic: time (s), then field[1]..field[n]")
+    p.add_argument("--topics", metavar="T1,T2", help="comma-separated topics to summarise and export "
+                   "(metrics and the plot read the topics they need)")
+    p.add_argument("--from", dest="t_from", type=float, metavar="T0", help="from time T0 (s)")
+    p.add_argument("--to", dest="t_to", type=float, metavar="T1", help="to time T1 (s)")
+    p.add_argument("--foxglove-layout", metavar="OUT.json",
+                   help="write a Foxglove layout for the (first) run's kind (single or dual arm)")
+    p.add_argument("--recover", metavar="OUT.mcap",
+                   help="rewrite the (cut-short) log as a finished, indexed MCAP (one RUN only)")
+
+
+def main(args) -> int:
+    from cosim.review import report as rr
+    topics = [t.strip() for t in args.topics.split(",") if t.strip()] if args.topics else None
+    if args.t_from is not None and args.t_to is not None and args.t_to < args.t_from:
+        print(f"rifi review: --from {args.t_from:g} is after --to {args.t_to:g}", file=sys.stderr)
+        return 2
+    try:
+        if args.recover:
+            if len(args.runs) != 1:
+                print("rifi review: --recover takes one RUN.mcap", file=sys.stderr)
+                return 2
+            run = recover(args.runs[0], args.recover)
+            print(f"{args.recover}: recovered {sum(run.counts.values())} messages of {args.runs[0]} "
+                  f"({'finished' if run.finished else 'cut short'}, last message at "
+                  f"t = {run.last_time if run.last_time is not None else float('nan'):.6g} s)")
+            return 0
+        # decode what the metrics, the plot and the export need; the others are only counted
+        need = (set(topics or ()) | rr.METRIC_TOPICS) if topics is not None or not args.csv else None
+        runs = [load(p, topics=need, t_from=args.t_from, t_to=args.t_to) for p in args.runs]
+        for run in runs:
+            unknown = [t for t in (topics or ()) if t not in run.counts]
+            if unknown:
+                raise ReviewError(f"{run.path}: --topics {', '.join(unknown)}: not in the log "
+                                  f"(logged: {', '.join(run.counts)})")
+            rr.check_metrics(run)
+        report = rr.report(runs, topics)
+        if args.csv:
+            for run in runs:
+                out = Path(args.csv) if len(runs) == 1 else Path(args.csv) / run.path.stem
+                files = rr.write_csv(run, out, topics)
+                report["runs"][runs.index(run)]["csv"] = [str(x) for x in files]
+        if args.plot:
+            from cosim.review.plot import plot
+            report["plot"] = str(plot(runs, args.plot))
+        if getattr(args, "foxglove_layout", None):
+            report["foxglove_layout"] = str(_write_layout(runs[0], args.foxglove_layout))
+    except ReviewError as e:
+        print(f"rifi review: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(rr.jsonable(report), indent=2))
+    else:
+        print(rr.format_text(report))
+    return 0
+
+
+def _write_layout(run, out):
+    """cosim.log.foxglove's layout for the run's kind, with its scenario when that still loads."""
+    from cosim.log.foxglove import layout_bytes
+    from cosim.review.report import _is_dual
+    try:
+        sc = run.scenario
+    except Exception:  # noqa: BLE001 - FMUs gone: the layout without per-arm topics
+        sc = None
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(layout_bytes("dual" if _is_dual(run) else "single", sc))
+    return out
+

@@ -1,0 +1,400 @@
+"""What `rifi review` reports of a loaded run: summary, metrics, theory segments, text, JSON, CSV.
+
+The metrics are :func:`cosim.review.metrics.case_metrics` (the glue `rifi reproduce` uses for its
+report rows, with :func:`cosim.review.metrics.step_timing`) over the logged topics:
+
+- step runs (an event sets an arm's ``xi``): single arm, the measured end-point wrench
+  ``/arm1/wrench measured`` along the step, the force error ``/arm1/wrench force_error`` and the
+  contact flag ``/surface/contact in_contact``; dual arm, the internal wrench in object axes
+  ``/object/internal_wrench measured`` and its error ``measured - desired``;
+- motion runs (an event sets a ``setpoint``): ``/object/tracking`` (single arm
+  ``/arm1/tracking``), ``/object/internal_wrench``, ``/object/pose`` against ``/object/setpoint``.
+
+CSV columns are ``time`` (s), then one per element, named as the FMI variables are:
+``measured[1]`` .. ``measured[6]`` (1-based, as in the scenario's ``--set xi[3]=...``); a
+scalar field is one column of its name; /tf has ``FRAME.x y z qx qy qz qw``.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from cosim.helpers import jsonable
+from cosim.review.metrics import case_metrics, step_timing
+
+__all__ = ["METRIC_TOPICS", "overrides", "summary", "metrics", "check_metrics", "report",
+           "format_text", "write_csv", "legend_labels", "jsonable"]
+
+METRIC_TOPICS = {"/arm1/wrench", "/arm1/tracking", "/surface/contact", "/object/internal_wrench",
+                 "/object/tracking", "/object/pose", "/object/setpoint"}
+_TOP = ("description", "step_size", "start_time", "stop_time", "algorithm")
+
+
+# --------------------------------------------------------------------------- what was run
+def _flat_file(text):
+    """The scenario file's values: {'step_size': .., 'arm1.kappa': .., 'arm1.xi[3]': ..}."""
+    raw = tomllib.loads(text)
+    out = {k: raw[k] for k in _TOP if k in raw}
+    for name, spec in raw.get("instances", {}).items():
+        for table in ("parameters", "inputs"):
+            for var, v in (spec.get(table) or {}).items():
+                if isinstance(v, list):
+                    base, _, rng = var.partition("[")
+                    a = int(rng.split(":")[0]) if rng else 1
+                    for i, x in enumerate(v):
+                        out[f"{name}.{base}[{a + i}]"] = x
+                else:
+                    out[f"{name}.{var}"] = v
+    return out
+
+
+def _flat_resolved(res):
+    out = {k: res[k] for k in _TOP if k in res}
+    for name, inst in res.get("instances", {}).items():
+        for table in ("parameters", "inputs"):
+            for var, v in inst.get(table, {}).items():
+                out[f"{name}.{var}"] = v
+    return out
+
+
+def _group(flat, full):
+    """Scalar keys -> 'arm1.xi' = the whole vector (from full) when an element is in flat."""
+    out = {}
+    for k, v in flat.items():
+        base, br, _ = k.partition("[")
+        if br:
+            n = 1
+            while f"{base}[{n + 1}]" in full:
+                n += 1
+            out[base] = [full.get(f"{base}[{i}]") for i in range(1, n + 1)]
+        else:
+            out[k] = v
+    return out
+
+
+def overrides(run) -> dict:
+    """Values of the resolved scenario that differ from the attached scenario file."""
+    text, res = run.scenario_text, run.resolved
+    if text is None or not res:
+        return {}
+    base, now = _flat_file(text), _flat_resolved(res)
+    defaults = {"start_time": 0.0, "algorithm": "feedthrough"}   # top keys a file may omit
+    diff = {k: v for k, v in now.items()
+            if (base[k] != v if k in base else not (k in defaults and defaults[k] == v))}
+    return _group(diff, now)
+
+
+def _fmus(run):
+    from cosim.fmu.info import model_info
+    guids = run.record.get("guids") if isinstance(run.record.get("guids"), dict) else {}
+    out = {}
+    for name, inst in run.resolved.get("instances", {}).items():
+        guid = guids.get(name, inst.get("guid"))
+        version, note = None, ""
+        try:
+            mi = model_info(inst["fmu"])
+            if mi.guid == guid:
+                version = mi.version
+            else:
+                note = "the FMU at this path now has another GUID: version not known"
+        except Exception:  # noqa: BLE001 - the FMU file is gone: the log does not say
+            note = "FMU file not found: version not recorded in the log"
+        out[name] = {"model": inst.get("model"), "fmu": Path(inst.get("fmu", "")).name,
+                     "guid": guid, "version": version, **({"note": note} if note else {})}
+    return out
+
+
+def summary(run, topics=None) -> dict:
+    rec, res = run.record, run.resolved
+    versions = rec.get("versions") if isinstance(rec.get("versions"), dict) else {}
+    t0 = res.get("start_time", float(run.time[0]) if len(run.time) else None)
+    t_end = rec.get("t_end", run.last_time)
+    counts = {t: n for t, n in run.counts.items() if topics is None or t in topics}
+    out = {
+        "file": str(run.path),
+        "scenario": Path(str(res.get("file", ""))).name or None,
+        "description": res.get("description"),
+        "overrides": run.overrides,
+        "status": run.status,
+        "message": run.message,
+        "finished": run.finished,
+        "ends_without_summary": None if run.finished else
+        f"the file ends without a summary at t = {run.last_time:.6g} s" if run.last_time is not None
+        else "the file ends without a summary, before any message",
+        "last_time": run.last_time,
+        "simulated": {"start": t0, "end": t_end},
+        "steps": rec.get("points", len(run.time)),
+        "step_size": res.get("step_size"),
+        "algorithm": res.get("algorithm"),
+        "engine": rec.get("engine", "rifi"),
+        "engine_version": rec.get("engine_version"),
+        "wall_time": rec.get("wall_time"),
+        "window": {"from": run.window[0], "to": run.window[1]},
+        "points_in_window": len(run.time),
+        "topics": counts,
+        "fmus": _fmus(run),
+        "rifi_version": versions.get("rifi"),
+        "versions": versions,
+        "compression": run.compression,
+        "events": run.events,
+    }
+    return out
+
+
+# --------------------------------------------------------------------------- metrics
+def _aligned(run, spec):
+    """{key: array} of (topic, field) pairs sampled at the times all of those topics share."""
+    for topic, _ in spec.values():
+        if topic not in run.topics:
+            raise KeyError(f"topic {topic}")
+    common = None
+    for topic, _ in spec.values():
+        t = run.topics[topic].time
+        common = t if common is None else np.intersect1d(common, t)
+    out = {}
+    for key, (topic, field) in spec.items():
+        tp = run.topics[topic]
+        idx = np.searchsorted(tp.time, common)
+        if isinstance(field, tuple):   # concatenation of fields
+            out[key] = np.hstack([tp[f][idx].reshape(len(idx), -1) for f in field])
+        else:
+            out[key] = tp[field][idx]
+    return common, out
+
+
+def _is_dual(run):
+    return any(i.get("model") == "DualArmObjectPlant" for i in run.resolved.get("instances", {}).values())
+
+
+def _xi_before(run):
+    inputs = run.resolved.get("instances", {}).get("arm1", {}).get("inputs", {})
+    return [float(inputs.get(f"xi[{i}]", 0.0)) for i in range(1, 7)]
+
+
+def _step_signals(run):
+    if _is_dual(run):
+        t, s = _aligned(run, {"wrench": ("/object/internal_wrench", "measured"),
+                              "desired": ("/object/internal_wrench", "desired")})
+        return t, {"wrench": s["wrench"], "force_error": s["wrench"] - s["desired"]}
+    spec = {"wrench": ("/arm1/wrench", "measured"), "force_error": ("/arm1/wrench", "force_error")}
+    contact = any(i.get("model") == "SurfaceContactPlant" for i in run.resolved.get("instances", {}).values())
+    if contact and "/surface/contact" in run.topics:
+        spec["in_contact"] = ("/surface/contact", "in_contact")
+    return _aligned(run, spec)
+
+
+def _motion_signals(run):
+    track = "/object/tracking" if _is_dual(run) else "/arm1/tracking"
+    spec = {"position_error": (track, "position_error"), "orientation_error": (track, "orientation_error"),
+            "xi_measured": ("/object/internal_wrench", "measured"),
+            "xi_desired": ("/object/internal_wrench", "desired")}
+    if "/object/pose" in run.topics and "/object/setpoint" in run.topics:
+        spec["object_pose"] = ("/object/pose", ("position", "quaternion"))
+        spec["desired_pose"] = ("/object/setpoint", ("position", "quaternion"))
+    return _aligned(run, spec)
+
+
+def _why(e, run=None):
+    if isinstance(e, KeyError) and run is not None and not run.finished and run.last_time is None:
+        return f"the file ends without a summary before any message ({e.args[0]} not reached)"
+    return f"{e.args[0]} is not in the log" if isinstance(e, KeyError) else str(e)
+
+
+def metrics(run) -> dict:
+    """The report-row metrics of the run from its topics, and the theory per segment.
+
+    {"kind": "step" | "motion" | None, "t_step", "t_from", "stability", "step",
+    "pre_step_peak_force", "tracking", "not_computable": {metric: why}, "segments": [...]}."""
+    res = run.resolved
+    timing = step_timing(res.get("events", []), _xi_before(run))
+    out = {"kind": None, "dual": _is_dual(run), "t_step": timing["t_step"], "t_from": None,
+           "not_computable": {}}
+    errors = out["not_computable"]
+    if not res:
+        errors["all"] = "the log has no `scenario` metadata: step time and kind are not known"
+        return out
+    # a cut-short log ('lost': killed, no `run` record) is judged on what it holds
+    status = "completed" if run.status == "lost" else run.status
+    if run.status == "lost":
+        out["note_lost"] = (f"the file ends without a summary ({run.message}): metrics over what "
+                            "it holds, as if the run had completed there")
+    if timing["t_step"] is not None:
+        out["kind"] = "step"
+        try:
+            t, sig = _step_signals(run)
+            out.update(case_metrics(t, sig, "step", status, t_step=timing["t_step"],
+                                    direction=timing["direction"], errors=errors))
+            if "in_contact" not in sig and not out["dual"]:
+                out["note"] = "/surface/contact not logged: contact test (c) not applied"
+        except KeyError as e:
+            for k in ("pre_step_peak_force", "step", "stability"):
+                out[k], errors[k] = None, _why(e, run)
+    if timing["moves"]:
+        out["kind"] = out["kind"] or "motion"
+        out["t_from"] = timing["t_from"]
+        try:
+            t, sig = _motion_signals(run)
+            out.update(case_metrics(t, sig, "motion", status, t_from=timing["t_from"], errors=errors))
+        except KeyError as e:
+            out["tracking"], errors["tracking"] = None, _why(e, run)
+    out["segments"] = _segments(run, timing)
+    return out
+
+
+def _segments(run, timing):
+    """Theory prediction beside what was measured, per segment between theory-changing events."""
+    segs = run.metadata.get("theory_segments", {}).get("json")
+    res = run.resolved
+    t_end = float(run.record.get("t_end", run.last_time or 0.0))
+    if not isinstance(segs, list) or not segs:
+        segs = [{"t0": res.get("start_time", 0.0), "t1": t_end, "changed": [], "prediction": run.theory}]
+    out = []
+    for i, sg in enumerate(segs):
+        p = sg.get("prediction") or {}
+        # a run that ended early (diverged) ends its last segment where it ended
+        t0, t1 = float(sg.get("t0", 0.0)), min(float(sg.get("t1", t_end)), t_end)
+        pred = {k: p.get(k) for k in ("available", "theorem", "stable", "spectral_radius",
+                                     "kappa_bound", "reason") if k in p}
+        row = {"t0": t0, "t1": t1, "changed": sg.get("changed", []), "predicted": pred}
+        last = i == len(segs) - 1 or t1 >= t_end - 1e-12
+        measured, why = {}, {}
+        if timing["t_step"] is None:
+            why["stability"] = "no force step in the run: the criterion is measured after a step"
+        else:
+            try:
+                t, sig = _step_signals(run)
+                sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+                ts = timing["t_step"] if t0 - 1e-9 <= timing["t_step"] <= t1 else t0
+                m = case_metrics(t[sel], {k: v[sel] for k, v in sig.items()}, "step",
+                                 run.status if last and run.status != "lost" else "completed", t_step=ts,
+                                 direction=timing["direction"], errors=why)
+                st, sp = m.get("stability"), m.get("step")
+                if st:
+                    measured.update(stable=st["stable"], reason=st["reason"], ratio=st["ratio"])
+                if sp and ts == timing["t_step"]:
+                    measured["decay_ratio"] = sp["decay_ratio"]
+                    measured["overshoot"] = sp["overshoot"]
+                why.pop("pre_step_peak_force", None)
+                if ts != timing["t_step"]:
+                    why.pop("step", None)
+            except KeyError as e:
+                why["stability"] = _why(e, run)
+        row["measured"] = measured
+        if why:
+            row["not_computable"] = why
+        if "stable" in measured and isinstance(pred.get("stable"), bool):
+            row["agrees"] = measured["stable"] == pred["stable"]
+        out.append(row)
+    return out
+
+
+def check_metrics(run):
+    """ReviewError when every metric the run calls for is missing a topic (exit 2)."""
+    from cosim.review.load import ReviewError
+    m = run.metrics()
+    nc = m["not_computable"]
+    wanted = {"step": ("step", "stability"), "motion": ("tracking",)}.get(m["kind"], ())
+    if "all" in nc:
+        raise ReviewError(f"{run.path}: {nc['all']}")
+    if wanted and all(k in nc and "is not in the log" in nc[k] for k in wanted):
+        raise ReviewError(f"{run.path}: no metric can be computed: {nc[wanted[0]]}")
+
+
+# --------------------------------------------------------------------------- several runs
+def _fmt_value(v):
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def legend_labels(runs) -> list[str]:
+    """One label per run from the values in which the runs differ ('arm1.kappa = 0.9')."""
+    if len(runs) == 1:
+        ov = runs[0].overrides
+        return [", ".join(f"{k} = {_fmt_value(v)}" for k, v in ov.items() if k != "stop_time")
+                or runs[0].path.stem]
+    flats = [_flat_resolved(r.resolved) for r in runs]
+    files = [Path(str(r.resolved.get("file", ""))).name for r in runs]
+    keys = sorted({k for f in flats for k in f})
+    diff = [k for k in keys if k != "description" and len({json.dumps(f.get(k)) for f in flats}) > 1]
+    labels = []
+    for r, f, fn in zip(runs, flats, files):
+        if len(set(files)) > 1:     # other scenarios: the file and its own overrides
+            parts = [fn] + [f"{k} = {_fmt_value(v)}" for k, v in r.overrides.items() if k != "stop_time"]
+        else:
+            parts = [f"{k} = {_fmt_value(v)}" for k, v in _group({k: f.get(k) for k in diff}, f).items()]
+        labels.append(", ".join(parts[:4]) + (", ..." if len(parts) > 4 else "") or r.path.stem)
+    if len(set(labels)) < len(labels):
+        labels = [f"{lab} ({r.path.name})" for lab, r in zip(labels, runs)]
+    return labels
+
+
+def format_text(rep) -> str:
+    """The report as text (cosim.review.text)."""
+    from cosim.review.text import format_text as _f
+    return _f(rep)
+
+
+def report(runs, topics=None) -> dict:
+    labels = legend_labels(runs)
+    return {"runs": [{"summary": summary(r, topics), "metrics": r.metrics(), "label": lab}
+                     for r, lab in zip(runs, labels)],
+            "labels": labels}
+
+
+# --------------------------------------------------------------------------- CSV
+def _csv_name(topic):
+    return topic.strip("/").replace("/", "_") + ".csv"
+
+
+def _cell(x):
+    return repr(float(x))
+
+
+def write_csv(run, out, topics=None) -> list:
+    """One CSV per topic into the folder out; returns the files written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for name, tp in run.topics.items():
+        if topics is not None and name not in topics:
+            continue
+        head, cols = ["time"], [tp.time.reshape(-1, 1)]
+        for field, a in tp.fields.items():
+            if name == "/tf":
+                head += [f"{field}.{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+            elif a.ndim == 1:
+                head.append(field)
+            else:
+                head += [f"{field}[{i}]" for i in range(1, a.shape[1] + 1)]
+            cols.append(a.reshape(len(tp.time), -1))
+        table = np.hstack(cols)
+        p = out / _csv_name(name)
+        with open(p, "w", newline="") as f:
+            wr = csv.writer(f)
+            wr.writerow(head)
+            wr.writerows([_cell(x) for x in row] for row in table.tolist())
+        files.append(p)
+    if run.events and (topics is None or "/events" in topics):
+        p = out / "events.csv"
+        with open(p, "w", newline="") as f:
+            wr = csv.writer(f)
+            wr.writerow(["time", "level", "name", "message"])
+            wr.writerows([_cell(e["t"]), e["level"], e["name"], e["message"]] for e in run.events)
+        files.append(p)
+    for name, items in run.raw.items():
+        if topics is not None and name not in topics:
+            continue
+        p = out / _csv_name(name)
+        with open(p, "w", newline="") as f:
+            wr = csv.writer(f)
+            wr.writerow(["time", "json"])
+            wr.writerows([_cell(t), json.dumps(m)] for t, m in items)
+        files.append(p)
+    return files

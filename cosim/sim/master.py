@@ -1,0 +1,499 @@
+"""Fixed-step co-simulation master on fmpy's FMU2Slave.
+
+One macro step at communication point t_k = t0 + k h (from the step count, never t += h):
+
+1. timed events due at k set inputs or tunable parameters;
+2. values propagate along the connections in the order of direct feedthrough read from each
+   modelDescription.xml (ModelStructure/Outputs dependencies), at variable level: a graph of
+   (instance, output) and (instance, input) nodes, sorted in layers; per layer one
+   fmi2GetReal per FMU for its outputs, then one fmi2SetReal per FMU for its inputs.
+   A cycle is an algebraic loop: refused with AlgebraicLoopError naming it.
+   With algorithm = "jacobi" each FMU sees the others' outputs as they stood at the start
+   of the step: outputs without direct feedthrough are read (y(t_k)), every input is set
+   from them and from the feedthrough outputs read at t_k-1, then the feedthrough outputs
+   are read with the new inputs (used at t_k+1).  Each connection is one step old, and a
+   sampled controller's tau_k-1 (what it committed) reaches the plant at t_k: one extra
+   sample in every loop, as the theory assumes for Jacobi masters (t_0 itself is
+   propagated in feedthrough order, so that the first one-step-old values are consistent);
+3. the point is logged and checked against the stop conditions;
+4. fmi2DoStep(t_k, h) on every FMU.
+
+So a controller samples y(t_k) and the plant holds its tau_k over [t_k, t_k+1): the one-sample
+delay of eqs. (27) and (31).  Any further delay is an explicit CommsDelay instance.
+
+The run logs n_steps + 1 points t_0 .. t_N (the last one propagated but not stepped).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import signal
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import AlgebraicLoopError, FMUError, ScenarioError
+from cosim.sim.output import Claim
+from cosim.sim.output import claim as claim_output
+from cosim.sim.records import (_check_sizes, _drop_claim, _finish_log, _fmu_record,
+                      _parameter_error, _versions, json_dumps)
+from cosim.sim.loop import _loop
+from cosim.scenario import Scenario
+from cosim.schedule import call_order, schedule
+from cosim.sim.slave import (_defer_signals, _make_callbacks, _restore_signals, _signal_text,
+                    _Slave)
+
+__all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
+
+_CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
+_GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
+_SET = {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}
+
+# -- results ------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    """The outcome of one run.
+
+    status: 'completed' | 'diverged' | 'failed' | 'interrupted'; message says why (with t).
+    time: (n,) communication points logged; signals: 'instance.variable' -> (n,) or (n, m)
+    arrays of every value the master read or set (vectors by base name, FMI order); both
+    empty for a run without history (the MCAP file is then the record).  t_end: the time
+    at which the run ended (the failing point for a failure).
+    """
+    status: str
+    message: str
+    t_end: float
+    time: np.ndarray
+    signals: dict
+    scenario: Scenario
+    out: Path | None = None
+    wall_time: float = 0.0
+    loop_time: float = 0.0
+    loop_cpu_time: float = 0.0    # this process's CPU time in the loop (a log writer process's is not)
+    guids: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+    n_messages: int = 0
+    points: int = 0            # communication points done (also without a history)
+    signal: int | None = None  # the signal that interrupted the run (SIGINT, SIGTERM, SIGHUP)
+    partial: Path | None = None   # the unfinished log left when the file could not be finished
+
+    @property
+    def ok(self):
+        return self.status == "completed"
+
+    def __getitem__(self, name):
+        return self.signals[name]
+
+    def __contains__(self, name):
+        return name in self.signals
+
+    @property
+    def realtime_factor(self):
+        """Simulated time / wall time of the stepping loop (logging included); None before
+        the first step."""
+        sim = (self.points - 1) * self.scenario.step_size
+        return sim / self.loop_time if sim > 0 and self.loop_time > 0 else None
+
+
+# -- the master ---------------------------------------------------------------------------
+class Master:
+    """Builds the schedule of a scenario and runs it.  Use :func:`run` for one call."""
+
+    def __init__(self, scenario, signals=()):
+        self.scenario = scenario
+        from cosim.log.mcap import required_signals
+        extra = list(required_signals(scenario))
+        for ref in signals:
+            iname, var = scenario._split(ref, f"signals: {ref}")
+            if scenario.instances[iname].model.expand(var) is None:
+                raise ScenarioError(scenario.path, f"signals: {ref}", "a variable of "
+                                    f"{scenario.instances[iname].model.model_name}", var)
+            extra.append((iname, var))
+        extra += list(scenario.log_signals)
+        extra += [(s.instance, n) for s in scenario.stops for n in s.names]
+        self.extra = extra
+        self.layers = schedule(scenario, extra)
+        self.calls = call_order(scenario, extra)
+        self._build_slots(extra)
+
+    # -- V: every scalar value the master reads or sets, one float64 slot each ----------
+    def _build_slots(self, extra):
+        sc = self.scenario
+        self.slot = {}
+        order = []
+        # batch order of the feedthrough schedule, so that every batch is a contiguous
+        # slice of V (its ctypes buffer is then V's own memory: no copy)
+        for _kind, iname, _t, ns in self.calls:
+            order += [(iname, n) for n in ns]
+        for iname, ref in extra:
+            model = sc.instances[iname].model
+            for n in model.expand(ref):
+                if model.vars[n].type in _CTYPE:
+                    order.append((iname, n))
+        for key in order:
+            if key not in self.slot:
+                self.slot[key] = len(self.slot)
+        self.n_slots = len(self.slot)
+        # groups by base name: 'inst.base' -> slot list in FMI element order
+        groups = {}
+        for (iname, n), s in self.slot.items():
+            model = sc.instances[iname].model
+            base = n.split("[")[0] if n not in model.vectors else n
+            groups.setdefault(f"{iname}.{base}", []).append((n, s))
+        self.groups = {}
+        for g, items in groups.items():
+            iname, _, base = g.partition(".")
+            model = sc.instances[iname].model
+            if base in model.vectors:
+                order_ = {n: i for i, n in enumerate(model.vectors[base])}
+                items.sort(key=lambda it: order_.get(it[0], 0))
+                # a group from a partial vector keeps the elements present
+            self.groups[g] = [s for _, s in items]
+        for key in list(self.groups):
+            iname, _, base = key.partition(".")
+            model = sc.instances[iname].model
+            if base in model.vectors and len(self.groups[key]) != len(model.vectors[base]):
+                # partial: name the elements individually instead
+                for n in model.vectors[base]:
+                    if (iname, n) in self.slot:
+                        self.groups[f"{iname}.{n}"] = [self.slot[iname, n]]
+                del self.groups[key]
+        self.vector_groups = {g for g in self.groups
+                              if g.partition(".")[2] in sc.instances[g.partition(".")[0]].model.vectors}
+
+    def _grouped(self, items):
+        """[(instance, name), ...] -> [(instance, type, [names])], one per FMU and FMI type."""
+        groups = {}
+        for iname, n in items:
+            t = self.scenario.instances[iname].model.vars[n].type
+            groups.setdefault((iname, t), []).append(n)
+        return [(i, t, ns) for (i, t), ns in groups.items()]
+
+    def _batch(self, slave, names, t, kind, V):
+        """A prebuilt get/set batch of one FMI type: ctypes vr and value arrays.
+
+        A Real batch whose slots are contiguous in V uses V's own memory as its value
+        array (direct: fmi2GetReal writes into V, fmi2SetReal reads from it); otherwise a
+        separate buffer is copied to / from the slots idx.
+        """
+        vrs = (ctypes.c_uint * len(names))(*[slave.model.vars[n].vr for n in names])
+        idx = np.array([self.slot[slave.name, n] for n in names], dtype=np.intp)
+        a = int(idx[0])
+        direct = t == "Real" and np.array_equal(idx, np.arange(a, a + len(idx)))
+        if direct:
+            buf = (ctypes.c_double * len(names)).from_buffer(V, a * 8)
+            view = V[a:a + len(names)]
+        else:
+            buf = (_CTYPE[t] * len(names))()
+            view = np.frombuffer(buf, dtype=np.float64 if t == "Real" else np.int32)
+        fname = _GET[t] if kind == "get" else _SET[t]
+        return (slave, slave.fn[fname], fname, vrs, len(names), buf, view, idx, direct)
+
+    def _compile(self, slaves, V, algorithm=None, calls=None):
+        """The per-step list of operations: ('get'|'set', batch, source slots) in order.
+        calls: another feedthrough order than the run's (initialization mode's)."""
+        sc = self.scenario
+        algorithm = algorithm or sc.algorithm
+        src_of = {(di, dv): self.slot[si, sv] for si, sv, di, dv in sc.connections}
+        steps = []
+        layers = self.layers
+        if algorithm == "jacobi":
+            # outputs that no connected input feeds are current at t_k (layer 0); the
+            # others (direct feedthrough) still hold the values read at t_k-1 when the
+            # inputs are set, and are read after them: every connection is one step old
+            gets0 = list(layers[0][0])
+            later = [g for lay in layers[1:] for g in lay[0]]
+            sets = [s for lay in layers for s in lay[1]]
+            layers = [(gets0, sets), (later, [])]
+        if algorithm != "jacobi":
+            for kind, iname, t, ns in calls or self.calls:
+                if kind == "get":
+                    steps.append(("get", self._batch(slaves[iname], ns, t, "get", V), None))
+                else:
+                    src = np.array([src_of[iname, n] for n in ns], dtype=np.intp)
+                    steps.append(("set", self._batch(slaves[iname], ns, t, "set", V), src))
+            return steps
+        for gets, sets in layers:
+            for iname, t, ns in self._grouped(gets):
+                steps.append(("get", self._batch(slaves[iname], ns, t, "get", V), None))
+            for iname, t, ns in self._grouped(sets):
+                src = np.array([src_of[iname, n] for n in ns], dtype=np.intp)
+                steps.append(("set", self._batch(slaves[iname], ns, t, "set", V), src))
+        return steps
+
+    def run(self, out=None, *, progress=None, theory=None, log=True, callback=None,
+            history=True, log_process=False, engine="rifi"):
+        """Run the scenario; see :func:`run`."""
+        return _run(self, out, progress=progress, theory=theory, log=log, callback=callback,
+                    history=history, log_process=log_process, engine=engine)
+
+
+def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
+    """Instantiate, set start values, enter initialisation mode (every FMU)."""
+    sc = master.scenario
+    for name, inst in sc.instances.items():
+        if stop_flag:
+            raise KeyboardInterrupt
+        logs.setdefault(name, [])
+        s = _Slave(inst, callbacks, logs[name])
+        slaves[name] = s
+        s.instantiate()
+        # fixed and tunable parameters and input start values before initialisation
+        s.set_values(list(inst.parameters.items()) + list(inst.inputs.items()))
+        s.check("fmi2SetupExperiment", s.fn["fmi2SetupExperiment"](
+            s.c, 0, ctypes.c_double(0.0), ctypes.c_double(sc.start_time), 1,
+            ctypes.c_double(sc.stop_time)))
+        s.call("fmi2EnterInitializationMode")
+
+
+def _exit_init(master, slaves, V):
+    """Propagate every connection once in initialisation mode, in feedthrough order, then exit.
+
+    Each FMU then starts from the connected values at t_0, not from start values: an FMU
+    that latches its inputs at initialisation (CommsDelay pre-fills its delay line with u)
+    holds the peers' real initial data, as in any engine that propagates initial values
+    (OSP libcosim does).  A controller's tau is evaluated here from its inputs at t_0; the
+    first communication point sets the same inputs again (same values, same sample).
+    """
+    try:     # the declared dependencies: a CommsDelay's y follows u there for any N
+        calls = call_order(master.scenario, master.extra, initial=True)
+    except AlgebraicLoopError:    # a delay of N >= 1 breaks a loop: its stepping order
+        calls = master.calls
+    for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in \
+            master._compile(slaves, V, "feedthrough", calls):
+        if kind == "set":
+            view[:] = V[src]
+            if not direct:
+                V[idx] = view
+        st = fn(slave.c, vrs, nv, buf)
+        if st > 1:
+            slave.check(fname + " (initialization mode)", st)
+        if kind == "get" and not direct:
+            V[idx] = view
+    for s in slaves.values():
+        s.call("fmi2ExitInitializationMode")
+        s.initialized = True
+
+
+def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=None,
+        signals=(), history=True, log_process=False, engine="rifi"):
+    """Run a scenario through its FMUs.
+
+    Parameters
+    ----------
+    scenario : Scenario or path
+    out : path of the MCAP file to write (None: no file)
+    progress : None, or a tqdm-like factory ``progress(total=n)`` for a progress bar
+    theory : dict (or callable scenario -> dict) stored as the MCAP `theory` metadata
+    log : False skips the MCAP file even if out is given
+    callback : called as callback(k, t) after each logged point (may raise KeyboardInterrupt)
+    signals : extra 'INSTANCE.VARIABLE' to record in the RunResult (e.g. 'arm1.H_hat')
+    log_process : encode and write the MCAP in a forked writer process (cosim/log/writer.py):
+        the loop only copies values, and the file is finished even if this process is killed;
+        `rifi run` uses it, pools of runs (which already use every core) do not
+    history : keep every point in memory for the RunResult (n_steps x values x 8 bytes,
+        refused above MEMORY_BUDGET); False: memory stays flat, the MCAP is the record
+    engine : "rifi" (this master) or "libcosim" (OSP libcosim steps the FMUs from the
+        scenario's SSP archive, Jacobi only: cosim/sim/libcosim.py); the scenario is first made
+        what the engine runs (libcosim: its algorithm = "jacobi" variant)
+
+    Returns
+    -------
+    RunResult.  Raises ScenarioError / AlgebraicLoopError before anything is written, and
+    FMUError when an FMU fails to instantiate or initialise (bad parameter): then no file is
+    written either.  Errors during stepping end the run with status 'failed'.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = Scenario.load(scenario)
+    if engine != "rifi":
+        from cosim.sim.libcosim import engine_scenario
+        scenario, _note = engine_scenario(scenario, engine)
+    return Master(scenario, signals=signals).run(out, progress=progress, theory=theory,
+                                                 log=log, callback=callback, history=history,
+                                                 log_process=log_process, engine=engine)
+
+
+def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False,
+         session=None, start=None, engine="rifi"):
+    """One run (see :func:`run`).  session: FMU instances already made and initialised by
+    :func:`open_session` (kept open: the caller closes them); start: a :class:`Branch`
+    to go on from, its states restored into the session's instances."""
+    sc = master.scenario
+    wall0 = _time.perf_counter()
+    out = out if (log and out is not None) else None
+    _check_sizes(master, out, history)
+    logger = None
+    status, message, k_last, loop_time, t_end = "failed", "not started", -1, 0.0, sc.start_time
+    loop_cpu = 0.0
+    H = np.full((sc.n_steps + 1, master.n_slots), np.nan) if history else None
+    events_done = []
+    bar = None
+    stop_flag, old_handlers = _defer_signals()
+    claim = None
+    own = session is None
+    try:
+        # the output is claimed (checked, locked) before any FMU starts: a bad path is a
+        # bad input, and a second run on the same file is refused here
+        if out is not None:
+            claim = out if isinstance(out, Claim) else claim_output(out, protect=[sc.path])
+        session = session or open_session(master, stop_flag, engine)
+        k0 = 0
+        if start is not None:
+            k0 = start.restore(session, H, events_done)
+        theory_data = theory(sc) if callable(theory) else theory
+        segments = None
+        if isinstance(theory_data, list):   # cosim.theory.predict.segments: one record per stretch
+            segments, theory_data = theory_data, theory_data[0]["prediction"]
+        if claim is not None and log_process:
+            from cosim.log.writer import ProcessLogger
+            logger = ProcessLogger(claim, sc, master.groups, master.n_slots,
+                                   compression=sc.log_compression)
+        elif claim is not None:
+            from cosim.log.mcap import McapLogger
+            logger = McapLogger(claim.target, sc, master.groups, compression=sc.log_compression,
+                                stream=claim.stream)
+        if logger is not None:
+            logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
+            logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
+            if segments is not None:
+                logger.metadata("theory_segments", {"json": json_dumps(segments)})
+            # what ran, at the start: a log cut short by SIGKILL still says it
+            logger.metadata("fmus", {n: json_dumps(_fmu_record(i)) for n, i in sc.instances.items()})
+            logger.metadata("versions", {"json": json_dumps(_versions())})
+            if sc.text:
+                logger.attach(sc.path.name, sc.text.encode())
+            if start is not None:
+                start.replay(logger)
+        if progress is not None:
+            bar = progress(total=sc.n_steps)
+        cpu0 = _time.process_time()
+        status, k_last, loop_time, message, t_end = session.loop(
+            master, H, logger, callback, bar, events_done, stop_flag, k0, keep_states=not own)
+        if logger is not None:     # the steps' messages still batched belong to the loop's time
+            t_flush = _time.perf_counter()
+            logger.flush()
+            loop_time += _time.perf_counter() - t_flush
+        loop_cpu = _time.process_time() - cpu0
+    except BaseException as e:
+        if logger is None:              # nothing written: no FMU ran a step
+            if own and session is not None:
+                session.close()
+            _restore_signals(old_handlers)
+            if claim is not None and claim is not out:
+                _drop_claim(claim)
+            if isinstance(e, KeyboardInterrupt) or stop_flag:
+                raise KeyboardInterrupt(signal.Signals(stop_flag[0]).name if stop_flag
+                                        else "") from None
+            raise
+        if isinstance(e, KeyboardInterrupt):
+            status, message = "interrupted", f"interrupted by {_signal_text(stop_flag)}"
+        elif isinstance(e, Exception):
+            status, message = "failed", f"{type(e).__name__}: {e}"
+        else:
+            raise
+    finally:
+        if bar is not None:
+            bar.close()
+    close_errors = session.close() if own else []
+    _restore_signals(old_handlers)          # no FMU code runs after this point
+    if close_errors and status == "completed":
+        status, message = "failed", "; ".join(close_errors)
+    partial = None
+    if logger is not None:
+        partial = _finish_log(logger, claim, out, sc, status, message, t_end, k_last,
+                              events_done, stop_flag, wall0, loop_time, engine=engine)
+    n = k_last + 1
+    signals = {}
+    time_ = np.empty(0)
+    if H is not None:
+        time_ = sc.start_time + np.arange(n) * sc.step_size
+        for g, slots in master.groups.items():
+            a = H[:n, slots]
+            signals[g] = a if g in master.vector_groups else a[:, 0]
+    if partial is not None and status == "completed":
+        status, message = "failed", f"the log could not be finished: {partial[1]}"
+    return RunResult(status=status, message=message, t_end=t_end, time=time_, signals=signals,
+                     scenario=sc, out=claim.target if claim is not None and claim.committed
+                     else None,
+                     wall_time=_time.perf_counter() - wall0, loop_time=loop_time,
+                     loop_cpu_time=loop_cpu,
+                     guids={n: i.model.guid for n, i in sc.instances.items()},
+                     events=events_done,
+                     n_messages=logger.n_messages if logger is not None else 0,
+                     points=n, signal=stop_flag[0] if stop_flag else None,
+                     partial=partial[0] if partial is not None else None)
+
+
+@dataclass
+class Session:
+    """FMU instances made, set up and initialised for a master's scenario: V (every value
+    the master reads or sets) and the compiled step; see :func:`open_session`."""
+    master: "Master"
+    slaves: dict
+    V: np.ndarray
+    steps: list
+    logs: dict
+    callbacks: object
+
+    def close(self):
+        return _close_all(self.slaves)
+
+    def loop(self, master, H, logger, callback, bar, events_done, stop_flag, k0=0,
+             keep_states=False):
+        """The stepping loop of ``master``'s scenario (this session's, or a branch's variant of
+        it: same schedule, other events) over the points k0 .. N (cosim/sim/loop.py)."""
+        return _loop(master, master.scenario, self.slaves, self.steps, self.V, H,
+                     logger, callback, bar, events_done, stop_flag, k0, keep_states=keep_states)
+
+
+def open_session(master, stop_flag=(), engine="rifi"):
+    """Instantiate, set up and initialise every FMU of master's scenario.  Raises
+    FMUParameterError (a bad input naming file and key) when an FMU refuses its values,
+    KeyboardInterrupt when a stop signal came meanwhile; frees what it made either way.
+    engine "libcosim": the FMUs in one OSP libcosim execution (cosim/sim/libcosim.py)."""
+    if engine == "libcosim":
+        from cosim.sim.libcosim import open_libcosim_session
+        return open_libcosim_session(master, stop_flag)
+    logs, slaves = {}, {}
+    callbacks, _keep = _make_callbacks(logs)
+    try:
+        _init_slaves(master, slaves, logs, callbacks, stop_flag)
+        V = _start_vector(master)
+        _exit_init(master, slaves, V)
+        if stop_flag:
+            raise KeyboardInterrupt
+    except FMUError as e:
+        _close_all(slaves)
+        raise _parameter_error(master.scenario, e) from None
+    except BaseException:
+        _close_all(slaves)
+        raise
+    return Session(master, slaves, V, master._compile(slaves, V), logs, callbacks)
+
+
+def _start_vector(master):
+    """V at start: scenario start values (else the FMUs' start) of every slot."""
+    sc = master.scenario
+    V = np.zeros(master.n_slots)
+    for (iname, n), s in master.slot.items():
+        inst = sc.instances[iname]
+        var = inst.model.vars[n]
+        v = inst.inputs.get(n, inst.parameters.get(n, var.start))
+        if var.type == "Boolean":
+            V[s] = 1.0 if v in (True, "true", 1, "1") else 0.0
+            continue
+        try:
+            V[s] = float(v) if v is not None else 0.0
+        except (TypeError, ValueError):
+            V[s] = 0.0
+    return V
+
+
+def _close_all(slaves):
+    errors = []
+    for s in slaves.values():
+        errors += s.close()
+    slaves.clear()
+    return errors

@@ -1,0 +1,144 @@
+"""What a run writes about itself and checks before it starts: the size budgets, the
+records of the MCAP log (fmus, versions, run), the finish and rename of the log, and the
+FMU refusals turned into bad-input errors naming file and key."""
+
+from __future__ import annotations
+
+import os
+import platform
+import signal
+import sys
+import time as _time
+
+import numpy as np
+
+from cosim.errors import FMUParameterError, ScenarioError
+from cosim.sim.output import Claim
+
+#: The largest in-memory history a run may keep (bytes; RIFI_MEMORY_BUDGET overrides).  A
+#: run with history=False keeps none: `rifi run` does so, the MCAP file is its record.
+MEMORY_BUDGET = int(float(os.environ.get("RIFI_MEMORY_BUDGET", 4 * 2 ** 30)))
+
+
+#: A lower bound of the log's size per value a step (bytes): the JSON number, compressed
+#: (measured: 9 with lz4, 5.5 with zstd, 20 without).  A log surely larger than the free
+#: disk space is refused before the run starts.
+LOG_BYTES_PER_VALUE = 4
+
+
+def _check_sizes(master, out, history):
+    """Refuse, before any FMU starts, a run whose history or log cannot fit."""
+    sc = master.scenario
+    if history:
+        need = (sc.n_steps + 1) * master.n_slots * 8
+        if need > MEMORY_BUDGET:
+            raise ScenarioError(sc.path, "stop_time", f"a run whose history fits the memory "
+                                f"budget of {MEMORY_BUDGET / 2 ** 30:.3g} GiB "
+                                f"(RIFI_MEMORY_BUDGET): {sc.n_steps + 1} points x "
+                                f"{master.n_slots} values need {need / 2 ** 30:.3g} GiB; "
+                                "run it with history=False (as `rifi run` does)",
+                                sc.stop_time)
+    if out is not None:
+        from cosim.sim.output import space_error
+        target = out.target if isinstance(out, Claim) else out
+        bad = space_error(target, (sc.n_steps + 1) * master.n_slots * LOG_BYTES_PER_VALUE)
+        if bad:
+            raise ScenarioError(sc.path, "stop_time", bad, sc.stop_time)
+
+
+def _fmu_record(inst):
+    m = inst.model
+    return {"model": m.model_name, "fmu": str(inst.fmu), "guid": m.guid,
+            "version": m.version, "generation_tool": m.generation_tool}
+
+
+def run_record(sc, status, message, t_end, points, **extra):
+    """The `run` metadata record of a log (README "MCAP logs"): how the run ended."""
+    return {"status": status, "message": message, "t_end": repr(t_end), "points": str(points),
+            "algorithm": sc.algorithm, "step_size": repr(sc.step_size),
+            "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}), **extra}
+
+
+def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
+                stop_flag, wall0, loop_time, engine="rifi"):
+    """Close the run's log: the end event, the `run` record, the summary, then the rename
+    onto the target.  Returns None, or (the .partial left, why) when that failed (a full
+    disk): the previous target file is then untouched."""
+    try:
+        try:
+            logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
+                         level="info" if status == "completed" else "error")
+            logger.metadata("run", run_record(
+                sc, status, message, t_end, k_last + 1,
+                signal=signal.Signals(stop_flag[0]).name if stop_flag else "",
+                wall_time=repr(round(_time.perf_counter() - wall0, 6)),
+                loop_time=repr(round(loop_time, 6)), engine=engine,
+                engine_version=_engine_version(engine),
+                versions=json_dumps(_versions()), events=json_dumps(events_done)))
+        finally:
+            logger.finish()
+        if getattr(logger, "commits", False):    # the writer process renamed the file
+            claim.committed = True
+            claim.release()
+        elif claim is not out:          # a Claim handed in is committed by its owner
+            claim.commit()
+        return None
+    except OSError as e:
+        if claim is not out:
+            claim.release()
+        return claim.partial, f"{e.strerror or e} ({claim.partial} kept)"
+
+
+def _drop_claim(claim):
+    """Remove an empty .partial of a run that wrote nothing, and unlock it."""
+    try:
+        claim.partial.unlink()
+    except OSError:
+        pass
+    claim.release()
+
+
+def _parameter_error(sc, e):
+    """An FMUError while starting an instance, as a bad input naming file and key."""
+    inst = sc.instances.get(e.instance)
+    key = f"instances.{e.instance}.parameters"
+    if inst is not None:
+        text = " ".join(e.log)
+        named = [n for n in list(inst.parameters) + list(inst.inputs)
+                 if n.split("[")[0] in text]
+        if named:
+            n = named[0]
+            key = (f"instances.{e.instance}."
+                   f"{'inputs' if n in inst.inputs else 'parameters'}.{n.split('[')[0]}")
+    ref = sc.overrides.get(key)
+    if ref is not None:
+        key = f"{key} (override {ref})"
+    return FMUParameterError(sc.path, key, e)
+
+
+def _engine_version(engine):
+    """What stepped the FMUs: rifi's master (rifi's version) or libcosimpy's."""
+    if engine == "libcosim":
+        from cosim.sim.libcosim import version
+        return version()
+    return _versions().get("rifi", "rifi")
+
+
+def _versions():
+    import fmpy
+    import mcap
+    v = {"python": sys.version.split()[0], "platform": platform.platform(),
+         "fmpy": fmpy.__version__, "numpy": np.__version__,
+         "mcap": getattr(mcap, "__version__", "?")}
+    try:
+        from importlib.metadata import version
+        v["rifi"] = version("rifi")
+        v["mcap"] = version("mcap")
+    except Exception:  # noqa: BLE001 - a non-installed tree still runs
+        pass
+    return v
+
+
+def json_dumps(obj):
+    import json
+    return json.dumps(obj, default=str, allow_nan=True)

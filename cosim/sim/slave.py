@@ -1,0 +1,255 @@
+"""One FMU instance for the master: fmpy's FMU2Slave, extracted once per process, with
+checked status, the pythonfmu exit-time fix, logging callbacks, raw entry points for the
+loop, and the signals that end a run at a step boundary."""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import shutil
+import signal
+import threading
+from collections import defaultdict
+
+from fmpy import calloc, extract, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from cosim.fmu import cache as fmu_cache
+from cosim.errors import FMUError
+from cosim.fmu.info import file_key
+
+_EXTRACTED = {}       # file_key -> (extracted folder, owned: removed at exit)
+
+
+_LOADED = []          # every FMU2Slave made: their libraries stay loaded (see _Slave.close)
+
+
+_FREE = defaultdict(list)   # (unzip dir, model identifier, guid, instance) -> idle FMU2Slave
+
+
+_CALLBACKS = []       # fmi2CallbackFunctions kept alive (see _make_callbacks)
+
+
+def _unzip(path):
+    """The FMU's extracted folder: once per process, from the per-user cache when it is on
+    (cosim.fmu.cache: a later process skips the unzip)."""
+    key = file_key(path)
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = fmu_cache.extracted(key[0], key, extract)
+    return _EXTRACTED[key][0]
+
+
+@atexit.register
+def _cleanup_extracted():
+    for d, owned in _EXTRACTED.values():
+        if owned:
+            shutil.rmtree(d, ignore_errors=True)
+    _EXTRACTED.clear()
+
+
+class _Slave:
+    """One FMU instance: fmpy's FMU2Slave plus raw ctypes entry points with checked status."""
+
+    def __init__(self, inst, callbacks, log):
+        m = inst.model
+        self.name = inst.name
+        self.model = m
+        self.log = log
+        # an idle FMU2Slave of an earlier run is reused: fmpy binds ~40 entry points with
+        # inspect.signature when it builds one (~2.5 ms an FMU, a fifth of a run's set-up)
+        self._key = (_unzip(m.path), m.model_identifier, m.guid, inst.name)
+        free = _FREE[self._key]
+        if free:
+            self.fmu = free.pop()
+        else:
+            self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=self._key[0],
+                                 modelIdentifier=m.model_identifier, instanceName=inst.name)
+            _LOADED.append(self.fmu)
+        self.fn = self.fmu._functions
+        self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see _raw
+        self.callbacks = callbacks
+        self.instantiated = False
+        self.initialized = False
+        self.broken = False             # after fmi2Error/fmi2Fatal only fmi2FreeInstance
+
+    def check(self, fname, status):
+        if status > 1:                      # fmi2Discard, fmi2Error, fmi2Fatal
+            self.broken = status >= 3
+            raise FMUError(self.name, fname, status, self.log)
+
+    def instantiate(self):
+        try:
+            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+        except Exception:
+            raise FMUError(self.name, "fmi2Instantiate", 3, self.log) from None
+        self.instantiated = True
+        self.c = self.fmu.component
+
+    def call(self, fname, *args):
+        self.check(fname, self.fn[fname](self.c, *args))
+
+    def set_values(self, pairs):
+        """Typed fmi2Set* of [(scalar name, value), ...] (start values, events)."""
+        by_type = defaultdict(list)
+        for n, v in pairs:
+            var = self.model.vars[n]
+            by_type[var.type].append((var.vr, v))
+        for t, items in by_type.items():
+            vrs = (ctypes.c_uint * len(items))(*[vr for vr, _ in items])
+            if t == "Real":
+                vals = (ctypes.c_double * len(items))(*[float(v) for _, v in items])
+                self.call("fmi2SetReal", vrs, len(items), vals)
+            elif t in ("Integer", "Enumeration"):
+                vals = (ctypes.c_int * len(items))(*[int(v) for _, v in items])
+                self.call("fmi2SetInteger", vrs, len(items), vals)
+            elif t == "Boolean":
+                vals = (ctypes.c_int * len(items))(*[1 if v else 0 for _, v in items])
+                self.call("fmi2SetBoolean", vrs, len(items), vals)
+            else:
+                vals = (ctypes.c_char_p * len(items))(*[str(v).encode() for _, v in items])
+                self.call("fmi2SetString", vrs, len(items), vals)
+
+    def close(self):
+        """Terminate (if initialised) and free; never raises, collects what went wrong."""
+        errors = []
+        if self.instantiated:
+            if self.initialized and not self.broken:
+                try:
+                    st = self.fn["fmi2Terminate"](self.c)
+                    if st > 1:
+                        errors.append(f"{self.name}: fmi2Terminate returned {st}")
+                except Exception as e:  # noqa: BLE001 - cleanup must go on for every FMU
+                    errors.append(f"{self.name}: fmi2Terminate: {e}")
+            try:
+                self.fn["fmi2FreeInstance"](self.c)
+            except Exception as e:  # noqa: BLE001
+                errors.append(f"{self.name}: fmi2FreeInstance: {e}")
+            self.instantiated = False
+        _drop_pythonfmu_state(self.fmu)
+        # The shared library stays loaded (no freeLibrary): glibc would not unload it anyway
+        # (pythonfmu's binary defines STB_GNU_UNIQUE symbols, which make it NODELETE), so its
+        # static destructors run at process exit whatever we do; see _drop_pythonfmu_state.
+        # A reloaded FMU reuses the handle.
+        if self.fmu not in _FREE[self._key]:
+            _FREE[self._key].append(self.fmu)
+        return errors
+
+
+def _drop_pythonfmu_state(fmu):
+    """Release the global ``pyState`` of a pythonfmu 0.7.0 binary now, while the process runs.
+
+    Each libpythonfmu-export copy (one per FMU) holds a static ``std::shared_ptr<PyState>``
+    (made on the first fmi2Instantiate; each instance also holds a copy) and an ELF destructor
+    ``onLibraryUnload`` that calls ``finalizePythonInterpreter()``, i.e. ``pyState = nullptr``.
+    At process exit the C++ static destructor of that shared_ptr runs first (exit handlers,
+    __cxa_atexit): it frees the 128-byte control block + PyState but leaves the pointers in
+    place; then _dl_fini runs onLibraryUnload, which decrements the use count at offset 8 of
+    the freed block.  That write lands in malloc's free-list links of the chunk (the ``bk``
+    pointer when the chunk sits in a small/unsorted bin), and the next free that touches the
+    list -- libgfortran's close_units at its own fini -- aborts: "corrupted double-linked
+    list" (valgrind: invalid read in finalizePythonInterpreter of a block freed by
+    __run_exit_handlers, allocated by pythonfmu::createInstance).  Calling the exported
+    ``finalizePythonInterpreter()`` ourselves empties the shared_ptr while it is alive:
+    live instances keep their own reference, the next fmi2Instantiate makes a new PyState,
+    and at exit both the destructor and onLibraryUnload find it empty.  Idempotent; a no-op
+    for libraries that do not export the function (not pythonfmu).
+    """
+    try:
+        fn = fmu.dll.finalizePythonInterpreter
+    except AttributeError:
+        return
+    fn.argtypes = []
+    fn.restype = None
+    fn()
+
+
+@atexit.register
+def _drop_all_pythonfmu_states():
+    # a net for slaves never closed: Python's atexit runs before the C exit handlers
+    for fmu in _LOADED:
+        _drop_pythonfmu_state(fmu)
+
+
+def _make_callbacks(logs):
+    """fmi2CallbackFunctions whose logger keeps each instance's messages (for FMUError)."""
+    def logger(env, instance_name, status, category, message):
+        name = instance_name.decode(errors="replace") if instance_name else "?"
+        text = message.decode(errors="replace") if message else ""
+        logs.setdefault(name, []).append(text)
+        del logs[name][:-50]
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    # libc's calloc / free themselves, not Python callbacks wrapping them: no interpreter
+    # round trip (and no GIL) for each allocation an FMU makes
+    cb.allocateMemory = ctypes.cast(calloc, fmi2CallbackAllocateMemoryTYPE)
+    cb.freeMemory = ctypes.cast(free, fmi2CallbackFreeMemoryTYPE)
+    try:
+        from fmpy.logging import addLoggerProxy   # formats the variadic message in C
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:  # noqa: BLE001 - without the proxy the raw format string is kept
+        pass
+    # kept for the life of the process: an FMU may still call its logger after
+    # fmi2FreeInstance (a pythonfmu instance can outlive it), and a freed ctypes callback
+    # would be a jump into freed memory
+    _CALLBACKS.append((cb, logger))
+    return cb, logger
+
+
+#: Signals that end a run at the next step boundary with a finished log (exit 128 + n).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _defer_signals():
+    """SIGINT (Ctrl-C), SIGTERM and SIGHUP while FMUs are loaded only record the signal in
+    a list (returned), checked by the master between FMU calls: once per communication
+    step, and after each instance's set-up.  The run then ends as 'interrupted', its file
+    finished.
+
+    None is raised as KeyboardInterrupt in the main thread: it would be raised inside
+    whatever Python code runs, most of the time an FMU's model code called through
+    pythonfmu's C wrapper.  pythonfmu 0.7.0 turns any Python exception into fmi2Fatal and
+    releases the slave's class, instance and log queue one time too many (the adapters
+    compensate, fmus/_table.py _KEEPALIVE, but a signal can strike before their try block
+    is entered): the heap is then corrupted when the interpreter frees them at exit
+    ("corrupted double-linked list", SIGABRT / SIGSEGV).  The third signal restores the
+    default actions, so that a fourth ends the process at once (by the signal, no Python
+    code runs) if an FMU hangs.
+    """
+    stop_flag = []
+    if threading.current_thread() is not threading.main_thread():
+        return stop_flag, None
+
+    def on_signal(signum, frame):
+        stop_flag.append(signum)
+        if len(stop_flag) >= 3:
+            for sig in STOP_SIGNALS:
+                signal.signal(sig, signal.SIG_DFL)
+    return stop_flag, {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+
+
+def _restore_signals(old_handlers):
+    for sig, handler in (old_handlers or {}).items():
+        signal.signal(sig, handler)
+
+
+def _signal_text(stop_flag):
+    """'SIGTERM' for the first signal recorded, else 'the user (Ctrl-C)'."""
+    if stop_flag and stop_flag[0] != signal.SIGINT:
+        return signal.Signals(stop_flag[0]).name
+    return "the user (Ctrl-C)"
+
+
+def _raw(fn, hold_gil=False):
+    """An FMI entry point for the loop, without argtypes (the loop passes ctypes objects, so
+    nothing needs converting; ~0.6 us less a call).  hold_gil: call it with the GIL held
+    (PYFUNCTYPE; ~0.4 us less a call), for a pythonfmu FMU, which takes the GIL back at
+    once.  Other FMUs are called with it released: one that logs from a worker thread
+    while its doStep waits would otherwise deadlock."""
+    addr = ctypes.cast(fn, ctypes.c_void_p).value
+    if hold_gil:
+        return ctypes.PYFUNCTYPE(ctypes.c_int)(addr)
+    raw = type(fn)(addr)
+    raw.restype = ctypes.c_int
+    return raw

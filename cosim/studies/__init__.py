@@ -1,0 +1,1 @@
+"""Many runs: bisection of a bound, parameter sweeps on local processes or Dask, explain-bounds."""

@@ -1,0 +1,325 @@
+"""Where many independent runs go: local processes or a Dask cluster, behind one API.
+
+    --jobs N                 N local worker processes (default: the number of cores)
+    --dask local:N           a dask.distributed LocalCluster of N single-threaded processes
+    --dask tcp://HOST:PORT   an existing dask.distributed scheduler (and its workers)
+
+Every caller (``rifi sweep``; later ``rifi bound`` and ``rifi reproduce``) uses the same code:
+:meth:`Executor.imap_unordered` submits a bounded window of tasks and yields
+``(index, result)`` as they finish; a caller that wants a deterministic table sorts by index.
+
+Why ``--jobs`` is a ``concurrent.futures.ProcessPoolExecutor`` and not a LocalCluster
+(measured on the project's shared 2-core machine, benchmarks/bench_sweep.py): a 2-process
+pool is up and has run its first task in 1.1-3.4 s and costs ~0.6 ms a task; a 2-worker
+LocalCluster takes 3.5-6.6 s to start (+ ~0.8-1.7 s to stop) and ~12 ms a task.  A point is 0.1-1 s, so for the
+small local sweeps people run most, a LocalCluster would double the wall time.  Both sit
+behind the same two calls (submit, wait for the first done), so the caller's loop is one.
+
+FMUs are loaded once per worker: cosim.sim.master caches the extracted FMU folders and the
+FMU2Slave objects per process, and both pools keep their processes for the whole map
+(single-threaded Dask workers; the pool's processes are never recycled).
+
+Tasks must be module-level functions of an importable package (Dask pickles them by name),
+and on a remote cluster every worker needs rifi installed and the scenario and FMU files at
+the same paths (a shared filesystem).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import time
+from concurrent import futures as cf
+from concurrent.futures.process import BrokenProcessPool
+
+__all__ = ["Executor", "ProcessExecutor", "DaskExecutor", "ExecutorError",
+           "add_executor_options", "executor_from_args", "make_executor", "default_jobs"]
+
+
+class ExecutorError(ValueError):
+    """A bad --jobs / --dask value, or a scheduler that cannot be reached (exit 2)."""
+
+
+def default_jobs() -> int:
+    """The cores this process may use (the affinity mask, not the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+class Executor:
+    """submit / wait-for-first / cancel / close, plus the one loop every caller uses."""
+
+    kind = "?"
+    #: seconds from the constructor to workers ready (the start-up overhead)
+    startup_time = 0.0
+
+    @property
+    def n_workers(self) -> int:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        raise NotImplementedError
+
+    def submit(self, fn, arg):
+        raise NotImplementedError
+
+    def _wait_first(self, pending, timeout):
+        """(done, not_done) once at least one future of pending is done or timeout passed."""
+        raise NotImplementedError
+
+    def cancel(self, pending):
+        for f in pending:
+            f.cancel()
+
+    def close(self):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def imap_unordered(self, fn, args, window=None):
+        """Yield (i, outcome) for fn(args[i]) as each finishes; outcome is the result, or
+        the exception the task raised (a task error never stops the others).
+
+        At most ``window`` tasks are in flight (default 2 per worker): a sweep of 10^5 points
+        does not queue 10^5 futures, a worker that dies takes only its own tasks with it, and
+        on an interrupt few tasks are left to cancel.  On KeyboardInterrupt (or close of the
+        generator) the tasks in flight are cancelled.
+        """
+        args = list(args)
+        window = max(1, window or 2 * self.n_workers)
+        nxt = 0
+        pending = {}
+        try:
+            while nxt < len(args) or pending:
+                while nxt < len(args) and len(pending) < window:
+                    pending[self.submit(fn, args[nxt])] = nxt
+                    nxt += 1
+                # a timeout keeps the main thread returning to Python, so that a signal
+                # handler (Ctrl-C, SIGTERM) runs promptly
+                done, _ = self._wait_first(list(pending), timeout=0.5)
+                for f in sorted(done, key=lambda f: pending[f]):
+                    i = pending.pop(f)
+                    try:
+                        yield i, f.result()
+                    except (KeyboardInterrupt, GeneratorExit):
+                        raise
+                    except BaseException as e:  # noqa: BLE001 - the task's own error is data
+                        yield i, e
+        finally:
+            if pending:
+                self.cancel(list(pending))
+
+
+    def map(self, fn, args, window=None):
+        """[fn(a) for a in args] on the workers, in the order of args; the first task error
+        (in that order) is raised after all have finished."""
+        args = list(args)
+        out = [None] * len(args)
+        for i, r in self.imap_unordered(fn, args, window):
+            out[i] = r
+        for r in out:
+            if isinstance(r, BaseException):
+                raise r
+        return out
+
+
+class ProcessExecutor(Executor):
+    """``--jobs N``: a ProcessPoolExecutor of N spawned processes (never forked: the parent
+    may hold loaded FMUs and threads)."""
+
+    kind = "jobs"
+
+    def __init__(self, jobs: int):
+        import multiprocessing as mp
+        if jobs < 1:
+            raise ExecutorError(f"--jobs: expected a number of processes >= 1, got {jobs}")
+        t = time.perf_counter()
+        self._n = jobs
+        self._ctx = mp.get_context("spawn")
+        with _sigint_ignored():             # see _worker_init
+            self._pool = self._new_pool()
+            # start the processes now: start-up is measured here, not in the first task
+            for f in [self._pool.submit(_ping) for _ in range(jobs)]:
+                f.result()
+        self.startup_time = time.perf_counter() - t
+
+    def _new_pool(self):
+        return cf.ProcessPoolExecutor(self._n, mp_context=self._ctx, initializer=_worker_init)
+
+    @property
+    def n_workers(self):
+        return self._n
+
+    def describe(self):
+        return f"{self._n} local process{'es' if self._n != 1 else ''}"
+
+    def submit(self, fn, arg):
+        try:
+            return self._pool.submit(fn, arg)
+        except BrokenProcessPool:
+            # a worker died (an FMU crashed the process): the tasks it had are reported
+            # broken to the caller; the rest go to a new pool
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+            return self._pool.submit(fn, arg)
+
+    def _wait_first(self, pending, timeout):
+        return cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+
+    def interrupt_workers(self, sig=signal.SIGTERM):
+        """Ask the running tasks to stop: the master, in each worker's main thread, finishes
+        the current step and returns status 'interrupted' (its log finished)."""
+        for pid in list(getattr(self._pool, "_processes", None) or {}):  # our own children
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def close(self):
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_init():
+    # Ctrl-C reaches every process of the terminal's group: an idle worker ignores it (the
+    # parent decides what stops); during a run the master installs its own handler, which
+    # ends the run cleanly at the next step, and restores this one afterwards
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _ping():
+    return os.getpid()
+
+
+class DaskExecutor(Executor):
+    """``--dask local:N`` (a LocalCluster it owns) or ``--dask tcp://HOST:PORT`` (a client of
+    an existing scheduler; its workers are left running)."""
+
+    kind = "dask"
+
+    def __init__(self, address: str, connect_timeout: float = 10.0):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError as e:
+            raise ExecutorError(f"--dask needs dask[distributed]: {e}") from None
+        t = time.perf_counter()
+        self.address = address
+        self._cluster = None
+        if address.startswith("local:"):
+            n = _positive_int(address[6:], f"--dask {address}")
+            # single-threaded worker processes: the FMUs (pythonfmu, one embedded Python)
+            # are not meant to step in two threads of one process at once
+            # the worker processes are started with SIGINT ignored (inherited through
+            # spawn): a terminal's Ctrl-C reaches the whole process group, and the parent
+            # decides what stops (it closes the cluster); a worker would otherwise print the
+            # KeyboardInterrupt traceback of its event loop
+            with _sigint_ignored():
+                # no dashboard; the scheduler's HTTP routes (health, metrics) on a free
+                # port, not 8787: another cluster on the machine must not matter
+                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
+                                             processes=True, dashboard_address=None,
+                                             scheduler_kwargs={"dashboard_address": ":0"},
+                                             silence_logs=logging.ERROR)
+            self.client = Client(self._cluster)
+        else:
+            if "://" not in address:
+                raise ExecutorError(f"--dask: expected local:N or a scheduler address such as "
+                                    f"tcp://HOST:PORT, got {address!r}")
+            try:
+                self.client = Client(address, timeout=connect_timeout)
+            except (OSError, TimeoutError) as e:
+                raise ExecutorError(f"--dask {address}: cannot reach the scheduler: {e}") from None
+            try:   # a scheduler with no workers would hang every task
+                self.client.wait_for_workers(1, timeout=connect_timeout)
+            except (OSError, TimeoutError):
+                self.client.close()
+                raise ExecutorError(f"--dask {address}: the scheduler has no workers "
+                                    f"(waited {connect_timeout:g} s)") from None
+        self.startup_time = time.perf_counter() - t
+
+    @property
+    def n_workers(self):
+        return max(1, sum(self.client.nthreads().values()))
+
+    def describe(self):
+        where = "LocalCluster" if self._cluster is not None else self.address
+        return f"dask {where}, {self.n_workers} worker thread(s)"
+
+    def submit(self, fn, arg):
+        # pure=False: two equal tasks are two runs (Dask would otherwise share one result)
+        return self.client.submit(fn, arg, pure=False)
+
+    def _wait_first(self, pending, timeout):
+        from dask.distributed import wait
+        try:
+            done, not_done = wait(pending, timeout=timeout, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return set(), set(pending)
+        return done, not_done
+
+    def cancel(self, pending):
+        self.client.cancel(pending)
+
+    def close(self):
+        # the workers' heartbeats log errors when the scheduler goes first: the run is over
+        for name in ("distributed", "distributed.worker", "distributed.nanny",
+                     "distributed.core", "distributed.scheduler"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+        try:
+            self.client.close()
+        finally:
+            if self._cluster is not None:
+                self._cluster.close()
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _positive_int(text, what):
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ExecutorError(f"{what}: expected a number of workers >= 1, got {text!r}")
+    return n
+
+
+def make_executor(jobs=None, dask=None) -> Executor:
+    """An executor from the option values (dask wins; jobs None = the number of cores)."""
+    if dask:
+        return DaskExecutor(dask)
+    return ProcessExecutor(default_jobs() if jobs is None else jobs)
+
+
+def add_executor_options(parser):
+    """--jobs N | --dask ADDRESS, mutually exclusive (for any subcommand)."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help=f"local worker processes (default: the number of cores, {default_jobs()})")
+    g.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="a Dask cluster: tcp://HOST:PORT (an existing scheduler) or local:N "
+                        "(a LocalCluster of N processes)")
+    return parser
+
+
+def executor_from_args(args) -> Executor:
+    """The executor the parsed --jobs / --dask ask for; raises ExecutorError (exit 2)."""
+    return make_executor(jobs=getattr(args, "jobs", None), dask=getattr(args, "dask", None))

@@ -1,0 +1,469 @@
+"""Parameter studies: ``rifi sweep SWEEP.toml [-o DIR] [--jobs N | --dask ADDRESS] [--resume]``.
+
+Each point of the sweep file (cosim.studies.sweep_spec) is the scenario with the point's values set,
+as ``--set`` would; it is run (or bisected, with ``bound``) on a worker of the executor
+(cosim.studies.executor) and becomes one row of ``DIR/sweep.parquet`` and ``DIR/sweep.csv``:
+
+    point, the swept values, status, message, error, wall_time (s, on the worker), t_end,
+    theory.spectral_radius, theory.stable (cosim.theory.predict at the point),
+    the metrics of cosim.review.metrics.case_metrics flattened (stability.ratio, step.overshoot, ...),
+    bound.* with a bound, worker (host:pid), mcap (with keep_mcap), key (the point's identity)
+
+Rows are in point order whatever the executor: the same sweep gives the same table on every
+executor (only wall_time and worker differ).  A point that fails is a row with its error and
+the sweep goes on; a point whose worker died is 'lost' and is rerun by --resume (the others
+in the table are skipped).  Ctrl-C, SIGTERM or SIGHUP stop the sweep: the points finished
+are saved (exit 128 + n).  ``DIR/sweep.json`` records the sweep, the executor and, per
+worker, how many points it ran and how many FMUs it extracted (once per process).
+Plots (cosim.studies.sweep_plot): a heat map of two swept values with the theory's stability
+boundary (spectral radius = 1) over it, or a line plot of one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+from cosim.errors import OutputError
+from cosim.studies.sweep_spec import SweepError, load_sweep, point_key
+
+HELP = "parameter studies on local processes or a Dask cluster (Parquet/CSV table, plots)"
+
+__all__ = ["HELP", "configure", "main", "run_sweep", "run_point", "read_table", "SweepResult"]
+
+TABLE, CSV, META = "sweep.parquet", "sweep.csv", "sweep.json"
+LEAD = ["point"]
+TRAIL = ["status", "message", "error", "wall_time", "t_end", "theory.spectral_radius",
+         "theory.stable"]
+LAST = ["metrics_error", "worker", "mcap", "key"]
+#: statuses of a point that ran and whose row stands (lost / interrupted are rerun)
+FAILED = ("failed", "error", "lost")
+_NO_TABLE = "no sweep table there yet (--resume goes on with it; or another -o)"
+
+
+# --------------------------------------------------------------------------- the worker side
+_BASES = {}     # per process: (scenario path, mtime, size, fixed values) -> Scenario
+
+
+def _base(path, fixed):
+    from cosim.scenario import Scenario
+    st = os.stat(path)
+    key = (str(path), st.st_mtime_ns, st.st_size, json.dumps(fixed, sort_keys=True))
+    sc = _BASES.get(key)
+    if sc is None:
+        sc = Scenario.load(path)
+        sc = _BASES[key] = sc.with_values(fixed) if fixed else sc
+    return sc
+
+
+def _predict(sc):
+    try:
+        from cosim.theory.predict import predict
+        return predict(sc)
+    except Exception as e:  # noqa: BLE001 - no theory for this point is data, not a failure
+        return {"available": False, "reason": f"{type(e).__name__}: {e}"}
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif isinstance(v, (list, tuple)):
+            out[f"{prefix}{k}"] = json.dumps(v)
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _instance(sc, model):
+    return next((n for n, i in sc.instances.items() if i.model.model_name == model), None)
+
+
+def _metrics(sc, res, wanted):
+    """case_metrics of the run (a step or a motion scenario), flattened; (columns, note)."""
+    from cosim.helpers import contact_flag, force_error
+    from cosim.review.metrics import case_metrics, step_timing
+    arm = "arm1" if "arm1" in sc.instances else _instance(sc, "ArmController")
+    if arm is None or len(res.time) < 2:
+        return {}, None
+    timing = step_timing(sc.resolved()["events"], sc.value(f"{arm}.xi"))
+    g, errors = res.signals, {}
+    dual = _instance(sc, "DualArmObjectPlant")
+    if timing["moves"]:
+        m = case_metrics(res.time, {
+            "position_error": g.get(f"{arm}.position_error"),
+            "orientation_error": g.get(f"{arm}.orientation_error"),
+            "xi_measured": g.get(f"{arm}.xi_measured"), "xi_desired": g.get(f"{arm}.xi"),
+            "object_pose": g.get(f"{dual}.object_pose") if dual else None,
+            "desired_pose": g.get(f"{arm}.desired_pose")},
+            "motion", res.status, t_from=timing["t_from"], errors=errors)
+    elif timing["t_step"] is not None:
+        plant = _instance(sc, "SurfaceContactPlant")
+        wrench = g.get(f"{arm}.xi_measured") if dual else g.get(f"{plant}.wrench")
+        m = case_metrics(res.time, {"wrench": wrench, "force_error": force_error(res),
+                                    "in_contact": contact_flag(res)},
+                         "step", res.status, t_step=timing["t_step"],
+                         direction=timing["direction"], errors=errors)
+    else:
+        return {}, None
+    cols = _flat(m)
+    if wanted is not None:
+        cols = {k: v for k, v in cols.items()
+                if any(k == w or k.startswith(w + ".") for w in wanted)}
+    note = "; ".join(f"{k}: {v}" for k, v in errors.items()) or None
+    return cols, note
+
+
+def _bound_point(task, sc):
+    """A bisection at this point (cosim.studies.bound.find_bound) and the theory's bound on the same
+    bracket (cosim.studies.bound.bisect over predict's verdict): no bisection code of our own."""
+    from cosim.studies.bound import DEFAULT_HORIZON, BoundSpec, bisect, find_bound
+    from cosim.errors import BoundError
+    b = task["bound"]
+    opts = {k: b[k] for k in ("rtol", "atol", "max_runs", "geometric") if k in b}
+    spec = BoundSpec(scenario=task["scenario"], params=(b["param"],), lo=float(b["lo"]),
+                     hi=float(b["hi"]), overrides={**task["fixed"], **task["values"]},
+                     horizon=float(b.get("horizon", DEFAULT_HORIZON)), **opts)
+    row = {}
+    try:
+        th = bisect(lambda s: bool(_predict(sc.with_values({b["param"]: s})).get("stable")),
+                    spec.lo, spec.hi, rtol=spec.rtol, atol=spec.atol, geometric=spec.geometric)
+        row["theory.bound"] = th.bound
+    except BoundError:
+        row["theory.bound"] = None          # the theory's verdict is the same on the bracket
+    try:
+        r = find_bound(spec)
+    except BoundError as e:
+        return {**row, "status": "failed", "error": f"BoundError: {e}",
+                "bound.n_runs": len(getattr(e, "runs", ()))}
+    return {**row, "status": "completed" if r.converged else "not converged",
+            "bound.value": r.bound, "bound.lo": r.lo, "bound.hi": r.hi,
+            "bound.stable_side": r.stable_side, "bound.n_runs": len(r.runs)}
+
+
+def _run_row(sc, res, task, pred):
+    """The row of one finished run (run_point, run_group)."""
+    row = {"theory.spectral_radius": pred.get("spectral_radius"),
+           "theory.stable": pred.get("stable"),
+           "status": res.status, "message": res.message, "t_end": res.t_end}
+    if res.status == "failed":
+        row["error"] = res.message
+    if res.status != "interrupted":
+        cols, note = _metrics(sc, res, task.get("metrics"))
+        row.update(cols)
+        row["metrics_error"] = note
+    if task.get("mcap") and res.out:
+        row["mcap"] = str(res.out)
+    return row
+
+
+def _stamp(row, t0):
+    row["wall_time"] = time.perf_counter() - t0
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    slave = sys.modules.get("cosim.sim.slave")
+    # how many FMU folders this process has extracted and FMU2Slave objects it has made, so
+    # far: constant after the first point if the FMUs are loaded once per worker
+    row["_fmu"] = ([len(slave._EXTRACTED), len(slave._LOADED)] if slave else [0, 0])
+    return row
+
+
+def run_group(task: dict) -> list:
+    """Points that differ only in what an event sets at task["at"]: the shared prefix runs
+    once on this worker and each point branches from its saved FMU states
+    (cosim/sim/branch.py); each row equals the one of a run from t = 0 with that event.
+    Returns [(index, row), ...]; a failure of the group is every point's error."""
+    from cosim.sim.branch import run_branches, variant
+    t0 = time.perf_counter()
+    points = task["points"]
+    try:
+        sc = _base(task["scenario"], task["fixed"])
+        outs = [p.get("mcap") for p in points]
+        for out in filter(None, outs):
+            Path(out).parent.mkdir(parents=True, exist_ok=True)
+        scs = [variant(sc, task["at"], p["values"]) for p in points]
+        preds = [_predict(sc.with_values(p["values"])) for p in points]   # after the event
+        results = run_branches(sc, task["at"], [p["values"] for p in points], outs)
+        rows = [_run_row(s, r, {**task, "mcap": p.get("mcap")}, pr)
+                for s, r, p, pr in zip(scs, results, points, preds)]
+    except KeyboardInterrupt:
+        rows = [{"status": "interrupted"} for _ in points]
+    except Exception as e:  # noqa: BLE001 - the group's points are rows with the error
+        rows = [{"status": "error", "error": f"{type(e).__name__}: {e}"} for _ in points]
+    share = (time.perf_counter() - t0) / max(len(points), 1)
+    return [(p["index"], _stamp(row, time.perf_counter() - share)) for p, row in zip(points, rows)]
+
+
+def run_point(task: dict) -> dict:
+    """One point on a worker: a plain dict row (values are added by the caller).
+
+    task: {"scenario": path, "fixed": {...}, "values": {...}, "metrics": [...] | None,
+    "mcap": path | None, "bound": {...} | None}.  Never raises for a point that fails: the
+    error is in the row (status 'error' for an exception, the run's own status otherwise)."""
+    t0 = time.perf_counter()
+    row = {}
+    try:
+        sc = _base(task["scenario"], task["fixed"]).with_values(task["values"])
+        # the theory before any FMU of this process starts: the project's controllers/ and
+        # plant/ are then the modules in sys.modules (as `rifi run` does)
+        pred = _predict(sc)
+        if task.get("bound"):
+            row.update(_bound_point(task, sc), **{"theory.spectral_radius":
+                       pred.get("spectral_radius"), "theory.stable": pred.get("stable")})
+        else:
+            from cosim.sim.master import run
+            out = task.get("mcap")
+            if out:
+                Path(out).parent.mkdir(parents=True, exist_ok=True)
+            row.update(_run_row(sc, run(sc, out=out, theory=pred, history=True), task, pred))
+    except KeyboardInterrupt:
+        row["status"] = "interrupted"
+    except Exception as e:  # noqa: BLE001 - a failing point is a row, the sweep goes on
+        row.update(status="error", error=f"{type(e).__name__}: {e}")
+    return _stamp(row, t0)
+
+
+# --------------------------------------------------------------------------- the table
+def _cell(v):
+    if isinstance(v, (list, tuple, dict)):
+        return json.dumps(v)
+    return v
+
+
+def _columns(rows, value_names):
+    names = set().union(*(r.keys() for r in rows)) if rows else set()
+    head = LEAD + list(value_names) + TRAIL
+    tail = LAST
+    mid = sorted(n for n in names if n not in head and n not in tail)
+    return [n for n in head + mid + tail if n in names or n in LEAD + TRAIL[:3] or n == "key"]
+
+
+def write_table(rows, value_names, out_dir):
+    """sweep.parquet and sweep.csv, rows in point order; each file replaced atomically."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+    rows = sorted(rows, key=lambda r: r["point"])
+    cols = _columns(rows, value_names)
+    data = {}
+    for c in cols:
+        vals = [_cell(r.get(c)) for r in rows]
+        try:
+            data[c] = pa.array(vals)
+        except (pa.ArrowInvalid, pa.ArrowTypeError):   # mixed types: keep them as text
+            data[c] = pa.array([None if v is None else str(v) for v in vals])
+    table = pa.table(data)
+    out_dir = Path(out_dir)
+    for name, write in ((TABLE, lambda p: pq.write_table(table, p)),
+                        (CSV, lambda p: pacsv.write_csv(table, p))):
+        tmp = out_dir / f".{name}.tmp"
+        write(tmp)
+        os.replace(tmp, out_dir / name)
+    return table
+
+
+def read_table(path):
+    """The rows of a sweep table (Parquet) as a list of dicts."""
+    import pyarrow.parquet as pq
+    return pq.read_table(path).to_pylist()
+
+
+# --------------------------------------------------------------------------- the sweep
+class SweepResult:
+    def __init__(self, rows, out_dir, interrupted=None, meta=None):
+        self.rows, self.out_dir, self.interrupted, self.meta = rows, Path(out_dir), interrupted, meta
+
+    @property
+    def n_failed(self):
+        return sum(r.get("status") in FAILED for r in self.rows)
+
+
+def _on_signal(signum, frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2.0):
+    """Run every point of spec not yet in DIR's table; returns a SweepResult.
+
+    Raises OutputError (DIR holds a table and resume is False) before anything runs."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(out_dir, "a folder for the sweep's output")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    points = spec.points()
+    keys = [point_key(p) for p in points]
+    index = {k: i for i, k in enumerate(keys)}
+    names = spec.swept
+    rows = {}
+    if (out_dir / TABLE).exists():
+        if not resume:
+            raise OutputError(out_dir / TABLE, _NO_TABLE)
+        old = read_table(out_dir / TABLE)
+        for r in old:
+            i = index.get(r.get("key"))
+            if i is not None and r.get("status") not in ("lost", "interrupted", None):
+                rows[i] = {**r, "point": i}
+        if len(old) > len(rows):
+            print(f"rifi sweep: resume: {len(old) - len(rows)} row(s) of {out_dir / TABLE} are "
+                  "not points of this sweep or were lost: dropped / rerun", file=sys.stderr)
+    todo = [i for i in range(len(points)) if i not in rows]
+    mcap_dir = out_dir / "mcap"
+    common = {"scenario": str(spec.scenario), "fixed": spec.fixed,
+              "metrics": list(spec.metrics) if spec.metrics is not None else None}
+
+    def mcap(i):
+        return str(mcap_dir / f"point_{i:04d}.mcap") if spec.keep_mcap else None
+    if spec.at is None:                 # one task a point
+        fn = run_point
+        groups = [[i] for i in todo]
+        tasks = [{**common, "values": points[i], "bound": spec.bound, "mcap": mcap(i)}
+                 for i in todo]
+    else:                               # one group a worker: its prefix runs once
+        fn = run_group
+        n = max(1, min(len(todo), executor.n_workers))
+        groups = [todo[g::n] for g in range(n)]
+        tasks = [{**common, "at": spec.at,
+                  "points": [{"index": i, "values": points[i], "mcap": mcap(i)} for i in grp]}
+                 for grp in groups]
+    workers = {}
+    bar = _bar(len(points), len(rows), progress)
+    interrupted = None
+    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)} \
+        if _main_thread() else {}
+    t0 = time.perf_counter()
+    last_save = -math.inf                 # the first finished point is saved at once
+    try:
+        for j, outcome in executor.imap_unordered(fn, tasks):
+            if isinstance(outcome, KeyboardInterrupt):
+                continue
+            if isinstance(outcome, BaseException):        # the worker died, or was killed
+                lost = {"status": "lost", "error": f"{type(outcome).__name__}: {outcome}"}
+                outcome = [(i, dict(lost)) for i in groups[j]]
+            for i, row in (outcome if isinstance(outcome, list) else [(groups[j][0], outcome)]):
+                if row.get("status") == "interrupted":   # a worker got the signal first
+                    continue
+                fmu = row.pop("_fmu", None)
+                w = workers.setdefault(row.get("worker", "?"), {"points": 0})
+                w["points"] += 1
+                if fmu:
+                    w["fmu_extractions"], w["fmu_slaves"] = fmu
+                rows[i] = {"point": i, **{k: _cell(v) for k, v in points[i].items()}, **row,
+                           "key": keys[i]}
+                if bar is not None:
+                    bar.update(1)
+            if bar is not None:
+                bar.set_postfix(failed=sum(r.get("status") in FAILED for r in rows.values()),
+                                refresh=False)
+            if time.perf_counter() - last_save > save_every:
+                write_table(list(rows.values()), names, out_dir)
+                last_save = time.perf_counter()
+    except KeyboardInterrupt as e:
+        interrupted = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
+        if hasattr(executor, "interrupt_workers"):
+            executor.interrupt_workers()      # running points end at their next step
+    finally:
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+        if bar is not None:
+            bar.close()
+    rows = [rows[i] for i in sorted(rows)]
+    meta = {"sweep": str(spec.path), "scenario": str(spec.scenario),
+            "description": spec.description, "swept": names, "fixed": spec.fixed,
+            "seed": spec.seed if spec.random else None, "n_points": len(points),
+            "n_done": len(rows), "n_run_now": len(rows) - (len(points) - len(todo)),
+            "n_failed": sum(r.get("status") in FAILED for r in rows),
+            "executor": {"kind": executor.kind, "description": executor.describe(),
+                         "workers": executor.n_workers,
+                         "startup_time": round(executor.startup_time, 3)},
+            "wall_time": round(time.perf_counter() - t0, 3), "workers": workers,
+            "interrupted": interrupted, "bound": spec.bound, "at": spec.at}
+    if rows:
+        write_table(rows, names, out_dir)
+    (out_dir / META).write_text(json.dumps(meta, indent=1, default=str))
+    return SweepResult(rows, out_dir, interrupted, meta)
+
+
+def _main_thread():
+    import threading
+    return threading.current_thread() is threading.main_thread()
+
+
+def _bar(total, initial, progress):
+    if not progress:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    # tqdm's ETA comes from the rate of this session's points (initial = already done)
+    return tqdm(total=total, initial=initial, unit="point", file=sys.stderr, leave=True,
+                dynamic_ncols=True, postfix={"failed": 0})
+
+
+# --------------------------------------------------------------------------- command line
+def configure(p):
+    from cosim.studies.executor import add_executor_options
+    p.add_argument("sweep", help="sweep TOML file (see the README: Parameter studies)")
+    p.add_argument("-o", "--output", metavar="DIR", default=None,
+                   help="output folder (default runs/<sweep name>)")
+    add_executor_options(p)
+    p.add_argument("--resume", action="store_true",
+                   help="keep the points already in DIR's table, run the others")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    p.add_argument("--no-plot", action="store_true", help="write no plots")
+    return p
+
+
+def main(args) -> int:
+    """``rifi sweep``: 0 every point ran (diverged points included), 1 a point failed,
+    2 bad input (nothing run), 128 + n interrupted by signal n (finished points saved)."""
+    from cosim.studies.executor import ExecutorError, executor_from_args
+    try:
+        spec = load_sweep(args.sweep)
+    except SweepError as e:
+        print(f"rifi sweep: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.output) if args.output else Path("runs") / Path(args.sweep).stem
+    if (out / TABLE).exists() and not args.resume:   # before any worker starts
+        print(f"rifi sweep: {OutputError(out / TABLE, _NO_TABLE)}", file=sys.stderr)
+        return 2
+    try:
+        executor = executor_from_args(args)
+    except ExecutorError as e:
+        print(f"rifi sweep: {e}", file=sys.stderr)
+        return 2
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        with executor:
+            res = run_sweep(spec, out, executor, resume=args.resume, progress=not args.quiet)
+        if not args.no_plot and res.rows and not res.interrupted:
+            from cosim.studies.sweep_plot import plot_sweep
+            res.meta["plots"] = [p.name for p in plot_sweep(spec, res.rows, out)]
+            (out / META).write_text(json.dumps(res.meta, indent=1, default=str))
+    except KeyboardInterrupt as e:        # after the table was saved: while closing, plotting
+        name = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
+        print(f"rifi sweep: stopped by {name} after the sweep; the table is saved",
+              file=sys.stderr)
+        return 128 + signal.Signals[name]
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if not args.quiet:
+        m = res.meta
+        rate = m["n_run_now"] / m["wall_time"] if m["wall_time"] > 0 else math.nan
+        print(f"{spec.path.name}: {m['n_done']} of {m['n_points']} points "
+              f"({m['n_run_now']} run now, {m['n_failed']} failed) on "
+              f"{m['executor']['description']} in {m['wall_time']:.1f} s "
+              f"({rate:.2f} points/s; start-up {m['executor']['startup_time']:.1f} s)"
+              f" -> {out / TABLE}", file=sys.stderr)
+    if res.interrupted:
+        print(f"rifi sweep: stopped by {res.interrupted}: {len(res.rows)} finished points "
+              f"saved in {out / TABLE}; --resume runs the rest", file=sys.stderr)
+        return 128 + signal.Signals[res.interrupted]
+    return 1 if res.n_failed else 0

@@ -1,0 +1,1 @@
+"""What the theory predicts for a scenario: Theorems 1 and 2, the compliant loop, the exact linearisation."""

@@ -1,0 +1,551 @@
+"""Theory record of a scenario: the eigenvalues and bounds controllers.stability predicts.
+
+This is the one module of cosim/ (besides the benchmark's in-process path) that imports
+controllers/ and plant/: it is the theory side of the CLI (`rifi theory`) and fills the
+MCAP `theory` metadata.  The master itself never imports it; the CLI passes
+:func:`predict` to :func:`cosim.sim.master.run` as a callable.
+
+The configuration is the scenario's own: D_bar, the impedance form and its parameters,
+the arms' Jacobians at the initial pose, and the extra loop delay e counted from the
+scenario (algorithm = "jacobi" adds one sample to every connection; every CommsDelay on
+a path adds its delay_samples).
+
+Which model (the record's "model"): "rigid" for the weld, the rigid point contact and the dual
+plants with rigid grasp and rigid joints (Theorems 1 and 2); "compliant-linearised" for a single
+arm with rigid joints on the compliant surface: the sampled linearisation of
+stability.contact_loop_model with the plant's own sub-steps and sensor timing, its friction and
+the loop's extra delay on the torque path; "numerical" where no closed form holds (a sensor
+filter or a delay on the sensor path, flexible joints, a compliant grasp of the dual arm): the
+exact linearisation of one macro step of the simulated loop (cosim.theory.linearise, its dual loop
+cosim.theory.linearise_dual), with the bound along the scenario's own impedance form found by bisection
+of its spectral radius (cosim.theory.numerical.numerical_record; seconds for one arm, ~10-30 s for
+two).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["predict", "segments", "compliant_record", "numerical_reason", "plant_substeps", "format_text", "loop_delays", "puma", "normal_mass", "joint_damping",
+           "compliant_prediction", "exact_bound", "free_space_radius", "point_contact_prediction",
+           "configuration_bounds", "POINT_LIMIT_STIFFNESS"]
+
+#: N/m: the normal stiffness at which the linearised compliant-contact loop stands for the rigid
+#: point contact (the bounds change by < 0.2 % between 1e9 and 1e10 N/m at the paper's pose)
+POINT_LIMIT_STIFFNESS = 1e10
+
+
+def _arms(sc):
+    return sorted((n for n, i in sc.instances.items() if i.model.model_name == "ArmController"),
+                  key=lambda n: int(sc.value(f"{n}.arm_index")))
+
+
+def _path_delay(sc, inst, var, seen=()):
+    """Samples of explicit delay on the path that feeds input inst.var (CommsDelay chain)."""
+    src = sc.sources.get((inst, var))
+    if src is None:
+        return 0
+    si, _, sv = src.partition(".")
+    model = sc.instances[si].model
+    if model.feedthrough_when is None or si in seen:
+        return 0
+    par, _ = model.feedthrough_when
+    n = int(sc.value(f"{si}.{par}"))
+    # the output depends on the inputs its dependencies name (elementwise for CommsDelay)
+    deps = model.feedthrough.get(sv, [])
+    return n + max((_path_delay(sc, si, u, seen + (si,)) for u in deps), default=0)
+
+
+def loop_delays(sc):
+    """Extra samples of delay in each arm's force loop and on its peer path.
+
+    Returns {arm: {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e}}: e_s on the path
+    plant -> arm (q, wrench), e_t on arm.tau -> plant, e_p on the peer data; e = e_s + e_t
+    (+1 with algorithm = "jacobi", which makes every connection one step old) is the e of
+    z^e (z - 1) + g = 0 for the arm's own force loop.
+    """
+    jac = 1 if sc.algorithm == "jacobi" else 0
+    plant = _plant(sc)
+    out = {}
+    for arm in _arms(sc):
+        e_s = max(_path_delay(sc, arm, "wrench[1]"), _path_delay(sc, arm, "q[1]"))
+        e_t = 0
+        if plant:
+            # the plant input fed (through any CommsDelay) by this arm's tau[1]
+            for (di, dv), src in sc.sources.items():
+                if di == plant and dv.startswith("tau") and _feeds_from(sc, di, dv, arm):
+                    e_t = max(e_t, _path_delay(sc, di, dv))
+        peer = _has_peer(sc, arm)
+        e_p = _path_delay(sc, arm, "peer_wrench[1]") + (jac if peer else 0)
+        out[arm] = {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e_s + e_t + jac}
+    return out
+
+
+def _feeds_from(sc, inst, var, arm, depth=0):
+    """True if input inst.var is fed by an output of `arm` (directly or through delays)."""
+    src = sc.sources.get((inst, var))
+    if src is None or depth > 8:
+        return False
+    si, _, sv = src.partition(".")
+    if si == arm:
+        return True
+    return any(_feeds_from(sc, si, u, arm, depth + 1)
+               for u in sc.instances[si].model.feedthrough.get(sv, []))
+
+
+def _has_peer(sc, arm):
+    return (arm, "peer_wrench[1]") in sc.sources
+
+
+def _plant(sc):
+    for n, i in sc.instances.items():
+        if i.model.model_name in ("DualArmObjectPlant", "SurfaceContactPlant"):
+            return n
+    return None
+
+
+def _vec(sc, ref):
+    return np.asarray(sc.value(ref), dtype=float)
+
+
+def _impedance(sc, arm, J, D_bar):
+    from controllers import stability as st
+    form = sc.value(f"{arm}.impedance_form")
+    if form == "kappa":
+        kappa = float(sc.value(f"{arm}.kappa"))
+        return form, kappa * st.cartesian_inertia(J, D_bar), {"kappa": kappa}  # M = kappa J^-T D_bar J^-1
+    if form == "diagonal":
+        m = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
+        return form, st.diagonal_impedance(m), {"m_trans": m[0], "m_rot": m[1]}
+    M = _vec(sc, f"{arm}.M_full").reshape(6, 6)
+    return form, M, {}
+
+
+def puma(sc, inst):
+    """The Puma560 of one instance's scenario values (its pedestal, tool and base): the one
+    place a PUMA model is built from a scenario."""
+    from plant.puma560 import Puma560, pose_to_se3
+    return Puma560(pedestal=bool(sc.value(f"{inst}.pedestal")), tool=pose_to_se3(_vec(sc, f"{inst}.tool")),
+                   base=pose_to_se3(_vec(sc, f"{inst}.base")))
+
+
+def _arm_jacobian(sc, arm, plant):
+    """J of one arm at the scenario's initial configuration (plant parameters)."""
+    from plant.puma560 import pose_to_se3
+    robot = puma(sc, arm)
+    pm = sc.instances[plant].model.model_name
+    if pm == "SurfaceContactPlant":
+        q = _vec(sc, f"{plant}.q0")
+        return robot, q, robot.jacobian(q)
+    from plant import layout
+    i = int(sc.value(f"{arm}.arm_index"))
+    obj = pose_to_se3(_vec(sc, f"{plant}.object_pose0"))
+    grasp = pose_to_se3(_vec(sc, f"{arm}.grasp"))
+    T = (obj * grasp.inverse()).homogeneous       # tool frame of arm i in world
+    seed = layout.Q1_SEED if i == 1 else layout.Q2_SEED
+    q = robot.ikine(T, seed)
+    return robot, q, robot.jacobian(q)
+
+
+def predict(sc, numerical=True):
+    """Eigenvalues and bounds for the scenario (dict, JSON-ready).  numerical False: where only
+    the exact linearisation covers the scenario (numerical_reason), a record that says so
+    instead of computing it (seconds to half a minute: `rifi run` does not wait for it)."""
+    from controllers import stability as st
+    arms = _arms(sc)
+    plant = _plant(sc)
+    delays = loop_delays(sc)
+    rec = {"available": True, "rigid_theory": True, "model": "rigid", "algorithm": sc.algorithm,
+           "delays": delays, "arms": {}}
+    if not arms or plant is None:
+        return {"available": False, "reason": "no ArmController / plant instance"}
+    pm = sc.instances[plant].model.model_name
+    reason = numerical_reason(sc)
+    if reason is not None and not numerical:
+        return {"available": False, "model": "numerical", "why_numerical": reason,
+                "reason": f"only the exact linearisation covers this scenario ({reason}); it takes "
+                          f"seconds to half a minute, so `rifi run` leaves it to `rifi theory {sc.path}`"}
+    if reason is not None:
+        from cosim.theory.numerical import numerical_record
+        return numerical_record(sc, reason)
+    if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "compliant":
+        return compliant_record(sc)
+    data = {}
+    for arm in arms:
+        D_bar = _vec(sc, f"{arm}.D_bar")
+        robot, q, J = _arm_jacobian(sc, arm, plant)
+        form, M, imp = _impedance(sc, arm, J, D_bar)
+        data[arm] = (robot, q, J, D_bar, M)
+        rec["arms"][arm] = {"impedance_form": form, **imp, "q": q.tolist(),
+                            "D_bar": D_bar.tolist()}
+    e = max(d["loop"] for d in delays.values())
+    dual = sc.instances[plant].model.model_name == "DualArmObjectPlant" and len(arms) == 2
+    if dual:
+        (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = data[arms[0]], data[arms[1]]
+        obj = _vec(sc, f"{plant}.object_pose0")[:3]
+        p1 = obj - r1.fkine(q1)[:3, 3]            # end effector -> object frame (eq. 16)
+        p2 = obj - r2.fkine(q2)[:3, 3]
+        G = st.theorem2_loop_gain(J1, J2, D1, D2, M1, M2, p1, p2)     # I - A11 (eq. 37)
+        rec["theorem"] = 2
+        rec["A11_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
+    else:
+        arm = arms[0]
+        robot, q, J, D_bar, M = data[arm]
+        G = st.theorem1_loop_gain(J, D_bar, M)                       # I - Phi_cl (eq. 28)
+        rec["theorem"] = 1
+        rec["Phi_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
+    g = np.linalg.eigvals(G)
+    # the peer's wrench later than the own (a Jacobi master, a delay on the link): eq. 31
+    # with both delays (controllers/peer_delay.py); p = 0 is Theorem 2 as it stands
+    peer = max(d["peer"] for d in delays.values()) if dual else 0
+    rec["extra_delay"] = e
+    rec["peer_delay"] = peer
+    rec["loop_gain_eigenvalues"] = _cplx(g)
+    rec["spectral_radius_e0"] = float(np.abs(1.0 - g).max())
+    rec["spectral_radius"] = max(st.delay_loop_radius(x, e) for x in g)   # z^e (z-1) + g = 0
+    rec["kappa_bound"] = st.kappa_bound(e)
+    if peer:
+        from controllers import peer_delay as pd
+        rec["spectral_radius"] = pd.theorem2_delayed_radius(J1, J2, D1, D2, M1, M2, p1, p2, e, peer)
+        rec["kappa_bound"] = pd.peer_delay_kappa_bound(e, peer)
+    rec["stable"] = rec["spectral_radius"] < 1.0
+    rec["kappa_bound_e0"] = st.kappa_bound(0)
+    arm = arms[0]
+    ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
+    if dual and peer:
+        s = pd.peer_delay_diagonal_bound(J1, J2, D1, D2, ray, p1, p2, e, peer)
+    elif dual:
+        s = st.diagonal_bound(J1, D1, ray, e, J2=J2, D_bar2=D2, p1=p1, p2=p2)
+    else:
+        s = st.diagonal_bound(data[arm][2], data[arm][3], ray, e)
+    rec["diagonal_bound"] = {"ray": list(ray), "scale": s, "m_trans": s * ray[0], "m_rot": s * ray[1]}
+    form = rec["arms"][arms[0]]["impedance_form"]
+    rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
+                    {"form": form, "scale": s, "ray": list(ray)} if form == "diagonal" else {"form": form})
+    notes = []
+    if dual and len({d["peer"] for d in delays.values()}) > 1:
+        notes.append("the arms' peer delays differ; the bound shown is for the larger one, "
+                     f"{peer} sample(s), on both")
+    if dual and any(float(sc.value(f"{plant}.{c}")) > 0.0 for c in ("arm1_ft_cutoff_hz", "arm2_ft_cutoff_hz")):
+        notes.append("the wrench filter is left out: with the rod clamped the loop's unreachable part "
+                     "sits at 1 (eq. 37), so only Theorem 2's reachable part gives a bound")
+    if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "point":
+        notes.append("point contact: Theorem 1 assumes the 6-D weld; the normal-only limit is "
+                     "point_contact_prediction")
+    if notes:
+        rec["note"] = "; ".join(notes)
+    return rec
+
+
+def plant_substeps(sc) -> int:
+    """Sub-steps per macro step of the scenario's SurfaceContactPlant (the plant's own choice)."""
+    from fmus.surface_contact_plant import VARIABLES, params_from_values
+    from plant.surface_contact import SurfaceContact
+
+    from cosim.theory.linearise import adapter_values
+    plant = SurfaceContact(params_from_values(adapter_values(sc, _plant(sc), VARIABLES)))
+    return int(plant._division(sc.step_size)[1])
+
+
+def flexible(sc):
+    return sc.value(f"{_plant(sc)}.joint_model") == "flexible"
+
+
+def numerical_reason(sc):
+    """Why no closed-form model holds for the scenario (None: Theorem 1 or 2, or the compliant
+    contact loop of stability.py, does): then predict() uses the exact linearisation."""
+    plant = _plant(sc)
+    pm = sc.instances[plant].model.model_name
+    if flexible(sc):
+        return "flexible joints (plant.joint_model = 'flexible'): the closed forms have rigid joints"
+    if float(sc.value(f"{plant}.sensor_stiffness") or 0.0) > 0.0:     # 0: a rigid sensor
+        return ("the force sensor's own stiffness (plant.sensor_stiffness), in series with the contact "
+                "or grasp: the closed forms have a rigid sensor")
+    dual = pm == "DualArmObjectPlant"
+    if dual and len(_arms(sc)) == 2 and sc.value(f"{plant}.grasp_model") == "compliant":
+        return "a compliant grasp: Theorem 2 has rigid grasps"
+    cutoffs = ("arm1_ft_cutoff_hz", "arm2_ft_cutoff_hz") if dual else ("ft_cutoff_hz",)
+    # a clamped rod keeps Theorem 2 (filter left out, its record says so): the unreachable part
+    # of its loop has eigenvalues at 1 (eq. 37, A_22 = I), so the whole map's radius never falls
+    # below 1 and the exact linearisation cannot give the reachable part's bound
+    clamped = dual and sc.value(f"{plant}.object_constraint") == "clamped"
+    if not clamped and any(float(sc.value(f"{plant}.{c}")) > 0.0 for c in cutoffs):
+        return "the wrench sensor's low-pass filter"
+    if dual or sc.value(f"{plant}.contact_model") != "compliant":
+        return None       # Theorems 1 and 2 take the loop's delays (extra_delay)
+    d = loop_delays(sc)[_arms(sc)[0]]
+    if d["sensor"] > 0 or sc.algorithm == "jacobi":
+        return "a delay on the sensor path (the estimator sees delayed encoders)"
+    return None
+
+
+def compliant_record(sc) -> dict:
+    """predict() for a single arm with rigid joints on the compliant surface (module docstring),
+    where numerical_reason(sc) is None (predict() sends the other cases to the linearisation)."""
+    from controllers import stability as st
+    arm, plant = _arms(sc)[0], _plant(sc)
+    delays = loop_delays(sc)
+    robot, q0, J, D, n = _single(sc)
+    D_bar, b_r, k_r = _arm_setup(sc)
+    form, M, imp = _impedance(sc, arm, J, D_bar)
+    k = float(sc.value(f"{plant}.contact_stiffness"))
+    c = float(sc.value(f"{plant}.contact_damping"))
+    e = delays[arm]["loop"]
+    ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
+    rec = {"available": True, "rigid_theory": False, "theorem": 1, "algorithm": sc.algorithm,
+           "delays": delays, "extra_delay": e, "contact": {"stiffness": k, "damping": c},
+           "arms": {arm: {"impedance_form": form, **imp, "q": q0.tolist(), "D_bar": D_bar.tolist()}},
+           "kappa_bound_rigid": st.kappa_bound(e)}
+    nsub = plant_substeps(sc)
+    kw = dict(normal=tuple(n), extra_delay=e, joint_damping=joint_damping(sc), substeps=nsub)
+    Phi = st.contact_loop_matrix(J, D, D_bar, M, b_r * M, k_r * M, k, c, sc.step_size, **kw)
+    ev = np.linalg.eigvals(Phi)
+    rec["model"], rec["substeps"] = "compliant-linearised", nsub
+    rec["spectral_radius"] = float(np.abs(ev).max())
+    rec["stable"] = rec["spectral_radius"] < 1.0
+    rec["eigenvalues"] = _cplx(sorted(ev, key=lambda z: -abs(z))[:6])
+    kb = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, b_r, k_r, **kw)
+    rec["kappa_bound"] = float(kb)
+    s = st.compliant_diagonal_bound(J, D, D_bar, ray, k, c, sc.step_size, b_r, k_r, **kw)
+    rec["diagonal_bound"] = {"ray": list(ray), "scale": float(s), "m_trans": s * ray[0], "m_rot": s * ray[1]}
+    rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
+                    {"form": form, "scale": float(s), "ray": list(ray)} if form == "diagonal" else {"form": form})
+    if delays[arm]["torque"] or e:
+        rec["note"] = "extra delay taken on the torque path (the estimator uses its own tau_{k-1})"
+    return rec
+
+
+def segments(sc, predict_fn=None):
+    """The prediction for each stretch of the run between events that change a parameter
+    (the theory depends on parameters: kappa, M, D_bar, ...; inputs such as xi do not move
+    it).  A list of {"t0", "t1", "changed": ["arm1.kappa", ...], "prediction": {...}}: the
+    first from the scenario's start values (and events at t0), each later one from the
+    parameter values set so far."""
+    predict_fn = predict_fn or predict
+    starts, changes, values = [sc.start_time], [[]], [{}]
+    for ev in sc.events:
+        params = {f"{i}.{n}": v for i, n, v in ev.sets
+                  if sc.instances[i].model.vars[n].causality == "parameter"}
+        if not params:
+            continue
+        t = sc.start_time + ev.k * sc.step_size
+        if t > starts[-1]:
+            starts.append(t)
+            changes.append([])
+            values.append(dict(values[-1]))
+        changes[-1] += list(params)
+        values[-1].update(params)
+    ends = starts[1:] + [sc.stop_time]
+    return [{"t0": t0, "t1": t1, "changed": ch,
+             "prediction": predict_fn(sc.with_values(v) if v else sc)}
+            for t0, t1, ch, v in zip(starts, ends, changes, values)]
+
+
+# --------------------------------------------------------------------------- single arm beyond Theorem 1
+
+
+def _single(sc):
+    """(robot, q0, J, D, unit normal) of a single-arm scenario at the plant's q0."""
+    plant = _plant(sc)
+    robot = puma(sc, plant)
+    q0 = _vec(sc, f"{plant}.q0")
+    n = _vec(sc, f"{plant}.surface_normal")
+    return robot, q0, robot.jacobian(q0), robot.inertia(q0), n / np.linalg.norm(n)
+
+
+def normal_mass(sc) -> float:
+    """Effective mass of the tool along the surface normal at q0, 1 / (n^T J_v D^-1 J_v^T n) (kg):
+    turns a damping ratio zeta into the contact damping c = 2 zeta sqrt(k m_n)."""
+    _, _, J, D, n = _single(sc)
+    Jv = J[:3]
+    return float(1.0 / (n @ Jv @ np.linalg.solve(D, Jv.T) @ n))
+
+
+def joint_damping(sc):
+    """The plant's joint friction linearised at rest (N m s/rad per joint), or None without friction:
+    viscous plus the slope of the smoothed Coulomb term (mean of its two sides), valid for the small
+    oscillations around a bound."""
+    return _friction_slope() if bool(sc.value(f"{_plant(sc)}.friction")) else None
+
+
+def _friction_slope():
+    from plant.puma560 import COULOMB_V0, FrictionModel
+    f = FrictionModel()
+    return f.visc + f.mid / COULOMB_V0  # d/dqd of viscous + tanh-smoothed Coulomb, at qd = 0
+
+
+def _arm_setup(sc):
+    arm = _arms(sc)[0]
+    return (_vec(sc, f"{arm}.D_bar"), float(sc.value(f"{arm}.b_ratio")), float(sc.value(f"{arm}.k_ratio")))
+
+
+def free_space_radius(sc, friction: bool, kappa: float = 2.0) -> float:
+    """Spectral radius of the linearised single arm out of contact (k = c = 0) under eq. 24 with
+    M = kappa J^-T D_bar J^-1, with or without the plant's joint friction: whether the free-space
+    law with this D_bar is stable at all (stability.contact_loop_matrix)."""
+    from controllers import stability as st
+    _, _, J, D, n = _single(sc)
+    D_bar, b_r, k_r = _arm_setup(sc)
+    M = kappa * st.cartesian_inertia(J, D_bar)
+    Fv = _friction_slope() if friction else None
+    return float(st.spectral_radius(st.contact_loop_matrix(J, D, D_bar, M, b_r * M, k_r * M, 0.0, 0.0,
+                                                           sc.step_size, normal=tuple(n), joint_damping=Fv)))
+
+
+#: N/m: the stiffest contact the exact linearisation is computed for (compliant_prediction's
+#: "exact"). Up to 1e7 before the force-like states got their own finite-difference scale
+#: (cosim.theory.linearise.NEWTON): at 1e9 N/m the radius then moved 0.945 .. 1.05 between steps (the
+#: plant's round-off in the wrench is k times that in q). Measured since (2026-12-22, against the
+#: sweep's simulated bounds): 1e8 / 1e9 N/m, c = 650: 1.7187 / 1.3299 (simulated 1.713 / 1.328);
+#: zeta = 0.5: 0.5072 / 0.5011 (0.517 / 0.508), two-step agreement 2e-7 .. 1e-5; 5-40 s each.
+EXACT_MAX_STIFFNESS = 1e9
+
+
+def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
+    """Least kappa (form "kappa") or scale s along ray (form "diagonal") that keeps the linearised
+    single-arm contact loop stable (stability.compliant_kappa_bound / compliant_diagonal_bound) at the
+    plant's q0, stiffness k and damping c (default: the scenario's), with the plant's friction.
+    {"bound": float or None (no value stabilises the loop), "stiffness", "damping", "note",
+    "bound_zoh", "substeps", "exact"}: "bound" with the plant's own sub-steps and sensor timing (the
+    improved model), "bound_zoh" the plant discretised exactly with the sensor read at t_k (the
+    model before issue 16), "exact" the bound of the exact linearisation (cosim.theory.linearise; kappa
+    form up to EXACT_MAX_STIFFNESS only, else None)."""
+    from controllers import stability as st
+    plant = _plant(sc)
+    _, _, J, D, n = _single(sc)
+    D_bar, b_r, k_r = _arm_setup(sc)
+    k = float(sc.value(f"{plant}.contact_stiffness")) if k is None else float(k)
+    c = float(sc.value(f"{plant}.contact_damping")) if c is None else float(c)
+    at = sc.with_values({f"{plant}.contact_model": "compliant", f"{plant}.contact_stiffness": k,
+                         f"{plant}.contact_damping": c})
+    nsub = plant_substeps(at)
+    kw = dict(b_ratio=b_r, k_ratio=k_r, normal=tuple(n), joint_damping=joint_damping(sc),
+              extra_delay=max(d["loop"] for d in loop_delays(sc).values()))
+    out = {}
+    for key, sub in (("bound", nsub), ("bound_zoh", None)):
+        if form == "kappa":
+            b = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, substeps=sub, **kw)
+        else:
+            b = st.compliant_diagonal_bound(J, D, D_bar, tuple(ray), k, c, sc.step_size, substeps=sub, **kw)
+        out[key] = float(b) if np.isfinite(b) else None
+    exact = None
+    if form == "kappa" and out["bound"] is not None and k <= EXACT_MAX_STIFFNESS:
+        exact = exact_bound(at, out["bound"])
+    return {"bound": out["bound"], "bound_zoh": out["bound_zoh"], "substeps": nsub, "exact": exact,
+            "stiffness": k, "damping": c,
+            "note": "" if out["bound"] is not None else "no value stabilises the linearised loop"}
+
+
+_EXACT_CACHE = {}
+
+
+def exact_bound(sc, guess):
+    """The exact linearisation's kappa bound (cosim.theory.linearise.radius_bound) near guess, single or
+    dual arm (cached per plant and delays: the figures of one set-up, which differ in the arms'
+    impedance only, share it)."""
+    import json
+
+    from cosim.theory.linearise import radius_bound
+    plant = _plant(sc)
+    key = (json.dumps(sc.instances[plant].parameters, sort_keys=True, default=str), sc.algorithm,
+           str(loop_delays(sc)))
+    if key not in _EXACT_CACHE:
+        r = radius_bound(sc, 0.97 * guess, 1.03 * guess, rtol=2e-3)
+        _EXACT_CACHE[key] = {"bound": r["bound"], "bracket": r["bracket"], "fd_step": r["fd_step"],
+                             "fd_agreement": r["fd_agreement"], "radius_lo": r["radius_lo"],
+                             "radius_hi": r["radius_hi"], "probes": len(r["probes"])}
+    return dict(_EXACT_CACHE[key])
+
+
+def point_contact_prediction(sc, form="kappa", ray=None, zeta=0.5) -> dict:
+    """The rigid point contact (normal force only, no moment, no friction along the surface): the
+    linearised contact loop at POINT_LIMIT_STIFFNESS with damping ratio zeta on the normal mass."""
+    k = POINT_LIMIT_STIFFNESS
+    c = 2.0 * zeta * float(np.sqrt(k * normal_mass(sc)))
+    return compliant_prediction(sc, form, ray, k=k, c=c)
+
+
+def configuration_bounds(sc, values, ray) -> dict:
+    """Theorem 1's bounds (predict) of a single-arm scenario with ``values`` set (e.g. another
+    plant.q0, rad, or another tool) and M along ray = (m1, m2):
+    {"q0_deg", "in_limits", "cond_J", "sigma_min", "kappa_bound", "diagonal_bound": [m1, m2], "scale"}."""
+    arm = _arms(sc)[0]
+    sc = sc.with_values({**values, f"{arm}.m_trans": float(ray[0]), f"{arm}.m_rot": float(ray[1])})
+    robot, q, J, _, _ = _single(sc)
+    rec = predict(sc)
+    sv = np.linalg.svd(J, compute_uv=False)
+    d = rec["diagonal_bound"]
+    return {"q0_deg": np.degrees(q).tolist(), "in_limits": bool(robot.in_limits(q)),
+            "cond_J": float(sv[0] / sv[-1]), "sigma_min": float(sv[-1]), "kappa_bound": rec["kappa_bound"],
+            "diagonal_bound": [float(d["m_trans"]), float(d["m_rot"])], "scale": float(d["scale"])}
+
+
+def _cplx(z):
+    return [[float(np.real(x)), float(np.imag(x))] for x in z]
+
+
+def format_text(rec):
+    """Human-readable summary of predict()."""
+    if not rec.get("available"):
+        return f"theory not available: {rec.get('reason')}"
+    if rec.get("model") == "numerical":
+        from cosim.theory.numerical import format_numerical
+        return format_numerical(rec)
+    if rec.get("model", "rigid") != "rigid":
+        return _format_compliant(rec)
+    peer = rec.get("peer_delay", 0)
+    lines = [f"Theorem {rec['theorem']} (rigid), algorithm {rec['algorithm']}, "
+             f"extra loop delay e = {rec['extra_delay']} sample(s)"
+             + (f", the peer's wrench p = {peer} sample(s) later (controllers/peer_delay.py)"
+                if peer else "")]
+    for arm, a in rec["arms"].items():
+        imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
+        lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
+    key = "Phi_eigenvalues" if rec["theorem"] == 1 else "A11_eigenvalues"
+    lines.append(f"  eig({'Phi_cl' if rec['theorem'] == 1 else 'A11'}) = {eig_text(rec[key])}")
+    ep = f"e = {rec['extra_delay']}" + (f", p = {peer}" if peer else "")
+    lines.append(f"  spectral radius with {ep}: {rec['spectral_radius']:.4f}"
+                 f" -> {'stable' if rec['stable'] else 'UNSTABLE'}")
+    lines.append(f"  kappa* = {rec['kappa_bound']:.4f} ({ep}; "
+                 f"{rec['kappa_bound_e0']:.3f} for e = 0)")
+    d = rec["diagonal_bound"]
+    lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): "
+                 f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
+    if "note" in rec:
+        lines.append(f"  note: {rec['note']}")
+    lines.append("  model: rigid")
+    return "\n".join(lines)
+
+
+def _format_compliant(rec):
+    c = rec["contact"]
+    how = f"the plant's {rec['substeps']} sub-steps"
+    lines = [f"Theorem 1 set-up, compliant contact k = {c['stiffness']:g} N/m, c = {c['damping']:g} N s/m "
+             f"(model {rec['model']}: {how}), algorithm {rec['algorithm']}, extra loop delay e = "
+             f"{rec['extra_delay']} sample(s)"]
+    for arm, a in rec["arms"].items():
+        imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
+        lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
+    lines.append(f"  largest eigenvalues of the sampled loop: {eig_text(rec['eigenvalues'])}")
+    lines.append(f"  spectral radius: {rec['spectral_radius']:.4f} -> {'stable' if rec['stable'] else 'UNSTABLE'}")
+    return "\n".join(lines + bound_lines(rec, "rigid Theorem 1"))
+
+
+def eig_text(ev):
+    """[[re, im], ...] as the text prints eigenvalues."""
+    return ", ".join(f"{re:.4g}{im:+.3g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in ev)
+
+
+def bound_lines(rec, rigid="rigid theory"):
+    """The bound lines of a compliant or numerical record: kappa*, the diagonal bound, a note."""
+    lines = []
+    if "kappa_bound" in rec:
+        lines.append(f"  kappa* = {rec['kappa_bound']:.4f} ({rigid}: {rec['kappa_bound_rigid']:.4f})")
+    if "diagonal_bound" in rec:
+        d = rec["diagonal_bound"]
+        lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): scale {d['scale']:.4f}, "
+                     f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
+    if "note" in rec:
+        lines.append(f"  note: {rec['note']}")
+    return lines
+
