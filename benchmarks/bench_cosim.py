@@ -241,7 +241,7 @@ def run_adapters_direct(master):
     C++ and no ctypes.  This path minus :func:`run_inprocess` is the adapters' own share of
     the FMI cost.  Returns (loop time in seconds, the values of every slot at every step:
     the master's RunResult columns)."""
-    from cosim.sim.master import _start_vector
+    from cosim.sim.session import start_vector
 
     adapters, calls = _adapters(master)
     def fn(a, is_get, typ):      # the typed getter or setter (in_contact is a Boolean)
@@ -251,7 +251,7 @@ def run_adapters_direct(master):
     steps = [a.do_step for a in adapters.values()]
     sc = master.scenario
     h, N = sc.step_size, sc.n_steps
-    V = _start_vector(master)
+    V = start_vector(master)
     H = np.full((N + 1, master.n_slots), np.nan)
     t0 = CLOCK()
     for k in range(N + 1):
@@ -296,7 +296,7 @@ class _TypedRelay:
 
 class PythonfmuFloor:
     """Do-nothing pythonfmu FMUs (floor_fmu.py), one per scenario instance, stepped with the
-    master's per-step calls through the loop's raw entry points (cosim.sim.slave._raw).
+    master's per-step calls through the loop's raw entry points (cosim.sim.slave.raw_entry).
 
     :meth:`time_per_step`: the calls alone, pythonfmu's floor.  :meth:`run_relayed`: the
     calls relayed to fresh adapter objects, the direct path with pythonfmu in between.
@@ -312,7 +312,7 @@ class PythonfmuFloor:
         from pythonfmu import FmuBuilder
 
         from benchmarks.floor_fmu import N_VALUES
-        from cosim.sim.slave import _raw
+        from cosim.sim.slave import raw_entry
 
         self._master = master
         self._tmp = tempfile.TemporaryDirectory(prefix="rifi_floor_")
@@ -336,11 +336,11 @@ class PythonfmuFloor:
             is_get, n = kind == "get", len(names)
             first = 0 if is_get else N_VALUES        # outputs first, then inputs
             f = self._fmus[name]
-            fn = _raw(f._functions["fmi2GetReal" if is_get else "fmi2SetReal"], True)
+            fn = raw_entry(f._functions["fmi2GetReal" if is_get else "fmi2SetReal"], True)
             self._calls.append((is_get, name, fn, ctypes.c_void_p(f.component),
                                 (ctypes.c_uint * n)(*range(first, first + n)),
                                 ctypes.c_size_t(n), (ctypes.c_double * n)()))
-        self._steps = [(_raw(f._functions["fmi2DoStep"], True), ctypes.c_void_p(f.component))
+        self._steps = [(raw_entry(f._functions["fmi2DoStep"], True), ctypes.c_void_p(f.component))
                        for f in self._fmus.values()]
 
     def time_per_step(self, n_steps):
@@ -363,7 +363,7 @@ class PythonfmuFloor:
         fresh adapter object.  Returns what it returns."""
         import ctypes
 
-        from cosim.sim.master import _start_vector
+        from cosim.sim.session import start_vector
 
         adapters, calls = _adapters(self._master)
         types = {}
@@ -379,7 +379,7 @@ class PythonfmuFloor:
         sc = self._master.scenario
         h, N = sc.step_size, sc.n_steps
         one, hh = ctypes.c_int(1), ctypes.c_double(h)
-        V = _start_vector(self._master)
+        V = start_vector(self._master)
         H = np.full((N + 1, self._master.n_slots), np.nan)
         try:
             t0 = CLOCK()

@@ -80,7 +80,7 @@ import pinocchio as pin
 
 from controllers.errors import ControllerError
 from controllers.impedance_params import (SECTION_V_D_BAR, TUNABLE, ControllerParams,
-                                          ControllerState, PeerData, _field_equal, make_D_bar)
+                                          ControllerState, PeerData, field_equal, make_D_bar)
 from controllers.internal_force import arm_internal_floats
 from controllers.lapack import dgesv
 from controllers.tde import TimeDelayEstimator
@@ -225,7 +225,7 @@ class ArmController:
         if not isinstance(params, ControllerParams):
             raise ControllerError(f"params must be a ControllerParams, got {type(params).__name__}")
         for f in dataclasses.fields(ControllerParams):
-            if f.name not in TUNABLE and not _field_equal(getattr(params, f.name),
+            if f.name not in TUNABLE and not field_equal(getattr(params, f.name),
                                                          getattr(self._params, f.name)):
                 raise ControllerError(f"parameter {f.name} is fixed; it cannot change from "
                                       f"{getattr(self._params, f.name)!r} to "

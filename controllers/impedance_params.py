@@ -218,7 +218,7 @@ class ControllerState:
     pending: tuple | None
 
 
-def _field_equal(a, b):
+def field_equal(a, b):
     if isinstance(a, pin.SE3):
         return a.isApprox(b, 0.0)
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.internal_force import object_jacobian_T
-from controllers.stability import (ControllerError, least_stable_scale, _vector3,
+from controllers.stability import (ControllerError, least_stable_scale,
                                    diagonal_impedance, theorem1_loop_gain)
 
 __all__ = ["theorem2_delayed_matrix", "theorem2_delayed_radius", "peer_delay_kappa_bound",

@@ -23,50 +23,23 @@ import sys
 from pathlib import Path
 
 from cosim.errors import BoundError, FMUError, OutputError, ScenarioError
+from cosim.options import add_set
+from cosim.options import load_scenario
 
-__all__ = ["main", "EXTENSIONS", "load_scenario"]
+__all__ = ["main", "EXTENSIONS"]
 
 #: subcommand -> module implementing configure(parser) and main(args) -> int
 EXTENSIONS = {
     "bound": "cosim.studies.bound",
     "reproduce": "cosim.reproduce.runner",
-    "review": "cosim.review.load",
+    "review": "cosim.review.command",
     "sweep": "cosim.studies.sweep",
     "export-ssp": "cosim.export.ssp",
     "urdf": "cosim.export.urdf",
-    "explain-bounds": "cosim.studies.explain",
+    "explain-bounds": "cosim.studies.explain_command",
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-def _parse_set(items):
-    """['arm1.kappa=0.9', 'arm1.xi=[20,0,0,0,0,0]'] -> {'arm1.kappa': 0.9, ...}."""
-    from cosim.scenario import parse_value
-    out = {}
-    for it in items or ():
-        key, eq, text = it.partition("=")
-        if not eq or not key.strip():
-            raise ScenarioError("--set", it, "INSTANCE.VARIABLE=VALUE")
-        out[key.strip()] = parse_value(text.strip())
-    return out
-
-
-def load_scenario(path, sets=()):
-    """Scenario.load(path).with_values(--set items); raises ScenarioError."""
-    from cosim.scenario import Scenario
-    sc = Scenario.load(path)
-    values = _parse_set(sets)
-    sc = sc.with_values(values) if values else sc
-    for w in sc.warnings:
-        print(f"rifi: warning: {sc.path}: {w}", file=sys.stderr)
-    return sc
-
-
-def _add_set(p):
-    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
-                   help="override a parameter or input start value (TOML value), repeatable; "
-                        "also step_size=, stop_time=, algorithm=, log.compression=(lz4|zstd|none)")
 
 
 def _cmd_build(args):
@@ -218,14 +191,14 @@ def _parser(command=None):
     r.add_argument("scenario", help="scenario TOML file")
     r.add_argument("-o", "--output", metavar="RUN.mcap",
                    help="MCAP file to write (default runs/<scenario>.mcap)")
-    _add_set(r)
+    add_set(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     r.add_argument("--no-log", action="store_true", help="write no MCAP file")
     _add_engine(r, "what steps the FMUs")
     r.set_defaults(func=_cmd_run)
     t = sub.add_parser("theory", help="predicted eigenvalues and bounds for the scenario")
     t.add_argument("scenario")
-    _add_set(t)
+    add_set(t)
     t.add_argument("--json", action="store_true", help="print JSON")
     _add_engine(t, "predict for the run of this engine")
     t.set_defaults(func=_cmd_theory)

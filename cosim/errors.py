@@ -1,6 +1,6 @@
 """Exception classes of the co-simulation package (one module, builtin bases)."""
 
-__all__ = ["ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError", "OutputError",
+__all__ = ["ReviewError", "ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError", "OutputError",
            "FMUParameterError"]
 
 
@@ -87,3 +87,7 @@ class OutputError(ValueError):
         self.path = str(path)
         self.expected = expected
         super().__init__(f"{self.path}: expected {expected}")
+
+
+class ReviewError(ValueError):
+    """A log cannot be reviewed: the message names the file and what is wrong."""

@@ -45,6 +45,10 @@ DEFAULT_STOPS = {"SurfaceContactPlant": ("wrench[1:3]",),
                  "DualArmObjectPlant": ("wrench1[1:3]", "wrench2[1:3]")}
 
 
+#: the project's scenario files (scenarios/ beside cosim/)
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
 def default_fmu_dir():
     """fmus/dist/ of the project (overridden by the RIFI_FMU_DIR environment variable)."""
     env = os.environ.get("RIFI_FMU_DIR")
@@ -447,7 +451,7 @@ class Scenario:
                             self.log_compression)
         self.log_topics = log.get("topics")
         if self.log_topics is not None:
-            from cosim.log.mcap import TOPIC_NAMES, topic_known
+            from cosim.topics import TOPIC_NAMES, topic_known
             if not isinstance(self.log_topics, list) or any(
                     not isinstance(t, str) or not topic_known(t)
                     for t in self.log_topics):

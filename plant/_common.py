@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import PlantError
-from .puma560 import COULOMB_V0, VISCOUS, _COUL_DOWN, _COUL_UP
+from .puma560 import COULOMB_V0, VISCOUS, COUL_DOWN, COUL_UP
 
 # Cap of the sub-step of the rigid (constraint) models. The constraint dynamics are exact: no
 # contact stiffness limits the explicit step, only the smoothed Coulomb friction (see
@@ -85,7 +85,7 @@ def friction_substep(D_diag):
     The smoothed Coulomb term has slope |G Tc| / v0 at rest; with viscous G^2 B it acts as a
     damper c_j on the joint inertia D_jj, and explicit Euler needs h < 2 D_jj / c_j.
     """
-    slope = np.maximum(np.abs(_COUL_UP), np.abs(_COUL_DOWN)) / COULOMB_V0 + VISCOUS
+    slope = np.maximum(np.abs(COUL_UP), np.abs(COUL_DOWN)) / COULOMB_V0 + VISCOUS
     D_diag = np.asarray(D_diag, dtype=float).reshape(-1, 6)
     return 0.5 * float(np.min(2.0 * D_diag / slope))
 

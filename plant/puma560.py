@@ -61,9 +61,9 @@ MOTOR_TC_NEG = np.array([-0.435, -0.071, -0.105, -16.9e-3, -14.5e-3, -10.5e-3]) 
 ARMATURE = GEAR_RATIO ** 2 * MOTOR_JM  # rotor inertia reflected to the joint, G^2 Jm
 VISCOUS = GEAR_RATIO ** 2 * MOTOR_B  # joint-side viscous friction, G^2 B
 # Joint-side Coulomb magnitudes, picked by the sign of the motor velocity G qd (toolbox rule):
-# joint torque = G * Tc(sign(G qd)); for qd > 0 that is _COUL_UP, for qd < 0 it is -_COUL_DOWN.
-_COUL_UP = np.where(GEAR_RATIO > 0, GEAR_RATIO * MOTOR_TC_POS, GEAR_RATIO * MOTOR_TC_NEG)
-_COUL_DOWN = np.where(GEAR_RATIO > 0, -GEAR_RATIO * MOTOR_TC_NEG, -GEAR_RATIO * MOTOR_TC_POS)
+# joint torque = G * Tc(sign(G qd)); for qd > 0 that is COUL_UP, for qd < 0 it is -COUL_DOWN.
+COUL_UP = np.where(GEAR_RATIO > 0, GEAR_RATIO * MOTOR_TC_POS, GEAR_RATIO * MOTOR_TC_NEG)
+COUL_DOWN = np.where(GEAR_RATIO > 0, -GEAR_RATIO * MOTOR_TC_NEG, -GEAR_RATIO * MOTOR_TC_POS)
 COULOMB_V0 = 0.05  # rad/s, velocity scale of the tanh smoothing of Coulomb friction
 
 
@@ -113,7 +113,7 @@ def friction_torque(qd, coulomb_v0=COULOMB_V0):
     """
     qd = np.asarray(qd, dtype=float)
     w = np.tanh(qd / coulomb_v0)
-    return VISCOUS * qd + np.where(w >= 0.0, _COUL_UP, _COUL_DOWN) * w
+    return VISCOUS * qd + np.where(w >= 0.0, COUL_UP, COUL_DOWN) * w
 
 
 class FrictionModel:
@@ -125,8 +125,8 @@ class FrictionModel:
     def __init__(self, n_arms=1, coulomb_v0=COULOMB_V0):
         self.inv_v0 = 1.0 / coulomb_v0
         self.visc = np.tile(VISCOUS, n_arms)
-        self.mid = np.tile(0.5 * (_COUL_UP + _COUL_DOWN), n_arms)
-        self.half = np.tile(0.5 * (_COUL_UP - _COUL_DOWN), n_arms)
+        self.mid = np.tile(0.5 * (COUL_UP + COUL_DOWN), n_arms)
+        self.half = np.tile(0.5 * (COUL_UP - COUL_DOWN), n_arms)
         self._w, self._f, self._g = np.empty(6 * n_arms), np.empty(6 * n_arms), np.empty(6 * n_arms)
 
     def __call__(self, qd):

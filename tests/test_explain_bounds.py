@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from cosim.studies import explain as E
+from cosim.studies import explain_command as EC
 
 
 @pytest.fixture(scope="module")
@@ -63,13 +64,13 @@ def test_exists_follows_the_numbers(tiny):
 
 def test_cli_writes_record_and_map(tmp_path, capsys):
     p = argparse.ArgumentParser()
-    E.configure(p)
+    EC.configure(p)
     args = p.parse_args(["-o", str(tmp_path), "--k", "1e5,1e8,2", "--zeta", "0.5,1.0,2", "--no-refine"])
-    assert E.main(args) == 0
+    assert EC.main(args) == 0
     rec = json.loads((tmp_path / "explain_bounds.json").read_text())
     assert (tmp_path / "explain_bounds.png").stat().st_size > 1000
     assert rec["verdict"]["exists"] == (rec["best"]["objective"] <= rec["verdict"]["tolerance"])
     assert len(rec["grid"]["kappa"]) == 2 and len(rec["grid"]["kappa"][0]) == 2
     out = capsys.readouterr().out
     assert "rifi bound scenarios/single_arm_step.toml" in out and "plant.contact_stiffness=" in out
-    assert E.main(p.parse_args(["-o", str(tmp_path), "--k", "1e5,x"])) == 2
+    assert EC.main(p.parse_args(["-o", str(tmp_path), "--k", "1e5,x"])) == 2

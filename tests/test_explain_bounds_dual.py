@@ -8,6 +8,7 @@ import math
 import pytest
 
 from cosim.studies import explain as E
+from cosim.studies import explain_command as EC
 from cosim.studies import explain_dual as D
 
 
@@ -49,10 +50,10 @@ def test_axes_come_from_the_sensitivity(stub):
 
 def test_verdicts_follow_the_numbers_and_the_command_writes_maps(stub, tmp_path, capsys):
     p = argparse.ArgumentParser()
-    E.configure(p)
+    EC.configure(p)
     args = p.parse_args(["--setup", "dual", "-o", str(tmp_path), "--map-points", "2", "--stiffness-points", "2",
                          "--joint-scales", "0.5,rigid"])
-    assert E.main(args) == 0
+    assert EC.main(args) == 0
     rec = json.loads((tmp_path / "explain_bounds_dual.json").read_text())
     for s in ("single", "dual"):
         r = rec["setups"][s]

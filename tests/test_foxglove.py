@@ -16,7 +16,7 @@ import pytest
 from cosim.log import foxglove as fx
 from cosim.log import mcap as mcap_log
 from cosim.scenario import Scenario
-from cosim.export.urdf import arm_specs
+from cosim.rig import arm_specs
 from plant.dual_arm_object import ROD_RADIUS
 from plant.puma560 import Puma560, pose_to_se3
 from plant.surface_contact import SurfaceContact, SurfaceContactParams
@@ -28,10 +28,14 @@ CACHE = ROOT / "build" / "npm"
 TOL = 1e-9
 
 
+def _scene(sc):
+    return fx.scene_update(sc, mcap_log.layout(sc)[1])
+
+
 @pytest.fixture(scope="module", params=sorted(SCENARIOS))
 def case(request):
     sc = Scenario.load(SCENARIOS[request.param])
-    return request.param, sc, fx.scene_update(sc)
+    return request.param, sc, _scene(sc)
 
 
 def _entities(scene):
@@ -100,7 +104,7 @@ def test_scene_validates_against_foxglove_scene_update(case):
     kind, sc, scene = case
     errors = list(jsonschema.Draft202012Validator(fx.SCENE_UPDATE_SCHEMA).iter_errors(scene))
     assert not errors, [e.message for e in errors[:5]]
-    assert json.loads(fx.scene_message(sc)) == scene
+    assert json.loads(fx.scene_message(sc, mcap_log.layout(sc)[1])) == scene
     broken = json.loads(json.dumps(scene))
     del broken["entities"][0]["cylinders"][0]["size"]["z"]
     assert list(jsonschema.Draft202012Validator(fx.SCENE_UPDATE_SCHEMA).iter_errors(broken))
@@ -170,20 +174,20 @@ def test_each_drawn_link_runs_from_its_joint_to_its_frame(case):
 
 def test_the_rod_spans_the_two_grasps():
     sc = Scenario.load(SCENARIOS["dual"])
-    rod = _entities(fx.scene_update(sc))["object"]["cylinders"]
+    rod = _entities(_scene(sc))["object"]["cylinders"]
     assert len(rod) == 1
     a, b, _ = _cylinder_ends(rod[0], pin.SE3.Identity())
     # the tool point of arm i in the object frame: grasp_i (tool -> object) inverted
     g1, g2 = (pose_to_se3(sc.value(f"plant.grasp{i}")).inverse().translation for i in (1, 2))
     assert np.linalg.norm(a - g1) < TOL and np.linalg.norm(b - g2) < TOL
     assert rod[0]["size"]["x"] == rod[0]["size"]["y"] == 2 * ROD_RADIUS
-    longer = fx.scene_update(sc.with_values({"plant.object_length": 0.5}))
+    longer = _scene(sc.with_values({"plant.object_length": 0.5}))
     assert _entities(longer)["object"]["cylinders"][0]["size"]["z"] == pytest.approx(0.5)
 
 
 def test_the_surface_top_face_is_the_plants_plane():
     sc = Scenario.load(SCENARIOS["single"])
-    cube = _entities(fx.scene_update(sc))["surface"]["cubes"][0]
+    cube = _entities(_scene(sc))["surface"]["cubes"][0]
     plant = SurfaceContact(SurfaceContactParams(tool=np.array(sc.value("plant.tool")),
                                                 base=np.array(sc.value("plant.base"))))
     R = _rot(cube["pose"]["orientation"])
@@ -191,7 +195,7 @@ def test_the_surface_top_face_is_the_plants_plane():
     assert np.linalg.norm(top - plant.surface_point) < TOL
     assert np.linalg.norm(R[:, 2] - plant.normal) < TOL
     moved = sc.with_values({"plant.use_surface_point": True, "plant.surface_point": [0.5, 0, -0.2]})
-    cube = _entities(fx.scene_update(moved))["surface"]["cubes"][0]
+    cube = _entities(_scene(moved))["surface"]["cubes"][0]
     assert cube["pose"]["position"]["z"] == pytest.approx(-0.2 - cube["size"]["z"] / 2)
 
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from cosim.theory import linearise as L
+from cosim.theory.loops import build_loop, radius_bound  # noqa: F401
 from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
 from cosim.theory.predict import predict
@@ -13,7 +14,7 @@ ROW = {"plant.contact_model": "compliant", "plant.contact_stiffness": 1e6, "plan
 
 @pytest.fixture(scope="module")
 def loop():
-    return L.build_loop(Scenario.load(SCENARIOS / "single_arm_step.toml").with_values(ROW))
+    return build_loop(Scenario.load(SCENARIOS / "single_arm_step.toml").with_values(ROW))
 
 
 def test_operating_point_is_a_fixed_point_and_steps_agree(loop):
@@ -54,11 +55,11 @@ def test_flexible_joints_tend_to_the_rigid_radius():
     from plant.puma560 import ARMATURE
     row = {**ROW, "arm1.kappa": 3.0, "plant.substep": FLEX_SUBSTEP}
     sc = Scenario.load(SCENARIOS / "single_arm_step.toml").with_values(row)
-    rigid = L.linearise(L.build_loop(sc), delta=1e-8).radius
+    rigid = L.linearise(build_loop(sc), delta=1e-8).radius
     K = 1e7
     flex = sc.with_values({"plant.joint_model": "flexible", "plant.joint_stiffness": [K] * 6,
                            "plant.joint_damping": [0.2 * np.sqrt(K * b) for b in ARMATURE]})
-    loop = L.build_loop(flex)
+    loop = build_loop(flex)
     names = [g[0] for g in loop.groups()]
     assert "theta" in names and "w" in names
     assert L.linearise(loop, delta=1e-8).radius == pytest.approx(rigid, rel=2e-3)

@@ -4,6 +4,7 @@ bound the FMUs give for the compliant-grasp sweep (issue 16, item 2)."""
 import pytest
 
 from cosim.theory import linearise as L
+from cosim.theory.loops import build_loop, radius_bound  # noqa: F401
 from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
 from cosim.theory.predict import numerical_reason
@@ -17,7 +18,7 @@ FMU_BOUND = 0.4738
 
 @pytest.fixture(scope="module")
 def loop():
-    return L.build_loop(Scenario.load(SCENARIOS / "dual_arm_step.toml").with_values(ROW))
+    return build_loop(Scenario.load(SCENARIOS / "dual_arm_step.toml").with_values(ROW))
 
 
 def test_state_and_chart(loop):

@@ -156,12 +156,12 @@ def test_the_gil_is_held_only_in_calls_into_pythonfmu_fmus():
     import ctypes.util
     import cosim.sim.slave as cm
     libc = ctypes.CDLL(ctypes.util.find_library("c"))
-    released, held = cm._raw(libc.abs), cm._raw(libc.abs, hold_gil=True)
+    released, held = cm.raw_entry(libc.abs), cm.raw_entry(libc.abs, hold_gil=True)
     assert not released._flags_ & ctypes._FUNCFLAG_PYTHONAPI
     assert held._flags_ & ctypes._FUNCFLAG_PYTHONAPI
     assert released(ctypes.c_int(-3)) == held(ctypes.c_int(-3)) == 3
     sc = single(stop_time=0.01)
-    slaves = {n: cm._Slave(i, None, []) for n, i in sc.instances.items()}
+    slaves = {n: cm.Slave(i, None, []) for n, i in sc.instances.items()}
     assert all(s.pythonfmu for s in slaves.values())
     for s in slaves.values():
         s.close()

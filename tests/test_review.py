@@ -15,7 +15,8 @@ import pytest
 from mcap.reader import make_reader
 
 from cosim.review import load as review
-from cosim.helpers import contact_flag, force_error, jsonable, step_time
+from cosim.helpers import jsonable
+from cosim.rig import contact_flag, force_error, step_time
 from cosim.sim.master import run as master_run
 from cosim.review.metrics import case_metrics, step_timing
 from cosim.scenario import Scenario

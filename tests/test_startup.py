@@ -74,11 +74,11 @@ def test_rifi_run_imports_no_other_subcommand():
     """`rifi run` builds only its own sub-parser: review, sweep, reproduce, bound ... are not
     imported (they cost ~70 ms of every run's start-up when the parser imported them all)."""
     mods = _modules_after("import cosim.cli as c\nc._parser('run')")
-    assert not {m for m in mods if m in {"cosim.review.load", "cosim.studies.sweep", "cosim.reproduce.runner",
+    assert not {m for m in mods if m in {"cosim.review.command", "cosim.studies.sweep", "cosim.reproduce.runner",
                                          "cosim.studies.bound", "cosim.export.urdf", "cosim.export.ssp",
-                                         "cosim.studies.explain"}}
+                                         "cosim.studies.explain_command"}}
     mods = _modules_after("import cosim.cli as c\nc._parser('review')")
-    assert "cosim.review.load" in mods and "cosim.studies.sweep" not in mods
+    assert "cosim.review.command" in mods and "cosim.studies.sweep" not in mods
 
 
 def test_rifi_help_still_lists_every_subcommand():

@@ -197,16 +197,16 @@ def export_ssp(sc, out) -> Path:
 
 
 def configure(p) -> None:
-    from cosim.cli import _add_set
+    from cosim.options import add_set
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("-o", "--output", required=True, metavar="SYSTEM.ssp", help="archive to write")
-    _add_set(p)
+    add_set(p)
 
 
 def main(args) -> int:
-    from cosim.cli import load_scenario
+    from cosim.options import load_scenario
     sc = load_scenario(args.scenario, args.set)
-    from cosim.sim.master import schedule
+    from cosim.schedule import schedule
     schedule(sc)                       # an algebraic loop is refused here too
     if Path(args.output).suffix.lower() != ".ssp":
         print(f"rifi export-ssp: -o {args.output}: expected a file name ending in .ssp",

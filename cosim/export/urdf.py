@@ -20,87 +20,17 @@ each joint's <dynamics damping>.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
+from cosim.rig import ArmSpec, arm_specs, default_arm_specs
 
-__all__ = ["HELP", "ArmSpec", "arm_specs", "default_arm_specs", "plant_instance", "urdf", "configure",
+
+__all__ = ["HELP", "urdf", "configure",
            "main"]
 
 HELP = "write a URDF of each PUMA 560 of a scenario (plant/puma560.py's kinematics and inertias)"
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
-
-
-@dataclass(frozen=True)
-class ArmSpec:
-    """One arm as the plant builds it: /tf index, base (world -> DH frame 0), tool (flange ->
-    tool point), pedestal; ``key`` names the scenario variables they came from."""
-    index: int
-    base: object      # pin.SE3
-    tool: object      # pin.SE3
-    pedestal: bool
-    key: str
-
-
-def default_arm_specs():
-    """Both arms of the dual-arm layout (plant/layout.py), no pedestal."""
-    import pinocchio as pin
-    from plant import layout
-    return [ArmSpec(1, pin.SE3(layout.BASE1), pin.SE3(layout.GRASP_TOOL), False, "layout.BASE1"),
-            ArmSpec(2, pin.SE3(layout.BASE2), pin.SE3(layout.GRASP_TOOL), False, "layout.BASE2")]
-
-
-def plant_instance(scenario):
-    """(instance name, model name) of the scenario's plant, or (None, None)."""
-    for name, inst in scenario.instances.items():
-        if inst.model.model_name in ("DualArmObjectPlant", "SurfaceContactPlant"):
-            return name, inst.model.model_name
-    return None, None
-
-
-def _controller_index(scenario):
-    """arm_index of the first ArmController (the /tf index of a single-arm plant), else 1."""
-    for name, inst in scenario.instances.items():
-        if inst.model.model_name == "ArmController" and "arm_index" in inst.model.vars:
-            v = scenario.value(f"{name}.arm_index")
-            if isinstance(v, int) and v > 0:
-                return v
-    return 1
-
-
-def _pose(scenario, ref):
-    """The scenario's 7-number pose 'instance.variable' as pin.SE3; ScenarioError if bad."""
-    from plant.errors import PlantError
-    from plant.puma560 import pose_to_se3
-    from cosim.errors import ScenarioError
-    value = scenario.value(ref)
-    try:
-        return pose_to_se3(value, ref)
-    except PlantError as e:
-        raise ScenarioError(scenario.path, ref, "a pose [x y z qx qy qz qw] with a non-zero "
-                            f"quaternion ({e})", value) from None
-
-
-def arm_specs(scenario):
-    """The arms of the scenario's plant, with the plant's own base, tool and pedestal (the
-    plant computes the /tf link poses from these).  No plant: the ArmControllers' values."""
-    plant, model = plant_instance(scenario)
-    if model == "DualArmObjectPlant":
-        ped = bool(scenario.value(f"{plant}.pedestal"))
-        return [ArmSpec(i, _pose(scenario, f"{plant}.base{i}"), _pose(scenario, f"{plant}.tool{i}"),
-                        ped, f"{plant}.base{i}") for i in (1, 2)]
-    if model == "SurfaceContactPlant":
-        return [ArmSpec(_controller_index(scenario), _pose(scenario, f"{plant}.base"),
-                        _pose(scenario, f"{plant}.tool"), bool(scenario.value(f"{plant}.pedestal")),
-                        f"{plant}.base")]
-    specs = []
-    for name, inst in scenario.instances.items():
-        if inst.model.model_name == "ArmController":
-            i = int(scenario.value(f"{name}.arm_index"))
-            specs.append(ArmSpec(i, _pose(scenario, f"{name}.base"), _pose(scenario, f"{name}.tool"),
-                                 bool(scenario.value(f"{name}.pedestal")), f"{name}.base"))
-    return sorted(specs, key=lambda s: s.index)
 
 
 # -- URDF text ---------------------------------------------------------------------------------
@@ -190,7 +120,7 @@ def main(args) -> int:
                 raise ScenarioError("--set", args.set[0], "a SCENARIO to apply it to")
             specs = default_arm_specs()
         else:
-            from cosim.cli import load_scenario
+            from cosim.options import load_scenario
             specs = arm_specs(load_scenario(args.scenario, args.set))
         if not specs:
             raise ScenarioError(args.scenario, "instances", "an arm (a DualArmObjectPlant, "

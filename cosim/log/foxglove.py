@@ -196,15 +196,14 @@ def _surface_entity(point, normal):
     return _entity("surface", "world", [("normal", list(map(float, normal)))], cubes=[cube])
 
 
-def scene_update(scenario):
+def scene_update(scenario, tf):
     """The foxglove.SceneUpdate (a dict, JSON encoding) of the scenario's geometry.
 
-    Only the arms and the object whose frames the log's /tf carries (cosim.log.mcap.layout)
-    are drawn; the surface and the arm bases are on 'world', the /tf parent frame.
+    Only the arms and the object whose frames the log's /tf carries (``tf``: the
+    (child, parent, ...) rows of cosim.log.mcap.layout) are drawn; the surface and the arm
+    bases are on 'world', the /tf parent frame.
     """
-    from cosim.log import mcap as mcap_log
-    from cosim.export.urdf import plant_instance, arm_specs
-    _, tf = mcap_log.layout(scenario)
+    from cosim.rig import arm_specs, plant_instance
     frames = {child for child, _, _ in tf}
     plant, model = plant_instance(scenario)
     entities = []
@@ -219,15 +218,15 @@ def scene_update(scenario):
     return {"deletions": [], "entities": entities}
 
 
-def scene_message(scenario):
+def scene_message(scenario, tf):
     """scene_update() as the bytes of one MCAP message (channel /scene, encoding json)."""
-    return json.dumps(scene_update(scenario), separators=(",", ":")).encode()
+    return json.dumps(scene_update(scenario, tf), separators=(",", ":")).encode()
 
 
 # -- layout --------------------------------------------------------------------------------------
 def scenario_kind(scenario):
     """'dual' (a DualArmObjectPlant), 'single' (a SurfaceContactPlant) or None (neither)."""
-    from cosim.export.urdf import plant_instance
+    from cosim.rig import plant_instance
     return {"DualArmObjectPlant": "dual", "SurfaceContactPlant": "single"}.get(
         plant_instance(scenario)[1])
 
@@ -313,7 +312,7 @@ def layout(kind, scenario=None):
         raise ValueError(f"layout kind must be 'single' or 'dual', got {kind!r}")
     arms = []
     if scenario is not None:
-        from cosim.export.urdf import arm_specs
+        from cosim.rig import arm_specs
         arms = [s.index for s in arm_specs(scenario)]
     config = {"3D!scene": _three_d(), **_panels(kind, arms),
               "RosOut!events": {"foxglovePanelTitle": "Events", "topicToRender": "/events",

@@ -31,6 +31,7 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from cosim.log import foxglove
+from cosim.topics import TOPIC_NAMES, topic_known  # noqa: F401 - re-exported
 
 try:  # optional accelerator: 10x faster float formatting than '%.17g'
     import orjson as _orjson
@@ -41,19 +42,11 @@ except ImportError:  # pragma: no cover - the template path below is exact as we
 
 __all__ = ["TOPIC_NAMES", "Topic", "layout", "McapLogger", "topic_known"]
 
-TOPIC_NAMES = ["/armN/joints", "/armN/wrench", "/armN/tracking", "/object/pose",
-               "/object/setpoint", "/object/internal_wrench", "/object/tracking",
-               "/surface/contact", "/tf", "/scene", "/events"]
 
 _COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
                 "none": CompressionType.NONE}
 
 LOG_LEVEL = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
-
-
-def topic_known(name):
-    """True for a topic of TOPIC_NAMES (armN matches /arm1, /arm2, ...)."""
-    return re.sub(r"^/arm\d+/", "/armN/", name) in TOPIC_NAMES
 
 
 def _vec(n, desc):
@@ -312,7 +305,7 @@ class McapLogger:
             sid = self.writer.register_schema(foxglove.SCENE_SCHEMA_NAME, "jsonschema",
                                               foxglove.schema_bytes("SceneUpdate"))
             cid = self.writer.register_channel(foxglove.SCENE_TOPIC, "json", sid)
-            self.writer.add_message(cid, t0, foxglove.scene_message(scenario), t0)
+            self.writer.add_message(cid, t0, foxglove.scene_message(scenario, layout(scenario)[1]), t0)
             self.n_messages += 1
         kind = foxglove.scenario_kind(scenario)
         if kind:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from cosim.studies.bound import DEFAULT_HORIZON, BoundSpec
 from cosim.helpers import toml_value
+from cosim.scenario import SCENARIO_DIR
 from cosim.paper import PAPER
 
 __all__ = ["SCENARIOS", "Case", "BoundCase", "figure_cases", "bound_cases", "followup_cases",
@@ -21,7 +22,7 @@ __all__ = ["SCENARIOS", "Case", "BoundCase", "figure_cases", "bound_cases", "fol
            "ball_tip", "CALIBRATION", "ALTERNATIVES", "STIFFNESSES", "ZETA", "VERIFY"]
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = ROOT / "scenarios"
+SCENARIOS = SCENARIO_DIR
 SINGLE, DUAL = "single_arm_step.toml", "dual_arm_step.toml"
 
 #: Stiffnesses of the compliant-contact / compliant-grasp sweep (N/m).

@@ -24,7 +24,8 @@ from pathlib import Path
 from cosim.reproduce import experiments as X
 from cosim.studies.bound import BoundError, find_bound, load_base, probe_run
 from cosim.reproduce.findings import crossing, failures, findings, sweeps
-from cosim.helpers import contact_flag, force_error, is_dual, jsonable, step_time
+from cosim.helpers import jsonable
+from cosim.rig import contact_flag, force_error, is_dual, step_time
 from cosim.review.metrics import StabilityCriterion, case_metrics, step_timing
 from cosim.paper import PAPER
 from cosim.reproduce.report import bound_row, fmt, render_report

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -26,23 +25,18 @@ from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
+from cosim.errors import ReviewError
+
 try:
     from orjson import loads as _loads
 except ImportError:  # pragma: no cover
     _loads = json.loads
 
-__all__ = ["ReviewError", "Topic", "Run", "load", "recover", "HELP", "configure", "main"]
-
-#: one line for `rifi --help`
-HELP = "summary, metrics, plots, CSV and comparison of logged runs (MCAP); --recover a cut-short log"
+__all__ = ["ReviewError", "Topic", "Run", "load", "iter_records"]
 
 #: topics that are not tables of numbers (kept as decoded messages in Run.raw)
 _TF, _EVENTS = "/tf", "/events"
 _LEVELS = {0: "unknown", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
-
-
-class ReviewError(ValueError):
-    """A log cannot be reviewed: the message names the file and what is wrong."""
 
 
 class Topic(Mapping):
@@ -185,7 +179,7 @@ class Run(Mapping):
 
 
 # --------------------------------------------------------------------------- reading
-def _records(path, f):
+def iter_records(path, f):
     """MCAP records of an open file in order, chunks opened and CRC-checked.
 
     Yields records; returns True when the file ends cleanly (footer), False when it is cut
@@ -308,7 +302,7 @@ def load(path, topics=None, t_from=None, t_to=None) -> Run:
     except OSError as e:
         raise ReviewError(f"{path}: cannot be read: {e.strerror or e}") from None
     with f:
-        gen = _records(path, f)
+        gen = iter_records(path, f)
         while True:
             try:
                 rec = next(gen)
@@ -367,85 +361,4 @@ def load(path, topics=None, t_from=None, t_to=None) -> Run:
     run.time = _snap(sorted(steps), res)
     return run
 
-
-def recover(src, dst) -> Run:
-    """Rewrite a (cut-short) log as a finished, indexed MCAP (see cosim.review.recover)."""
-    from cosim.review.recover import recover as _recover
-    return _recover(src, dst)
-
-
-# --------------------------------------------------------------------------- CLI
-def configure(p) -> None:
-    p.add_argument("runs", nargs="+", metavar="RUN.mcap", help="MCAP logs of `rifi run`")
-    p.add_argument("--json", action="store_true", help="print everything as JSON")
-    p.add_argument("--plot", metavar="OUT.png", help="the paper's figure layout (several runs overlaid)")
-    p.add_argument("--csv", metavar="DIR", help="one CSV per topic: time (s), then field[1]..field[n]")
-    p.add_argument("--topics", metavar="T1,T2", help="comma-separated topics to summarise and export "
-                   "(metrics and the plot read the topics they need)")
-    p.add_argument("--from", dest="t_from", type=float, metavar="T0", help="from time T0 (s)")
-    p.add_argument("--to", dest="t_to", type=float, metavar="T1", help="to time T1 (s)")
-    p.add_argument("--foxglove-layout", metavar="OUT.json",
-                   help="write a Foxglove layout for the (first) run's kind (single or dual arm)")
-    p.add_argument("--recover", metavar="OUT.mcap",
-                   help="rewrite the (cut-short) log as a finished, indexed MCAP (one RUN only)")
-
-
-def main(args) -> int:
-    from cosim.review import report as rr
-    topics = [t.strip() for t in args.topics.split(",") if t.strip()] if args.topics else None
-    if args.t_from is not None and args.t_to is not None and args.t_to < args.t_from:
-        print(f"rifi review: --from {args.t_from:g} is after --to {args.t_to:g}", file=sys.stderr)
-        return 2
-    try:
-        if args.recover:
-            if len(args.runs) != 1:
-                print("rifi review: --recover takes one RUN.mcap", file=sys.stderr)
-                return 2
-            run = recover(args.runs[0], args.recover)
-            print(f"{args.recover}: recovered {sum(run.counts.values())} messages of {args.runs[0]} "
-                  f"({'finished' if run.finished else 'cut short'}, last message at "
-                  f"t = {run.last_time if run.last_time is not None else float('nan'):.6g} s)")
-            return 0
-        # decode what the metrics, the plot and the export need; the others are only counted
-        need = (set(topics or ()) | rr.METRIC_TOPICS) if topics is not None or not args.csv else None
-        runs = [load(p, topics=need, t_from=args.t_from, t_to=args.t_to) for p in args.runs]
-        for run in runs:
-            unknown = [t for t in (topics or ()) if t not in run.counts]
-            if unknown:
-                raise ReviewError(f"{run.path}: --topics {', '.join(unknown)}: not in the log "
-                                  f"(logged: {', '.join(run.counts)})")
-            rr.check_metrics(run)
-        report = rr.report(runs, topics)
-        if args.csv:
-            for run in runs:
-                out = Path(args.csv) if len(runs) == 1 else Path(args.csv) / run.path.stem
-                files = rr.write_csv(run, out, topics)
-                report["runs"][runs.index(run)]["csv"] = [str(x) for x in files]
-        if args.plot:
-            from cosim.review.plot import plot
-            report["plot"] = str(plot(runs, args.plot))
-        if getattr(args, "foxglove_layout", None):
-            report["foxglove_layout"] = str(_write_layout(runs[0], args.foxglove_layout))
-    except ReviewError as e:
-        print(f"rifi review: {e}", file=sys.stderr)
-        return 2
-    if args.json:
-        print(json.dumps(rr.jsonable(report), indent=2))
-    else:
-        print(rr.format_text(report))
-    return 0
-
-
-def _write_layout(run, out):
-    """cosim.log.foxglove's layout for the run's kind, with its scenario when that still loads."""
-    from cosim.log.foxglove import layout_bytes
-    from cosim.review.report import _is_dual
-    try:
-        sc = run.scenario
-    except Exception:  # noqa: BLE001 - FMUs gone: the layout without per-arm topics
-        sc = None
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_bytes(layout_bytes("dual" if _is_dual(run) else "single", sc))
-    return out
 

@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cosim.review.load import ReviewError  # noqa: E402
-from cosim.review.report import _is_dual, legend_labels  # noqa: E402
+from cosim.review.report import is_dual_run, legend_labels  # noqa: E402
 
 __all__ = ["NOISE_FLOOR", "plot"]
 
@@ -38,7 +38,7 @@ _COLORS = ("tab:blue", "tab:orange", "tab:green")
 
 def _panels(run):
     """(t, wrench (N,6) or None, desired (N,6) or None, pe (N,3) or None, oe (N,) or None, label)."""
-    dual = _is_dual(run)
+    dual = is_dual_run(run)
     wt, wr, de = None, None, None
     if dual and "/object/internal_wrench" in run.topics:
         tp = run.topics["/object/internal_wrench"]

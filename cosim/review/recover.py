@@ -7,7 +7,7 @@ from pathlib import Path
 
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 
-from cosim.review.load import ReviewError, Run, _records, load
+from cosim.review.load import ReviewError, Run, iter_records, load
 
 __all__ = ["recover"]
 
@@ -31,7 +31,7 @@ def recover(src, dst) -> Run:
             w = Writer(out, compression=comp)
             sid, cid = {}, {}
             started, points, t_last = False, set(), None
-            for rec in _records(src, f):
+            for rec in iter_records(src, f):
                 if isinstance(rec, Header):
                     w.start(profile=rec.profile, library=rec.library or "rifi cosim")
                     started = True

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.helpers import jsonable
+from cosim.review.text import fmt_value
 from cosim.review.metrics import case_metrics, step_timing
 
 __all__ = ["METRIC_TOPICS", "overrides", "summary", "metrics", "check_metrics", "report",
@@ -166,7 +167,7 @@ def _aligned(run, spec):
     return common, out
 
 
-def _is_dual(run):
+def is_dual_run(run):
     return any(i.get("model") == "DualArmObjectPlant" for i in run.resolved.get("instances", {}).values())
 
 
@@ -176,7 +177,7 @@ def _xi_before(run):
 
 
 def _step_signals(run):
-    if _is_dual(run):
+    if is_dual_run(run):
         t, s = _aligned(run, {"wrench": ("/object/internal_wrench", "measured"),
                               "desired": ("/object/internal_wrench", "desired")})
         return t, {"wrench": s["wrench"], "force_error": s["wrench"] - s["desired"]}
@@ -188,7 +189,7 @@ def _step_signals(run):
 
 
 def _motion_signals(run):
-    track = "/object/tracking" if _is_dual(run) else "/arm1/tracking"
+    track = "/object/tracking" if is_dual_run(run) else "/arm1/tracking"
     spec = {"position_error": (track, "position_error"), "orientation_error": (track, "orientation_error"),
             "xi_measured": ("/object/internal_wrench", "measured"),
             "xi_desired": ("/object/internal_wrench", "desired")}
@@ -211,7 +212,7 @@ def metrics(run) -> dict:
     "pre_step_peak_force", "tracking", "not_computable": {metric: why}, "segments": [...]}."""
     res = run.resolved
     timing = step_timing(res.get("events", []), _xi_before(run))
-    out = {"kind": None, "dual": _is_dual(run), "t_step": timing["t_step"], "t_from": None,
+    out = {"kind": None, "dual": is_dual_run(run), "t_step": timing["t_step"], "t_from": None,
            "not_computable": {}}
     errors = out["not_computable"]
     if not res:
@@ -294,7 +295,7 @@ def _segments(run, timing):
 
 def check_metrics(run):
     """ReviewError when every metric the run calls for is missing a topic (exit 2)."""
-    from cosim.review.load import ReviewError
+    from cosim.errors import ReviewError
     m = run.metrics()
     nc = m["not_computable"]
     wanted = {"step": ("step", "stability"), "motion": ("tracking",)}.get(m["kind"], ())
@@ -304,20 +305,11 @@ def check_metrics(run):
         raise ReviewError(f"{run.path}: no metric can be computed: {nc[wanted[0]]}")
 
 
-# --------------------------------------------------------------------------- several runs
-def _fmt_value(v):
-    if isinstance(v, list):
-        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
-    if isinstance(v, float):
-        return f"{v:g}"
-    return str(v)
-
-
 def legend_labels(runs) -> list[str]:
     """One label per run from the values in which the runs differ ('arm1.kappa = 0.9')."""
     if len(runs) == 1:
         ov = runs[0].overrides
-        return [", ".join(f"{k} = {_fmt_value(v)}" for k, v in ov.items() if k != "stop_time")
+        return [", ".join(f"{k} = {fmt_value(v)}" for k, v in ov.items() if k != "stop_time")
                 or runs[0].path.stem]
     flats = [_flat_resolved(r.resolved) for r in runs]
     files = [Path(str(r.resolved.get("file", ""))).name for r in runs]
@@ -326,9 +318,9 @@ def legend_labels(runs) -> list[str]:
     labels = []
     for r, f, fn in zip(runs, flats, files):
         if len(set(files)) > 1:     # other scenarios: the file and its own overrides
-            parts = [fn] + [f"{k} = {_fmt_value(v)}" for k, v in r.overrides.items() if k != "stop_time"]
+            parts = [fn] + [f"{k} = {fmt_value(v)}" for k, v in r.overrides.items() if k != "stop_time"]
         else:
-            parts = [f"{k} = {_fmt_value(v)}" for k, v in _group({k: f.get(k) for k in diff}, f).items()]
+            parts = [f"{k} = {fmt_value(v)}" for k, v in _group({k: f.get(k) for k in diff}, f).items()]
         labels.append(", ".join(parts[:4]) + (", ..." if len(parts) > 4 else "") or r.path.stem)
     if len(set(labels)) < len(labels):
         labels = [f"{lab} ({r.path.name})" for lab, r in zip(labels, runs)]

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import math
 
-from cosim.review.report import _fmt_value
 
 __all__ = ["format_text"]
 
@@ -77,7 +76,7 @@ def format_text(rep) -> str:
         w(f"{s['file']}: {s['scenario']} - {s['description']}")
         if s["overrides"]:
             w("  values differing from the scenario file: "
-              + ", ".join(f"{k} = {_fmt_value(v)}" for k, v in s["overrides"].items()))
+              + ", ".join(f"{k} = {fmt_value(v)}" for k, v in s["overrides"].items()))
         w(f"  status: {s['status']}: {s['message']}")
         if s["ends_without_summary"]:
             w(f"  {s['ends_without_summary']} (reviewed: what the file holds)")
@@ -115,3 +114,12 @@ def format_text(rep) -> str:
                              f"ori {_n(math.degrees(tr['max_orientation_error']))} deg")
             w(f"  {lab}: " + "; ".join(cells))
     return "\n".join(lines).rstrip()
+
+
+# --------------------------------------------------------------------------- several runs
+def fmt_value(v):
+    if isinstance(v, list):
+        return "[" + ", ".join(fmt_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)

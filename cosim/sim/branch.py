@@ -22,10 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.sim.loop import _loop
-from cosim.sim.master import Master, RunResult, _run, open_session
+from cosim.sim.loop import run_loop
+from cosim.sim.master import Master, RunResult, run_master
+from cosim.sim.session import open_session
 from cosim.scenario import Scenario
-from cosim.sim.slave import _defer_signals, _restore_signals
+from cosim.sim.slave import defer_signals, restore_signals
 
 __all__ = ["run_branches", "variant", "Branch"]
 
@@ -89,27 +90,27 @@ def run_branches(scenario, at, variants, outs=None, *, history=True, theory=None
             raise ValueError("the variants do not share one schedule")
     sc0 = scs[0]
     k_b = int(math.ceil((at - sc0.start_time) / sc0.step_size - 1e-9))   # as Scenario does
-    stop_flag, old = _defer_signals()
+    stop_flag, old = defer_signals()
     session = open_session(m0, stop_flag)
     states = {}
     try:
         H = np.full((max(k_b, 1), m0.n_slots), np.nan)
         events_done = []
-        status, *_ = _loop(m0, sc0, session.slaves, session.steps, session.V, H, None, None,
+        status, *_ = run_loop(m0, sc0, session.slaves, session.steps, session.V, H, None, None,
                            None, events_done, stop_flag, 0, k_b, keep_states=True)
         if status != "paused":
             session.close()
             session = None
-            _restore_signals(old)
+            restore_signals(old)
             old = None
-            return [_run(m, out, progress=None, theory=theory, log=True, callback=None,
+            return [run_master(m, out, progress=None, theory=theory, log=True, callback=None,
                          history=history) for m, out in zip(masters, outs)]
         states = {n: s.fmu.getFMUState() for n, s in session.slaves.items()}
         branch = Branch(k_b, states, session.V.copy(), H[:k_b].copy(), events_done,
                         sc0.start_time, sc0.step_size)
         results: list[RunResult] = []
         for m, out in zip(masters, outs):
-            results.append(_run(m, out, progress=None, theory=theory, log=True, callback=None,
+            results.append(run_master(m, out, progress=None, theory=theory, log=True, callback=None,
                                 history=history, session=session, start=branch))
         return results
     finally:
@@ -118,4 +119,4 @@ def run_branches(scenario, at, variants, outs=None, *, history=True, theory=None
                 session.slaves[name].fmu.freeFMUState(state)
             session.close()
         if old is not None:
-            _restore_signals(old)
+            restore_signals(old)

@@ -43,7 +43,7 @@ import numpy as np
 
 from cosim.errors import FMUError, ScenarioError
 
-__all__ = ["ENGINES", "available", "version", "engine_scenario", "open_libcosim_session"]
+__all__ = ["ENGINES", "available", "engine_scenario", "open_libcosim_session"]
 
 #: the engines a run can be stepped by
 ENGINES = ("rifi", "libcosim")
@@ -56,14 +56,6 @@ def available() -> str | None:
     except Exception as e:  # noqa: BLE001 - an import of a C library can fail many ways
         return f"libcosimpy is not importable ({type(e).__name__}: {e}); pip install libcosimpy"
     return None
-
-
-def version() -> str:
-    try:
-        from importlib.metadata import version as v
-        return f"libcosimpy {v('libcosimpy')}"
-    except Exception:  # noqa: BLE001
-        return "libcosimpy (version unknown)"
 
 
 def engine_scenario(sc, engine):
@@ -94,7 +86,7 @@ def engine_scenario(sc, engine):
 
 class LibcosimSession:
     """A scenario loaded into one libcosim execution (see the module docstring); the
-    counterpart of cosim.sim.master.Session for `_run`."""
+    counterpart of cosim.sim.session.Session for `run_master`."""
 
     def __init__(self, master, ex, obs, manip, index, V, tmp):
         self.master = master
@@ -217,9 +209,9 @@ class LibcosimSession:
             return ("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}", t)
         except KeyboardInterrupt:
             t = t0 + logged * h if logged >= 0 else t0
-            from cosim.sim.slave import _signal_text
+            from cosim.sim.slave import signal_text
             return ("interrupted", logged, _time.perf_counter() - loop0,
-                    f"interrupted by {_signal_text(stop_flag)} at t = {t:.6g} s", t)
+                    f"interrupted by {signal_text(stop_flag)} at t = {t:.6g} s", t)
         return ("completed", N, _time.perf_counter() - loop0,
                 f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
 
@@ -293,7 +285,7 @@ def open_libcosim_session(master, stop_flag=()):
     from libcosimpy.CosimObserver import CosimObserver
 
     from cosim.export.ssp import export_ssp, scenario_path
-    from cosim.sim.master import open_session
+    from cosim.sim.session import open_session
     sc = master.scenario
     checked = open_session(master, stop_flag)      # raises FMUParameterError, frees on error
     V = checked.V.copy()

@@ -13,12 +13,12 @@ from collections import defaultdict
 import numpy as np
 
 from cosim.errors import FMUError
-from cosim.sim.slave import _raw, _signal_text
+from cosim.sim.slave import raw_entry, signal_text
 
-__all__ = ["_loop", "_apply_event", "stop_tests", "check_stops"]
+__all__ = ["run_loop", "apply_event", "stop_tests", "check_stops"]
 
 
-def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag,
+def run_loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag,
           k0=0, k_stop=None, keep_states=False):
     """The stepping loop over the points k0 .. N.  Returns (status, last logged k, loop time,
     message, t_end).  k_stop: return ("paused", ...) on reaching that point, before its
@@ -34,13 +34,13 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     slot = master.slot
     stops = stop_tests(master, sc)
     one = ctypes.c_int(0 if keep_states else 1)   # noSetFMUStatePriorToCurrentPoint
-    do_steps = [(s, _raw(s.fn["fmi2DoStep"], s.pythonfmu), ctypes.c_void_p(s.c))
+    do_steps = [(s, raw_entry(s.fn["fmi2DoStep"], s.pythonfmu), ctypes.c_void_p(s.c))
                 for s in slaves.values()]
     # flatten the schedule into closures-free tuples for speed
     def flat(ops):
         # mode 0: direct (V's memory), 1: Real via a buffer, 2: Integer / Boolean
         return [(kind == "get", 0 if direct else 1 if view.dtype == np.float64 else 2, slave,
-                 _raw(fn, slave.pythonfmu), fname, ctypes.c_void_p(slave.c), vrs,
+                 raw_entry(fn, slave.pythonfmu), fname, ctypes.c_void_p(slave.c), vrs,
                  ctypes.c_size_t(nv), buf, view,
                  idx, src)
                 for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops]
@@ -65,7 +65,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
             t = t0 + k * h                       # time from the step count, never t += h
             t_ns = int(round(t * 1e9))
             for ev in events.get(k, ()):
-                _apply_event(master, slaves, V, ev)
+                apply_event(master, slaves, V, ev)
                 events_done.append({"t": t, "message": ev.message})
                 if logger is not None:
                     logger.event(t_ns, ev.message)
@@ -121,7 +121,7 @@ def _loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, s
     except KeyboardInterrupt:
         t = t0 + logged * h if logged >= 0 else t0   # the last point logged
         return ("interrupted", logged, _time.perf_counter() - loop0,
-                f"interrupted by {_signal_text(stop_flag)} at t = {t:.6g} s", t)
+                f"interrupted by {signal_text(stop_flag)} at t = {t:.6g} s", t)
     return ("completed", N, _time.perf_counter() - loop0,
             f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
 
@@ -154,7 +154,7 @@ def check_stops(stops, V, t):
     return None
 
 
-def _apply_event(master, slaves, V, ev):
+def apply_event(master, slaves, V, ev):
     by_inst = defaultdict(list)
     for iname, n, v in ev.sets:
         by_inst[iname].append((n, v))

@@ -34,16 +34,15 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import AlgebraicLoopError, FMUError, ScenarioError
-from cosim.sim.output import Claim
-from cosim.sim.output import claim as claim_output
-from cosim.sim.records import (_check_sizes, _drop_claim, _finish_log, _fmu_record,
-                      _parameter_error, _versions, json_dumps)
-from cosim.sim.loop import _loop
+from cosim.errors import ScenarioError
+from cosim.log.records import json_dumps, versions
 from cosim.scenario import Scenario
 from cosim.schedule import call_order, schedule
-from cosim.sim.slave import (_defer_signals, _make_callbacks, _restore_signals, _signal_text,
-                    _Slave)
+from cosim.sim.output import Claim
+from cosim.sim.output import claim as claim_output
+from cosim.sim.records import check_sizes, drop_claim, finish_log, fmu_record
+from cosim.sim.session import open_session
+from cosim.sim.slave import defer_signals, restore_signals, signal_text
 
 __all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
 
@@ -226,55 +225,8 @@ class Master:
     def run(self, out=None, *, progress=None, theory=None, log=True, callback=None,
             history=True, log_process=False, engine="rifi"):
         """Run the scenario; see :func:`run`."""
-        return _run(self, out, progress=progress, theory=theory, log=log, callback=callback,
+        return run_master(self, out, progress=progress, theory=theory, log=log, callback=callback,
                     history=history, log_process=log_process, engine=engine)
-
-
-def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
-    """Instantiate, set start values, enter initialisation mode (every FMU)."""
-    sc = master.scenario
-    for name, inst in sc.instances.items():
-        if stop_flag:
-            raise KeyboardInterrupt
-        logs.setdefault(name, [])
-        s = _Slave(inst, callbacks, logs[name])
-        slaves[name] = s
-        s.instantiate()
-        # fixed and tunable parameters and input start values before initialisation
-        s.set_values(list(inst.parameters.items()) + list(inst.inputs.items()))
-        s.check("fmi2SetupExperiment", s.fn["fmi2SetupExperiment"](
-            s.c, 0, ctypes.c_double(0.0), ctypes.c_double(sc.start_time), 1,
-            ctypes.c_double(sc.stop_time)))
-        s.call("fmi2EnterInitializationMode")
-
-
-def _exit_init(master, slaves, V):
-    """Propagate every connection once in initialisation mode, in feedthrough order, then exit.
-
-    Each FMU then starts from the connected values at t_0, not from start values: an FMU
-    that latches its inputs at initialisation (CommsDelay pre-fills its delay line with u)
-    holds the peers' real initial data, as in any engine that propagates initial values
-    (OSP libcosim does).  A controller's tau is evaluated here from its inputs at t_0; the
-    first communication point sets the same inputs again (same values, same sample).
-    """
-    try:     # the declared dependencies: a CommsDelay's y follows u there for any N
-        calls = call_order(master.scenario, master.extra, initial=True)
-    except AlgebraicLoopError:    # a delay of N >= 1 breaks a loop: its stepping order
-        calls = master.calls
-    for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in \
-            master._compile(slaves, V, "feedthrough", calls):
-        if kind == "set":
-            view[:] = V[src]
-            if not direct:
-                V[idx] = view
-        st = fn(slave.c, vrs, nv, buf)
-        if st > 1:
-            slave.check(fname + " (initialization mode)", st)
-        if kind == "get" and not direct:
-            V[idx] = view
-    for s in slaves.values():
-        s.call("fmi2ExitInitializationMode")
-        s.initialized = True
 
 
 def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=None,
@@ -315,7 +267,15 @@ def run(scenario, out=None, *, progress=None, theory=None, log=True, callback=No
                                                  log_process=log_process, engine=engine)
 
 
-def _run(master, out, *, progress, theory, log, callback, history=True, log_process=False,
+def _open(master, stop_flag, engine):
+    """A session of ``engine``: rifi's own FMU instances or one OSP libcosim execution."""
+    if engine == "libcosim":
+        from cosim.sim.libcosim import open_libcosim_session
+        return open_libcosim_session(master, stop_flag)
+    return open_session(master, stop_flag)
+
+
+def run_master(master, out, *, progress, theory, log, callback, history=True, log_process=False,
          session=None, start=None, engine="rifi"):
     """One run (see :func:`run`).  session: FMU instances already made and initialised by
     :func:`open_session` (kept open: the caller closes them); start: a :class:`Branch`
@@ -323,14 +283,14 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
     sc = master.scenario
     wall0 = _time.perf_counter()
     out = out if (log and out is not None) else None
-    _check_sizes(master, out, history)
+    check_sizes(master, out, history)
     logger = None
     status, message, k_last, loop_time, t_end = "failed", "not started", -1, 0.0, sc.start_time
     loop_cpu = 0.0
     H = np.full((sc.n_steps + 1, master.n_slots), np.nan) if history else None
     events_done = []
     bar = None
-    stop_flag, old_handlers = _defer_signals()
+    stop_flag, old_handlers = defer_signals()
     claim = None
     own = session is None
     try:
@@ -338,7 +298,7 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
         # bad input, and a second run on the same file is refused here
         if out is not None:
             claim = out if isinstance(out, Claim) else claim_output(out, protect=[sc.path])
-        session = session or open_session(master, stop_flag, engine)
+        session = session or _open(master, stop_flag, engine)
         k0 = 0
         if start is not None:
             k0 = start.restore(session, H, events_done)
@@ -360,8 +320,8 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
             if segments is not None:
                 logger.metadata("theory_segments", {"json": json_dumps(segments)})
             # what ran, at the start: a log cut short by SIGKILL still says it
-            logger.metadata("fmus", {n: json_dumps(_fmu_record(i)) for n, i in sc.instances.items()})
-            logger.metadata("versions", {"json": json_dumps(_versions())})
+            logger.metadata("fmus", {n: json_dumps(fmu_record(i)) for n, i in sc.instances.items()})
+            logger.metadata("versions", {"json": json_dumps(versions())})
             if sc.text:
                 logger.attach(sc.path.name, sc.text.encode())
             if start is not None:
@@ -380,15 +340,15 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
         if logger is None:              # nothing written: no FMU ran a step
             if own and session is not None:
                 session.close()
-            _restore_signals(old_handlers)
+            restore_signals(old_handlers)
             if claim is not None and claim is not out:
-                _drop_claim(claim)
+                drop_claim(claim)
             if isinstance(e, KeyboardInterrupt) or stop_flag:
                 raise KeyboardInterrupt(signal.Signals(stop_flag[0]).name if stop_flag
                                         else "") from None
             raise
         if isinstance(e, KeyboardInterrupt):
-            status, message = "interrupted", f"interrupted by {_signal_text(stop_flag)}"
+            status, message = "interrupted", f"interrupted by {signal_text(stop_flag)}"
         elif isinstance(e, Exception):
             status, message = "failed", f"{type(e).__name__}: {e}"
         else:
@@ -397,12 +357,12 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
         if bar is not None:
             bar.close()
     close_errors = session.close() if own else []
-    _restore_signals(old_handlers)          # no FMU code runs after this point
+    restore_signals(old_handlers)          # no FMU code runs after this point
     if close_errors and status == "completed":
         status, message = "failed", "; ".join(close_errors)
     partial = None
     if logger is not None:
-        partial = _finish_log(logger, claim, out, sc, status, message, t_end, k_last,
+        partial = finish_log(logger, claim, out, sc, status, message, t_end, k_last,
                               events_done, stop_flag, wall0, loop_time, engine=engine)
     n = k_last + 1
     signals = {}
@@ -426,74 +386,3 @@ def _run(master, out, *, progress, theory, log, callback, history=True, log_proc
                      partial=partial[0] if partial is not None else None)
 
 
-@dataclass
-class Session:
-    """FMU instances made, set up and initialised for a master's scenario: V (every value
-    the master reads or sets) and the compiled step; see :func:`open_session`."""
-    master: "Master"
-    slaves: dict
-    V: np.ndarray
-    steps: list
-    logs: dict
-    callbacks: object
-
-    def close(self):
-        return _close_all(self.slaves)
-
-    def loop(self, master, H, logger, callback, bar, events_done, stop_flag, k0=0,
-             keep_states=False):
-        """The stepping loop of ``master``'s scenario (this session's, or a branch's variant of
-        it: same schedule, other events) over the points k0 .. N (cosim/sim/loop.py)."""
-        return _loop(master, master.scenario, self.slaves, self.steps, self.V, H,
-                     logger, callback, bar, events_done, stop_flag, k0, keep_states=keep_states)
-
-
-def open_session(master, stop_flag=(), engine="rifi"):
-    """Instantiate, set up and initialise every FMU of master's scenario.  Raises
-    FMUParameterError (a bad input naming file and key) when an FMU refuses its values,
-    KeyboardInterrupt when a stop signal came meanwhile; frees what it made either way.
-    engine "libcosim": the FMUs in one OSP libcosim execution (cosim/sim/libcosim.py)."""
-    if engine == "libcosim":
-        from cosim.sim.libcosim import open_libcosim_session
-        return open_libcosim_session(master, stop_flag)
-    logs, slaves = {}, {}
-    callbacks, _keep = _make_callbacks(logs)
-    try:
-        _init_slaves(master, slaves, logs, callbacks, stop_flag)
-        V = _start_vector(master)
-        _exit_init(master, slaves, V)
-        if stop_flag:
-            raise KeyboardInterrupt
-    except FMUError as e:
-        _close_all(slaves)
-        raise _parameter_error(master.scenario, e) from None
-    except BaseException:
-        _close_all(slaves)
-        raise
-    return Session(master, slaves, V, master._compile(slaves, V), logs, callbacks)
-
-
-def _start_vector(master):
-    """V at start: scenario start values (else the FMUs' start) of every slot."""
-    sc = master.scenario
-    V = np.zeros(master.n_slots)
-    for (iname, n), s in master.slot.items():
-        inst = sc.instances[iname]
-        var = inst.model.vars[n]
-        v = inst.inputs.get(n, inst.parameters.get(n, var.start))
-        if var.type == "Boolean":
-            V[s] = 1.0 if v in (True, "true", 1, "1") else 0.0
-            continue
-        try:
-            V[s] = float(v) if v is not None else 0.0
-        except (TypeError, ValueError):
-            V[s] = 0.0
-    return V
-
-
-def _close_all(slaves):
-    errors = []
-    for s in slaves.values():
-        errors += s.close()
-    slaves.clear()
-    return errors

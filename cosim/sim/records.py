@@ -5,14 +5,12 @@ FMU refusals turned into bad-input errors naming file and key."""
 from __future__ import annotations
 
 import os
-import platform
 import signal
-import sys
 import time as _time
 
-import numpy as np
 
 from cosim.errors import FMUParameterError, ScenarioError
+from cosim.log.records import engine_version, json_dumps, run_record, versions  # noqa: F401
 from cosim.sim.output import Claim
 
 #: The largest in-memory history a run may keep (bytes; RIFI_MEMORY_BUDGET overrides).  A
@@ -26,7 +24,7 @@ MEMORY_BUDGET = int(float(os.environ.get("RIFI_MEMORY_BUDGET", 4 * 2 ** 30)))
 LOG_BYTES_PER_VALUE = 4
 
 
-def _check_sizes(master, out, history):
+def check_sizes(master, out, history):
     """Refuse, before any FMU starts, a run whose history or log cannot fit."""
     sc = master.scenario
     if history:
@@ -46,20 +44,13 @@ def _check_sizes(master, out, history):
             raise ScenarioError(sc.path, "stop_time", bad, sc.stop_time)
 
 
-def _fmu_record(inst):
+def fmu_record(inst):
     m = inst.model
     return {"model": m.model_name, "fmu": str(inst.fmu), "guid": m.guid,
             "version": m.version, "generation_tool": m.generation_tool}
 
 
-def run_record(sc, status, message, t_end, points, **extra):
-    """The `run` metadata record of a log (README "MCAP logs"): how the run ended."""
-    return {"status": status, "message": message, "t_end": repr(t_end), "points": str(points),
-            "algorithm": sc.algorithm, "step_size": repr(sc.step_size),
-            "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}), **extra}
-
-
-def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
+def finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
                 stop_flag, wall0, loop_time, engine="rifi"):
     """Close the run's log: the end event, the `run` record, the summary, then the rename
     onto the target.  Returns None, or (the .partial left, why) when that failed (a full
@@ -73,8 +64,8 @@ def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_d
                 signal=signal.Signals(stop_flag[0]).name if stop_flag else "",
                 wall_time=repr(round(_time.perf_counter() - wall0, 6)),
                 loop_time=repr(round(loop_time, 6)), engine=engine,
-                engine_version=_engine_version(engine),
-                versions=json_dumps(_versions()), events=json_dumps(events_done)))
+                engine_version=engine_version(engine),
+                versions=json_dumps(versions()), events=json_dumps(events_done)))
         finally:
             logger.finish()
         if getattr(logger, "commits", False):    # the writer process renamed the file
@@ -89,7 +80,7 @@ def _finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_d
         return claim.partial, f"{e.strerror or e} ({claim.partial} kept)"
 
 
-def _drop_claim(claim):
+def drop_claim(claim):
     """Remove an empty .partial of a run that wrote nothing, and unlock it."""
     try:
         claim.partial.unlink()
@@ -98,7 +89,7 @@ def _drop_claim(claim):
     claim.release()
 
 
-def _parameter_error(sc, e):
+def parameter_error(sc, e):
     """An FMUError while starting an instance, as a bad input naming file and key."""
     inst = sc.instances.get(e.instance)
     key = f"instances.{e.instance}.parameters"
@@ -116,29 +107,3 @@ def _parameter_error(sc, e):
     return FMUParameterError(sc.path, key, e)
 
 
-def _engine_version(engine):
-    """What stepped the FMUs: rifi's master (rifi's version) or libcosimpy's."""
-    if engine == "libcosim":
-        from cosim.sim.libcosim import version
-        return version()
-    return _versions().get("rifi", "rifi")
-
-
-def _versions():
-    import fmpy
-    import mcap
-    v = {"python": sys.version.split()[0], "platform": platform.platform(),
-         "fmpy": fmpy.__version__, "numpy": np.__version__,
-         "mcap": getattr(mcap, "__version__", "?")}
-    try:
-        from importlib.metadata import version
-        v["rifi"] = version("rifi")
-        v["mcap"] = version("mcap")
-    except Exception:  # noqa: BLE001 - a non-installed tree still runs
-        pass
-    return v
-
-
-def json_dumps(obj):
-    import json
-    return json.dumps(obj, default=str, allow_nan=True)

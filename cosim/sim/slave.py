@@ -22,13 +22,13 @@ from cosim.fmu.info import file_key
 _EXTRACTED = {}       # file_key -> (extracted folder, owned: removed at exit)
 
 
-_LOADED = []          # every FMU2Slave made: their libraries stay loaded (see _Slave.close)
+_LOADED = []          # every FMU2Slave made: their libraries stay loaded (see Slave.close)
 
 
 _FREE = defaultdict(list)   # (unzip dir, model identifier, guid, instance) -> idle FMU2Slave
 
 
-_CALLBACKS = []       # fmi2CallbackFunctions kept alive (see _make_callbacks)
+_CALLBACKS = []       # fmi2CallbackFunctions kept alive (see make_callbacks)
 
 
 def _unzip(path):
@@ -48,7 +48,7 @@ def _cleanup_extracted():
     _EXTRACTED.clear()
 
 
-class _Slave:
+class Slave:
     """One FMU instance: fmpy's FMU2Slave plus raw ctypes entry points with checked status."""
 
     def __init__(self, inst, callbacks, log):
@@ -67,7 +67,7 @@ class _Slave:
                                  modelIdentifier=m.model_identifier, instanceName=inst.name)
             _LOADED.append(self.fmu)
         self.fn = self.fmu._functions
-        self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see _raw
+        self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see raw_entry
         self.callbacks = callbacks
         self.instantiated = False
         self.initialized = False
@@ -171,7 +171,7 @@ def _drop_all_pythonfmu_states():
         _drop_pythonfmu_state(fmu)
 
 
-def _make_callbacks(logs):
+def make_callbacks(logs):
     """fmi2CallbackFunctions whose logger keeps each instance's messages (for FMUError)."""
     def logger(env, instance_name, status, category, message):
         name = instance_name.decode(errors="replace") if instance_name else "?"
@@ -201,7 +201,7 @@ def _make_callbacks(logs):
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-def _defer_signals():
+def defer_signals():
     """SIGINT (Ctrl-C), SIGTERM and SIGHUP while FMUs are loaded only record the signal in
     a list (returned), checked by the master between FMU calls: once per communication
     step, and after each instance's set-up.  The run then ends as 'interrupted', its file
@@ -229,19 +229,19 @@ def _defer_signals():
     return stop_flag, {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
 
 
-def _restore_signals(old_handlers):
+def restore_signals(old_handlers):
     for sig, handler in (old_handlers or {}).items():
         signal.signal(sig, handler)
 
 
-def _signal_text(stop_flag):
+def signal_text(stop_flag):
     """'SIGTERM' for the first signal recorded, else 'the user (Ctrl-C)'."""
     if stop_flag and stop_flag[0] != signal.SIGINT:
         return signal.Signals(stop_flag[0]).name
     return "the user (Ctrl-C)"
 
 
-def _raw(fn, hold_gil=False):
+def raw_entry(fn, hold_gil=False):
     """An FMI entry point for the loop, without argtypes (the loop passes ctypes objects, so
     nothing needs converting; ~0.6 us less a call).  hold_gil: call it with the GIL held
     (PYFUNCTYPE; ~0.4 us less a call), for a pythonfmu FMU, which takes the GIL back at

@@ -36,7 +36,8 @@ from pathlib import Path
 from typing import Callable
 
 from cosim.errors import BoundError
-from cosim.helpers import contact_flag, force_error, jsonable, step_time, toml_value
+from cosim.helpers import jsonable, toml_value
+from cosim.rig import contact_flag, force_error, step_time
 from cosim.review.metrics import StabilityCriterion, StabilityVerdict, assess_stability
 
 #: one line for `rifi --help`

@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.studies.explain import TOLERANCE, _finite, _g, bisect_on_fmus, experiment_targets, objective
+from cosim.studies.explain import TOLERANCE, finite_rows, four_digits, bisect_on_fmus, experiment_targets, objective
 
 __all__ = ["Param", "SETUPS", "TARGETS", "overrides", "bounds", "sensitivity", "bound_map", "common_joints",
            "explain", "verify_specs", "plot", "main", "RIGID"]
@@ -110,7 +110,7 @@ def _base(setup):
 
 
 def _scenario(setup):
-    from cosim.reproduce.experiments import SCENARIOS
+    from cosim.scenario import SCENARIO_DIR as SCENARIOS
     from cosim.scenario import Scenario
     return Scenario.load(SCENARIOS / SCENARIO[setup])
 
@@ -129,20 +129,20 @@ def overrides(setup: str, values: dict) -> dict:
     if setup == "single":
         k = float(values["contact_stiffness"])
         m_n = normal_mass(_scenario("single").with_values({"plant.contact_model": "compliant"}))
-        ov.update({"plant.contact_model": "compliant", "plant.contact_stiffness": _g(k),
-                   "plant.contact_damping": _g(2.0 * values["contact_zeta"] * math.sqrt(k * m_n)),
-                   "plant.substep": _g(min(OMEGA_H / math.sqrt(k / m_n), COMPLIANT_SUBSTEP_MAX))})
+        ov.update({"plant.contact_model": "compliant", "plant.contact_stiffness": four_digits(k),
+                   "plant.contact_damping": four_digits(2.0 * values["contact_zeta"] * math.sqrt(k * m_n)),
+                   "plant.substep": four_digits(min(OMEGA_H / math.sqrt(k / m_n), COMPLIANT_SUBSTEP_MAX))})
     else:
         k = float(values["grasp_stiffness"])
         m = float(_scenario("dual").value("plant.object_weight")) / GRAVITY
-        ov.update({"plant.grasp_model": "compliant", "plant.object_constraint": "free", "plant.grasp_stiffness": _g(k),
-                   "plant.grasp_damping": _g(2.0 * values["grasp_zeta"] * math.sqrt(k * m / 2.0)),
+        ov.update({"plant.grasp_model": "compliant", "plant.object_constraint": "free", "plant.grasp_stiffness": four_digits(k),
+                   "plant.grasp_damping": four_digits(2.0 * values["grasp_zeta"] * math.sqrt(k * m / 2.0)),
                    "plant.substep": COMPLIANT_SUBSTEP_MAX})
     s = float(values["joint_scale"])
     if math.isfinite(s):
         K = s * np.asarray(JOINT_STIFFNESS)
-        ov.update({"plant.joint_model": "flexible", "plant.joint_stiffness": [_g(x) for x in K],
-                   "plant.joint_damping": [_g(x) for x in 2.0 * values["joint_zeta"] * np.sqrt(K * ARMATURE)]})
+        ov.update({"plant.joint_model": "flexible", "plant.joint_stiffness": [four_digits(x) for x in K],
+                   "plant.joint_damping": [four_digits(x) for x in 2.0 * values["joint_zeta"] * np.sqrt(K * ARMATURE)]})
     return ov
 
 
@@ -169,7 +169,7 @@ def bounds(setup: str, values: dict) -> dict:
 def linearised_bounds(setup: str, ov: dict) -> tuple[float, float, float]:
     """(kappa*, s, the worse two-step agreement) of the exact linearisation of the set-up's
     scenario with the values ov; inf where no bound is found in the bracket 0.3 .. 1.5."""
-    from cosim.theory.linearise import build_loop, radius_bound
+    from cosim.theory.loops import build_loop, radius_bound
     sc = _scenario(setup).with_values(ov)
     loop = build_loop(sc)
     out, agree = {}, []
@@ -274,7 +274,7 @@ def explain(setups=("single", "dual"), n_map: int = 4, scales=(0.25, 0.5, 1.0, 2
     for s in setups:
         sens = sensitivity(s, progress=progress)
         maps[s] = bound_map(s, sens["axes"], n_map, _base(s), progress)
-        rec["setups"][s] = {"sensitivity": sens, "map": {k: (_finite(v) if isinstance(v, np.ndarray) else v)
+        rec["setups"][s] = {"sensitivity": sens, "map": {k: (finite_rows(v) if isinstance(v, np.ndarray) else v)
                                                          for k, v in maps[s].items()}}
     if len(setups) == 2:
         rec["common_joints"] = common_joints(scales, n_stiffness, progress)
@@ -295,14 +295,14 @@ def verify_specs(setup: str, best: dict):
     """The two BoundSpecs (kappa, diagonal along the set-up's ray) at a best set, brackets around
     the model's bounds."""
     from cosim.studies.bound import BoundSpec
-    from cosim.reproduce.experiments import SCENARIOS
+    from cosim.scenario import SCENARIO_DIR as SCENARIOS
     arms = ("arm1",) if setup == "single" else ("arm1", "arm2")
     ov = overrides(setup, best["values"])
     scen = str(SCENARIOS / SCENARIO[setup])
-    kap = BoundSpec(scen, tuple(f"{a}.kappa" for a in arms), _g(0.7 * best["kappa"]), _g(1.4 * best["kappa"]),
+    kap = BoundSpec(scen, tuple(f"{a}.kappa" for a in arms), four_digits(0.7 * best["kappa"]), four_digits(1.4 * best["kappa"]),
                     overrides={**ov, **{f"{a}.impedance_form": "kappa" for a in arms}}, rtol=0.01, expand=3)
     m = tuple(f"{a}.{n}" for a in arms for n in ("m_trans", "m_rot"))
-    dia = BoundSpec(scen, m, _g(0.7 * best["scale"]), _g(1.4 * best["scale"]), ray=TARGETS[setup][2] * len(arms),
+    dia = BoundSpec(scen, m, four_digits(0.7 * best["scale"]), four_digits(1.4 * best["scale"]), ray=TARGETS[setup][2] * len(arms),
                     overrides={**ov, **{f"{a}.impedance_form": "diagonal" for a in arms}}, rtol=0.01, expand=3)
     return kap, dia
 

@@ -88,7 +88,7 @@ def _instance(sc, model):
 
 def _metrics(sc, res, wanted):
     """case_metrics of the run (a step or a motion scenario), flattened; (columns, note)."""
-    from cosim.helpers import contact_flag, force_error
+    from cosim.rig import contact_flag, force_error
     from cosim.review.metrics import case_metrics, step_timing
     arm = "arm1" if "arm1" in sc.instances else _instance(sc, "ArmController")
     if arm is None or len(res.time) < 2:

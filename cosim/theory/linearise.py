@@ -8,7 +8,7 @@ controllers.impedance.ArmController): at t_k the plant's outputs (encoders, wren
 through the sensor-path delay line, into the controller (eq. 24, or eq. 19 with the peer's data,
 with the estimator of eq. 8), whose tau_k goes, through the torque-path delay line, to the plant,
 which integrates [t_k, t_{k+1}) with its own sub-steps. The delay lines stand for the CommsDelay
-instances and algorithm = "jacobi" (cosim.theory.predict.loop_delays: Jacobi makes the controller sample
+instances and algorithm = "jacobi" (cosim.rig.loop_delays: Jacobi makes the controller sample
 the outputs of the previous point, one sample on the sensor path; a CommsDelay of N samples
 outputs u_{k-N}, fmus/comms_delay.py).
 
@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopBase", "Loop", "History", "Linearisation", "build_loop", "jacobian", "operating_point",
-           "choose_step", "linearise", "radius_bound", "adapter_values", "DELTAS"]
+__all__ = ["LoopBase", "Loop", "History", "Linearisation", "jacobian", "operating_point",
+           "choose_step", "linearise", "relative_difference", "adapter_values", "DELTAS"]
 
 #: Relative step sizes tried for the central differences (per state group scale, see LoopBase.scales).
 DELTAS = (1e-7, 1e-8, 1e-9, 1e-10)
@@ -261,8 +261,8 @@ class Loop(LoopBase):
         from fmus.surface_contact_plant import params_from_values as plant_params
         from plant.surface_contact import SurfaceContact
 
-        from cosim.theory.predict import _arms, _plant, loop_delays
-        arms, plant = _arms(sc), _plant(sc)
+        from cosim import rig
+        arms, plant = rig.arms(sc), rig.plant(sc)
         if len(arms) != 1 or sc.instances[plant].model.model_name != "SurfaceContactPlant":
             raise ValueError("cosim.theory.linearise: single-arm scenarios (one ArmController, a "
                              "SurfaceContactPlant) only")
@@ -270,7 +270,7 @@ class Loop(LoopBase):
         self.arm, self.ctrl = self.arms[0], self.ctrls[0]
         self.plant = SurfaceContact(plant_params(adapter_values(sc, plant, PLANT_VARS)))
         check_encoders([self.plant.params.sensors])
-        d = loop_delays(sc)[self.arm]
+        d = rig.loop_delays(sc)[self.arm]
         jac = 1 if sc.algorithm == "jacobi" else 0
         self.e_sensor, self.e_torque = d["sensor"] + jac, d["torque"]
         y = self.plant.outputs()
@@ -285,29 +285,6 @@ class Loop(LoopBase):
         tau, _ = self.ctrl.step(s[:6], s[6:], xi=self.xi0, setpoint=self.setpoint0)  # eq. 24
         self.plant.step(self.lines["torque"][0].advance(tau)[self.e_torque], self.h)  # tau_{k - e_t} held
         self.k += 1
-
-
-def build_loop(sc, settle_kappa=SETTLE_KAPPA, settle_time=SETTLE_TIME):
-    """The loop of the scenario (single arm: :class:`Loop`; two arms on the DualArmObjectPlant:
-    cosim.theory.linearise_dual.DualLoop) at the run's operating point region: the scenario run in-process
-    up to its last event, then settle_time more with M raised to settle_kappa times the kappa form
-    (stable for every row of the sweeps), so that Newton (:func:`operating_point`) starts close."""
-    from cosim.theory.predict import _plant
-    if sc.instances[_plant(sc)].model.model_name == "DualArmObjectPlant":
-        from cosim.theory.linearise_dual import DualLoop
-        loop = DualLoop(sc)
-    else:
-        loop = Loop(sc)
-    last = max((ev.k for ev in sc.events), default=0)
-    for _ in range(last + 1):
-        loop.apply_events()
-        loop.step()
-    saved = loop.impedance()
-    loop.set_impedance(impedance_form="kappa", kappa=settle_kappa)
-    for _ in range(int(round(settle_time / sc.step_size))):
-        loop.step()
-    loop.restore_impedance(saved)
-    return loop
 
 
 # --------------------------------------------------------------------------- the numerical core
@@ -374,7 +351,7 @@ class Linearisation:
                 "operating_point": {k: np.asarray(v).tolist() for k, v in self.point.items()}}
 
 
-def _rel(A, B):
+def relative_difference(A, B):
     return float(np.abs(A - B).max() / max(np.abs(A).max(), 1e-300))
 
 
@@ -387,7 +364,7 @@ def choose_step(loop, x, deltas=DELTAS):
     centred there: the linearisation is then its mean slope, as cosim.theory.predict.joint_damping)."""
     best = (None, math.inf)
     for d in deltas:
-        a = _rel(jacobian(loop, x, d), jacobian(loop, x, 2.0 * d))
+        a = relative_difference(jacobian(loop, x, d), jacobian(loop, x, 2.0 * d))
         if a < best[1]:
             best = (d, a)
     return best
@@ -409,79 +386,8 @@ def linearise(loop, x0=None, A0=None, delta=None, check=True):
         delta, agreement = choose_step(loop, x)
     A = jacobian(loop, x, delta)
     if check and not math.isfinite(agreement):
-        agreement = _rel(A, jacobian(loop, x, 2.0 * delta))
+        agreement = relative_difference(A, jacobian(loop, x, 2.0 * delta))
     ev = np.linalg.eigvals(A)
     return Linearisation(A, x, float(np.abs(ev).max()), ev, delta, agreement, _plant_point(loop, x))
 
 
-def radius_bound(sc, lo, hi, rtol=1e-3, param="kappa", loop=None, delta=None, method="bisection"):
-    """Least kappa (param "kappa") or scale s of M = s diag(m1 I3, m2 I3) (param "scale", along the
-    scenario's (m_trans, m_rot)) with the exact linearisation's spectral radius < 1, on [lo, hi]
-    (radius >= 1 at lo, < 1 at hi, else the bracket is widened three times by 2); every arm gets
-    the same value. loop: a built loop of sc (default: build_loop(sc)); delta: the
-    finite-difference step (None: chosen at the first probe by :func:`choose_step`).
-    method "bisection" (geometric midpoints) or "illinois": false position on (log value,
-    log radius) with the Illinois halving, the new point kept inside the inner 80 % of the
-    bracket (the radius is continuous but kinks where the dominant eigenvalue changes; the
-    clamp keeps the bracket shrinking): about half the probes for the same rtol.
-    Returns {"bound", "bracket", "radius_lo", "radius_hi", "fd_step", "fd_agreement", "probes"}."""
-    from plant.errors import PlantError
-    loop = build_loop(sc) if loop is None else loop
-    base, saved = loop.pack(), loop.impedance()
-    ray = loop.ray
-    probes, cache, step = [], {}, [delta]
-
-    def lin(v):
-        if v not in cache:
-            if param == "kappa":
-                loop.set_impedance(impedance_form="kappa", kappa=v)
-            else:
-                loop.set_impedance(impedance_form="diagonal", m_trans=v * ray[0], m_rot=v * ray[1])
-            near = min((u for u in cache if math.isfinite(cache[u].radius)),
-                       key=lambda u: abs(math.log(u / v)), default=None)
-            x0, A0 = (base, None) if near is None else (cache[near].x, cache[near].A)
-            try:
-                cache[v] = linearise(loop, x0, A0, step[0], check=False)
-                step[0] = cache[v].delta         # chosen once, at the first probe that linearises
-            except PlantError:   # the Newton path left the plant's range: unstable side
-                cache[v] = Linearisation(np.eye(1), base, math.inf, np.array([math.inf]), step[0] or 1e-8,
-                                         math.nan)
-            probes.append({"value": v, "radius": cache[v].radius, "fd_agreement": cache[v].agreement})
-        return cache[v]
-
-    for _ in range(3):
-        if lin(lo).radius >= 1.0:
-            break
-        lo /= 2.0
-    for _ in range(3):
-        if lin(hi).radius < 1.0:
-            break
-        hi *= 2.0
-    ok = lin(lo).radius >= 1.0 > lin(hi).radius
-    fa, fb, side = math.log(lin(lo).radius), math.log(lin(hi).radius), 0
-    while ok and hi / lo - 1.0 > rtol:
-        a, b = math.log(lo), math.log(hi)
-        if method == "illinois" and math.isfinite(fa) and fa > fb:
-            c = (a * fb - b * fa) / (fb - fa)
-            c = min(max(c, a + 0.1 * (b - a)), b - 0.1 * (b - a))
-        else:
-            c = 0.5 * (a + b)
-        mid = math.exp(c)
-        fc = math.log(lin(mid).radius)
-        if fc < 0.0:
-            hi, fb = mid, fc
-            if side == 1:
-                fa *= 0.5
-            side = 1
-        else:
-            lo, fa = mid, fc
-            if side == -1:
-                fb *= 0.5
-            side = -1
-    final, delta = lin(hi), step[0]
-    agreement = _rel(final.A, jacobian(loop, final.x, 2.0 * delta)) if math.isfinite(final.radius) else math.nan
-    loop.restore_impedance(saved)
-    return {"bound": hi if ok else None, "bracket": [lo, hi], "radius_lo": lin(lo).radius,
-            "radius_hi": final.radius, "fd_step": delta, "fd_agreement": agreement,
-            "fd_agreement_first": probes[0]["fd_agreement"], "probes": probes,
-            "linearisation": final.record()}

@@ -9,7 +9,7 @@ each controller reads its own encoders and wrench sensor, y_i(t_{k - e_s,i}), an
 share_wrench / share_ee_pose, which the peer's FMU computes from ITS OWN inputs (fmus/
 arm_controller.py: share_wrench = the wrench input, share_ee_pose = the nominal forward kinematics
 of the q input), so arm i's peer data are y_j(t_{k - e_s,j - e_p,i}); tau_i reaches the plant
-after e_t,i samples. cosim.theory.predict.loop_delays gives e_s (CommsDelay samples on the sensor path,
+after e_t,i samples. cosim.rig.loop_delays gives e_s (CommsDelay samples on the sensor path,
 plus one with algorithm = "jacobi"), e_t and e_p (CommsDelay samples on the peer path, plus one
 with Jacobi: the peer's share output read at t_k is the input it got at t_{k-1}).
 
@@ -38,8 +38,8 @@ class DualLoop(LoopBase):
         from fmus.dual_arm_object_plant import VARIABLES, params_from_values
         from plant.dual_arm_object import DualArmObject
 
-        from cosim.theory.predict import _arms, _plant, loop_delays
-        arms, plant = _arms(sc), _plant(sc)
+        from cosim import rig
+        arms, plant = rig.arms(sc), rig.plant(sc)
         if len(arms) != 2 or sc.instances[plant].model.model_name != "DualArmObjectPlant":
             raise ValueError("cosim.theory.linearise_dual: dual-arm scenarios (two ArmControllers, a "
                              "DualArmObjectPlant) only")
@@ -49,7 +49,7 @@ class DualLoop(LoopBase):
         import pinocchio as pin
         self._pin, self._model = pin, self.plant.model
         self.q_ref = self.plant.q
-        d = loop_delays(sc)
+        d = rig.loop_delays(sc)
         jac = 1 if sc.algorithm == "jacobi" else 0
         self.e_sensor = [d[a]["sensor"] + jac for a in self.arms]
         self.e_torque = [d[a]["torque"] for a in self.arms]

@@ -3,6 +3,8 @@ cosim.theory.linearise_dual): what cosim.theory.predict returns as model "numeri
 holds (cosim.theory.predict.numerical_reason), and its text."""
 from __future__ import annotations
 
+from cosim import rig
+
 __all__ = ["numerical_record", "format_numerical"]
 
 
@@ -12,10 +14,10 @@ def numerical_record(sc, reason) -> dict:
     form (kappa, or the scale s of its (m_trans, m_rot)) where the radius crosses 1."""
     from controllers import stability as st
 
-    from cosim.theory import predict as T
-    from cosim.theory.linearise import build_loop, linearise, radius_bound
-    arms, plant = T._arms(sc), T._plant(sc)
-    delays = T.loop_delays(sc)
+    from cosim.theory.linearise import linearise
+    from cosim.theory.loops import build_loop, radius_bound
+    arms, plant = rig.arms(sc), rig.plant(sc)
+    delays = rig.loop_delays(sc)
     e = max(d["loop"] for d in delays.values())
     form = sc.value(f"{arms[0]}.impedance_form")
     loop = build_loop(sc)
@@ -51,20 +53,19 @@ def numerical_record(sc, reason) -> dict:
 
 def _plant_summary(sc):
     """The plant values the numerical model depends on most, for the text."""
-    from cosim.theory import predict as T
-    plant = T._plant(sc)
+    plant = rig.plant(sc)
     pm = sc.instances[plant].model.model_name
     keys = (("grasp_model", "grasp_stiffness", "object_constraint") if pm == "DualArmObjectPlant"
             else ("contact_model", "contact_stiffness", "contact_damping"))
     out = {k: sc.value(f"{plant}.{k}") for k in keys + ("joint_model",)}
-    if T.flexible(sc):
+    if rig.flexible(sc):
         out["joint_stiffness"] = list(sc.value(f"{plant}.joint_stiffness"))
         out["joint_damping"] = list(sc.value(f"{plant}.joint_damping"))
     return out
 
 
 def format_numerical(rec):
-    from cosim.theory import predict as T
+    from cosim.theory.text import bound_lines, eig_text
     p = rec["plant"]
     lines = [f"Theorem {rec['theorem']} set-up, model numerical: exact linearisation of one macro step of the "
              f"simulated loop ({rec['states']} states; why: {rec['why_numerical']}), algorithm {rec['algorithm']}, "
@@ -74,9 +75,9 @@ def format_numerical(rec):
         imp = ", ".join(f"{k} = {a[k]:g}" for k in (("kappa",) if a["impedance_form"] == "kappa" else ("m_trans", "m_rot"))
                         if k in a)
         lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
-    lines.append(f"  largest eigenvalues of the macro-step map: {T.eig_text(rec['eigenvalues'])}")
+    lines.append(f"  largest eigenvalues of the macro-step map: {eig_text(rec['eigenvalues'])}")
     lines.append(f"  spectral radius: {rec['spectral_radius']:.4f} -> {'stable' if rec['stable'] else 'UNSTABLE'} "
                  f"(finite-difference step {rec['fd_step']:g}, two-step agreement {rec['fd_agreement']:.1e})")
-    lines += T.bound_lines(rec)
+    lines += bound_lines(rec)
     lines.append("  model: numerical")
     return "\n".join(lines)

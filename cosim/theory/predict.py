@@ -26,82 +26,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["predict", "segments", "compliant_record", "numerical_reason", "plant_substeps", "format_text", "loop_delays", "puma", "normal_mass", "joint_damping",
+from cosim import rig
+from cosim.theory.text import bound_lines, eig_text
+
+__all__ = ["predict", "segments", "compliant_record", "numerical_reason", "plant_substeps", "format_text", "puma", "normal_mass", "joint_damping",
            "compliant_prediction", "exact_bound", "free_space_radius", "point_contact_prediction",
            "configuration_bounds", "POINT_LIMIT_STIFFNESS"]
 
 #: N/m: the normal stiffness at which the linearised compliant-contact loop stands for the rigid
 #: point contact (the bounds change by < 0.2 % between 1e9 and 1e10 N/m at the paper's pose)
 POINT_LIMIT_STIFFNESS = 1e10
-
-
-def _arms(sc):
-    return sorted((n for n, i in sc.instances.items() if i.model.model_name == "ArmController"),
-                  key=lambda n: int(sc.value(f"{n}.arm_index")))
-
-
-def _path_delay(sc, inst, var, seen=()):
-    """Samples of explicit delay on the path that feeds input inst.var (CommsDelay chain)."""
-    src = sc.sources.get((inst, var))
-    if src is None:
-        return 0
-    si, _, sv = src.partition(".")
-    model = sc.instances[si].model
-    if model.feedthrough_when is None or si in seen:
-        return 0
-    par, _ = model.feedthrough_when
-    n = int(sc.value(f"{si}.{par}"))
-    # the output depends on the inputs its dependencies name (elementwise for CommsDelay)
-    deps = model.feedthrough.get(sv, [])
-    return n + max((_path_delay(sc, si, u, seen + (si,)) for u in deps), default=0)
-
-
-def loop_delays(sc):
-    """Extra samples of delay in each arm's force loop and on its peer path.
-
-    Returns {arm: {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e}}: e_s on the path
-    plant -> arm (q, wrench), e_t on arm.tau -> plant, e_p on the peer data; e = e_s + e_t
-    (+1 with algorithm = "jacobi", which makes every connection one step old) is the e of
-    z^e (z - 1) + g = 0 for the arm's own force loop.
-    """
-    jac = 1 if sc.algorithm == "jacobi" else 0
-    plant = _plant(sc)
-    out = {}
-    for arm in _arms(sc):
-        e_s = max(_path_delay(sc, arm, "wrench[1]"), _path_delay(sc, arm, "q[1]"))
-        e_t = 0
-        if plant:
-            # the plant input fed (through any CommsDelay) by this arm's tau[1]
-            for (di, dv), src in sc.sources.items():
-                if di == plant and dv.startswith("tau") and _feeds_from(sc, di, dv, arm):
-                    e_t = max(e_t, _path_delay(sc, di, dv))
-        peer = _has_peer(sc, arm)
-        e_p = _path_delay(sc, arm, "peer_wrench[1]") + (jac if peer else 0)
-        out[arm] = {"sensor": e_s, "torque": e_t, "peer": e_p, "loop": e_s + e_t + jac}
-    return out
-
-
-def _feeds_from(sc, inst, var, arm, depth=0):
-    """True if input inst.var is fed by an output of `arm` (directly or through delays)."""
-    src = sc.sources.get((inst, var))
-    if src is None or depth > 8:
-        return False
-    si, _, sv = src.partition(".")
-    if si == arm:
-        return True
-    return any(_feeds_from(sc, si, u, arm, depth + 1)
-               for u in sc.instances[si].model.feedthrough.get(sv, []))
-
-
-def _has_peer(sc, arm):
-    return (arm, "peer_wrench[1]") in sc.sources
-
-
-def _plant(sc):
-    for n, i in sc.instances.items():
-        if i.model.model_name in ("DualArmObjectPlant", "SurfaceContactPlant"):
-            return n
-    return None
 
 
 def _vec(sc, ref):
@@ -152,9 +86,9 @@ def predict(sc, numerical=True):
     the exact linearisation covers the scenario (numerical_reason), a record that says so
     instead of computing it (seconds to half a minute: `rifi run` does not wait for it)."""
     from controllers import stability as st
-    arms = _arms(sc)
-    plant = _plant(sc)
-    delays = loop_delays(sc)
+    arms = rig.arms(sc)
+    plant = rig.plant(sc)
+    delays = rig.loop_delays(sc)
     rec = {"available": True, "rigid_theory": True, "model": "rigid", "algorithm": sc.algorithm,
            "delays": delays, "arms": {}}
     if not arms or plant is None:
@@ -243,26 +177,22 @@ def plant_substeps(sc) -> int:
     from plant.surface_contact import SurfaceContact
 
     from cosim.theory.linearise import adapter_values
-    plant = SurfaceContact(params_from_values(adapter_values(sc, _plant(sc), VARIABLES)))
+    plant = SurfaceContact(params_from_values(adapter_values(sc, rig.plant(sc), VARIABLES)))
     return int(plant._division(sc.step_size)[1])
-
-
-def flexible(sc):
-    return sc.value(f"{_plant(sc)}.joint_model") == "flexible"
 
 
 def numerical_reason(sc):
     """Why no closed-form model holds for the scenario (None: Theorem 1 or 2, or the compliant
     contact loop of stability.py, does): then predict() uses the exact linearisation."""
-    plant = _plant(sc)
+    plant = rig.plant(sc)
     pm = sc.instances[plant].model.model_name
-    if flexible(sc):
+    if rig.flexible(sc):
         return "flexible joints (plant.joint_model = 'flexible'): the closed forms have rigid joints"
     if float(sc.value(f"{plant}.sensor_stiffness") or 0.0) > 0.0:     # 0: a rigid sensor
         return ("the force sensor's own stiffness (plant.sensor_stiffness), in series with the contact "
                 "or grasp: the closed forms have a rigid sensor")
     dual = pm == "DualArmObjectPlant"
-    if dual and len(_arms(sc)) == 2 and sc.value(f"{plant}.grasp_model") == "compliant":
+    if dual and len(rig.arms(sc)) == 2 and sc.value(f"{plant}.grasp_model") == "compliant":
         return "a compliant grasp: Theorem 2 has rigid grasps"
     cutoffs = ("arm1_ft_cutoff_hz", "arm2_ft_cutoff_hz") if dual else ("ft_cutoff_hz",)
     # a clamped rod keeps Theorem 2 (filter left out, its record says so): the unreachable part
@@ -273,7 +203,7 @@ def numerical_reason(sc):
         return "the wrench sensor's low-pass filter"
     if dual or sc.value(f"{plant}.contact_model") != "compliant":
         return None       # Theorems 1 and 2 take the loop's delays (extra_delay)
-    d = loop_delays(sc)[_arms(sc)[0]]
+    d = rig.loop_delays(sc)[rig.arms(sc)[0]]
     if d["sensor"] > 0 or sc.algorithm == "jacobi":
         return "a delay on the sensor path (the estimator sees delayed encoders)"
     return None
@@ -283,8 +213,8 @@ def compliant_record(sc) -> dict:
     """predict() for a single arm with rigid joints on the compliant surface (module docstring),
     where numerical_reason(sc) is None (predict() sends the other cases to the linearisation)."""
     from controllers import stability as st
-    arm, plant = _arms(sc)[0], _plant(sc)
-    delays = loop_delays(sc)
+    arm, plant = rig.arms(sc)[0], rig.plant(sc)
+    delays = rig.loop_delays(sc)
     robot, q0, J, D, n = _single(sc)
     D_bar, b_r, k_r = _arm_setup(sc)
     form, M, imp = _impedance(sc, arm, J, D_bar)
@@ -346,7 +276,7 @@ def segments(sc, predict_fn=None):
 
 def _single(sc):
     """(robot, q0, J, D, unit normal) of a single-arm scenario at the plant's q0."""
-    plant = _plant(sc)
+    plant = rig.plant(sc)
     robot = puma(sc, plant)
     q0 = _vec(sc, f"{plant}.q0")
     n = _vec(sc, f"{plant}.surface_normal")
@@ -365,7 +295,7 @@ def joint_damping(sc):
     """The plant's joint friction linearised at rest (N m s/rad per joint), or None without friction:
     viscous plus the slope of the smoothed Coulomb term (mean of its two sides), valid for the small
     oscillations around a bound."""
-    return _friction_slope() if bool(sc.value(f"{_plant(sc)}.friction")) else None
+    return _friction_slope() if bool(sc.value(f"{rig.plant(sc)}.friction")) else None
 
 
 def _friction_slope():
@@ -375,7 +305,7 @@ def _friction_slope():
 
 
 def _arm_setup(sc):
-    arm = _arms(sc)[0]
+    arm = rig.arms(sc)[0]
     return (_vec(sc, f"{arm}.D_bar"), float(sc.value(f"{arm}.b_ratio")), float(sc.value(f"{arm}.k_ratio")))
 
 
@@ -411,7 +341,7 @@ def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
     model before issue 16), "exact" the bound of the exact linearisation (cosim.theory.linearise; kappa
     form up to EXACT_MAX_STIFFNESS only, else None)."""
     from controllers import stability as st
-    plant = _plant(sc)
+    plant = rig.plant(sc)
     _, _, J, D, n = _single(sc)
     D_bar, b_r, k_r = _arm_setup(sc)
     k = float(sc.value(f"{plant}.contact_stiffness")) if k is None else float(k)
@@ -420,7 +350,7 @@ def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
                          f"{plant}.contact_damping": c})
     nsub = plant_substeps(at)
     kw = dict(b_ratio=b_r, k_ratio=k_r, normal=tuple(n), joint_damping=joint_damping(sc),
-              extra_delay=max(d["loop"] for d in loop_delays(sc).values()))
+              extra_delay=max(d["loop"] for d in rig.loop_delays(sc).values()))
     out = {}
     for key, sub in (("bound", nsub), ("bound_zoh", None)):
         if form == "kappa":
@@ -445,10 +375,10 @@ def exact_bound(sc, guess):
     impedance only, share it)."""
     import json
 
-    from cosim.theory.linearise import radius_bound
-    plant = _plant(sc)
+    from cosim.theory.loops import radius_bound
+    plant = rig.plant(sc)
     key = (json.dumps(sc.instances[plant].parameters, sort_keys=True, default=str), sc.algorithm,
-           str(loop_delays(sc)))
+           str(rig.loop_delays(sc)))
     if key not in _EXACT_CACHE:
         r = radius_bound(sc, 0.97 * guess, 1.03 * guess, rtol=2e-3)
         _EXACT_CACHE[key] = {"bound": r["bound"], "bracket": r["bracket"], "fd_step": r["fd_step"],
@@ -469,7 +399,7 @@ def configuration_bounds(sc, values, ray) -> dict:
     """Theorem 1's bounds (predict) of a single-arm scenario with ``values`` set (e.g. another
     plant.q0, rad, or another tool) and M along ray = (m1, m2):
     {"q0_deg", "in_limits", "cond_J", "sigma_min", "kappa_bound", "diagonal_bound": [m1, m2], "scale"}."""
-    arm = _arms(sc)[0]
+    arm = rig.arms(sc)[0]
     sc = sc.with_values({**values, f"{arm}.m_trans": float(ray[0]), f"{arm}.m_rot": float(ray[1])})
     robot, q, J, _, _ = _single(sc)
     rec = predict(sc)
@@ -530,22 +460,4 @@ def _format_compliant(rec):
     lines.append(f"  spectral radius: {rec['spectral_radius']:.4f} -> {'stable' if rec['stable'] else 'UNSTABLE'}")
     return "\n".join(lines + bound_lines(rec, "rigid Theorem 1"))
 
-
-def eig_text(ev):
-    """[[re, im], ...] as the text prints eigenvalues."""
-    return ", ".join(f"{re:.4g}{im:+.3g}j" if abs(im) > 1e-12 else f"{re:.4g}" for re, im in ev)
-
-
-def bound_lines(rec, rigid="rigid theory"):
-    """The bound lines of a compliant or numerical record: kappa*, the diagonal bound, a note."""
-    lines = []
-    if "kappa_bound" in rec:
-        lines.append(f"  kappa* = {rec['kappa_bound']:.4f} ({rigid}: {rec['kappa_bound_rigid']:.4f})")
-    if "diagonal_bound" in rec:
-        d = rec["diagonal_bound"]
-        lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): scale {d['scale']:.4f}, "
-                     f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
-    if "note" in rec:
-        lines.append(f"  note: {rec['note']}")
-    return lines
 
