@@ -2,9 +2,12 @@
 
 Each FMU is built with pythonfmu 0.7.0 from a staging folder that holds:
 
-* the adapter under a script module name of its own build (``rifi_arm_controller_<hash>.py``):
-  pythonfmu imports the script by name into one module cache per process;
-* the shared adapter machinery (package ``fmus``: ``__init__``, ``errors``, ``_table``) and
+* the entry script pythonfmu imports, under a module name of its own build
+  (``rifi_arm_controller_<hash>.py``): three lines that import the adapter class from the
+  private package (``fmus/arm_controller.py`` there).  pythonfmu 0.7.0 compiles and runs the
+  script's source again at every fmi2Instantiate: an adapter defined in it was made anew, and
+  kept, at each one (see ``pythonfmu_entry`` in ``fmus/_table.py``);
+* the shared adapter machinery (package ``fmus``: ``__init__``, ``errors``, ``_layout``, ``_table``) and
   the project packages the FMU needs (``controllers``, ``plant``), all inside one private
   package ``rifi_<Model>_<hash>`` with their imports rewritten to it: two rifi FMUs in one
   process never share the project's code through ``sys.modules`` (FMUs of one build with the
@@ -19,16 +22,22 @@ pythonfmu's zip is then completed (``_finish``):
   here for the target interpreter's Python version) and pythonfmu's binary moves to
   ``<Model>_pythonfmu.so`` beside it: the loader starts the right Python in any FMI host
   (see the C file for why pythonfmu's binary cannot do this alone);
+* every other platform folder of ``binaries/`` is dropped (pythonfmu ships a win64 DLL
+  too): the loader is Linux x86-64 only, so the FMU claims linux64 and nothing else
+  (``fmpy info`` lists the platforms from these folders);
 * ``resources/rifi_python.txt``: the interpreter the FMU was built for (``--python``, default
   this one), its libpython and the modules to check at start-up;
-* ``documentation/index.html``: every variable, the timing and how to load the FMU.
+* ``documentation/index.html`` (``fmus/_docs.py``): for a user of the FMU, its variables by
+  causality, the calling order it implements, how to see its error messages in a host, and
+  how to load it.
 
 Idempotent and fast: a model is rebuilt only if the hash of its inputs (its sources,
-this file, the loader's C source, the target Python, the pythonfmu version, pyproject's
-dependency pins) differs from the one stored
+this file, the loader's C source, fmus/_docs.py, the target Python, the pythonfmu version,
+pyproject's dependency pins) differs from the one stored
 in ``fmus/dist/manifest.json`` or its FMU is missing.  The builds run in one subprocess
 (pythonfmu's builder imports the scripts and leaves them in ``sys.modules`` / ``sys.path``;
-the caller's process stays clean).  Each new FMU must pass ``fmpy.validation.validate_fmu``.
+the caller's process stays clean).  Each new FMU must pass ``fmpy.validation.validate_fmu``
+and claim linux64 alone (``fmpy.supported_platforms``).
 """
 
 from __future__ import annotations
@@ -55,8 +64,10 @@ except ImportError:          # Windows: no lock, builds must not run concurrentl
 
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "fmus" / "dist"
-MACHINERY = ("fmus/__init__.py", "fmus/errors.py", "fmus/_table.py", "fmus/_model_description.py")
+MACHINERY = ("fmus/__init__.py", "fmus/errors.py", "fmus/_layout.py", "fmus/_table.py",
+             "fmus/_model_description.py")
 LOADER = ROOT / "fmus" / "native" / "rifi_loader.c"
+DOCS = ROOT / "fmus" / "_docs.py"     # makes documentation/index.html (not bundled as code)
 #: import name -> distribution name, for resources/requirements.txt
 DISTRIBUTIONS = {"numpy": "numpy", "scipy": "scipy", "pinocchio": "pin"}
 _NAMESPACE = uuid.UUID("6f1c0a52-8d7e-4a3b-9f55-2f0c1d4e7a10")
@@ -98,7 +109,7 @@ def _inputs(model: str) -> list[Path]:
     """Every file whose content goes into the FMU of ``model``."""
     module, _script, packages = _models()[model]
     files = [ROOT / (module.replace(".", "/") + ".py"), Path(__file__).resolve(), ROOT / "pyproject.toml",
-             LOADER]
+             LOADER, DOCS]
     files += [ROOT / m for m in MACHINERY]
     for pkg in packages:
         files += _py_files(pkg)
@@ -140,7 +151,7 @@ def _imports(model: str) -> list[str]:
     """The third-party modules (DISTRIBUTIONS) that the code bundled into ``model`` imports."""
     needed = set()
     for f in _inputs(model):
-        if f.suffix == ".py" and f != Path(__file__).resolve():
+        if f.suffix == ".py" and f not in (Path(__file__).resolve(), DOCS):
             needed.update(n for n in re.findall(r"^\s*(?:import|from)\s+(\w+)", f.read_text(), re.M)
                           if n in DISTRIBUTIONS)
     return sorted(needed)
@@ -196,11 +207,15 @@ def _build_locked(dest: Path, force, validate, log, models, python) -> dict[str,
         raise BuildError(f"building {', '.join(stale)} failed:\n{run.stdout}{run.stderr}")
     built = time.perf_counter() - t0
     if validate:
+        from fmpy import supported_platforms
         from fmpy.validation import validate_fmu
         for m in stale:
             problems = validate_fmu(str(paths[m]))
             if problems:
                 raise BuildError(f"{m}.fmu does not validate: " + "; ".join(problems))
+            platforms = supported_platforms(str(paths[m]))
+            if platforms != [PLATFORM]:
+                raise BuildError(f"{m}.fmu claims the platforms {platforms}, not [{PLATFORM!r}]")
     for m in stale:
         manifest[m] = {"hash": hashes[m], "guid": str(uuid.uuid5(_NAMESPACE, hashes[m])),
                        "python": python["executable"],
@@ -251,6 +266,16 @@ def _privatise(path: Path, private: str) -> None:
     path.write_text(_BUNDLED_IMPORT.sub(move, path.read_text()))
 
 
+#: the entry script (comments only besides the code: pythonfmu runs it at every instantiation)
+_ENTRY = """\
+# The {model} FMU's entry module: pythonfmu imports it, and runs this source again at each
+# fmi2Instantiate to find the class, so the adapter itself is in {private}.{module}.
+from {private}.fmus._table import pythonfmu_entry
+pythonfmu_entry(globals())
+from {private}.{module} import {model}
+"""
+
+
 def _stage(model: str, where: Path, python: dict) -> tuple[Path, Path]:
     """Lay out the script and the private package of ``model`` in ``where``."""
     module, script, packages = _models()[model]
@@ -264,8 +289,10 @@ def _stage(model: str, where: Path, python: dict) -> tuple[Path, Path]:
     for pkg in packages:
         shutil.copytree(ROOT / pkg, private / pkg,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "tests"))
+    adapter = module.replace(".", "/") + ".py"                   # e.g. fmus/arm_controller.py
+    shutil.copy2(ROOT / adapter, private / adapter)
     script_file = where / f"{script}_{digest[:12]}.py"
-    shutil.copy2(ROOT / (module.replace(".", "/") + ".py"), script_file)
+    script_file.write_text(_ENTRY.format(model=model, private=private.name, module=module))
     for f in [script_file, *private.rglob("*.py")]:
         _privatise(f, private.name)
     import pythonfmu
@@ -285,6 +312,18 @@ def _python_record(model: str, python: dict) -> str:
         ("packages", ", ".join(DISTRIBUTIONS[n] for n in imports) or "nothing beyond the standard library")))
 
 
+#: the only platform folder of binaries/ a built FMU keeps (fmus/native/rifi_loader.c is
+#: Linux x86-64 only; FMI 2.0 names that platform linux64)
+PLATFORM = "linux64"
+
+
+def _kept_binary(name: str) -> bool:
+    """False for a zip entry under binaries/ that is not binaries/linux64/ (or the folder itself)."""
+    if not name.startswith("binaries/"):
+        return True
+    return name.startswith(f"binaries/{PLATFORM}/") or name == "binaries/"
+
+
 def _finish(partial: Path, out: Path, model: str, loader: Path, python: dict) -> None:
     """pythonfmu's zip + the loader in front of its binary + the Python record + the docs."""
     from fmus._docs import index_html
@@ -292,6 +331,8 @@ def _finish(partial: Path, out: Path, model: str, loader: Path, python: dict) ->
     tmp = out.with_suffix(".finishing")
     with zipfile.ZipFile(partial) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
+            if not _kept_binary(item.filename):
+                continue                  # a platform the loader does not exist for
             name = f"binaries/linux64/{model}_pythonfmu.so" if item.filename == pythonfmu_so \
                 else item.filename
             zout.writestr(zipfile.ZipInfo(name, item.date_time), zin.read(item),
@@ -304,8 +345,8 @@ def _finish(partial: Path, out: Path, model: str, loader: Path, python: dict) ->
         stamp = json.loads(zin.read("resources/rifi_build.json"))
         packages = dict(line.split("=", 1) for line in record.splitlines())["packages"]
         zout.writestr("documentation/index.html", index_html(
-            model, zin.read("modelDescription.xml"), _models()[model][0], python["version"],
-            packages, stamp["package"]))
+            model, zin.read("modelDescription.xml"), python["version"], packages,
+            stamp["package"]))
     os.replace(tmp, out)
     partial.unlink()
 

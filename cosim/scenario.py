@@ -3,8 +3,8 @@
 A scenario names FMU instances, their parameter and input start values, the connections
 between outputs and inputs, the step size, the stop time, timed events, stop conditions and
 what to log.  Every validation error is a :class:`~cosim.errors.ScenarioError` naming the
-file, the key path and what was expected.  See ``scenarios/README`` section of the project
-README (format spec) and :func:`Scenario.load`.
+file, the key path and what was expected.  See docs/scenarios.md
+and :func:`Scenario.load`.
 """
 
 from __future__ import annotations

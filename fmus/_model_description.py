@@ -8,15 +8,19 @@ import json
 import os
 from xml.etree.ElementTree import Element, SubElement
 
-from fmus._table import UNITS, layout_of
+from fmus._layout import UNITS, layout_of
 from fmus.errors import FmuError
 
 
 def _fmt(v) -> str:
+    """An XML attribute value; a float as the shortest text that reads back to the same
+    double.  pythonfmu writes Real starts with 16 significant digits: 97.59999999999999 for
+    97.6, and for deg2rad(-190) a text one ulp off; the starts are rewritten with this."""
     if isinstance(v, bool):
         return str(v).lower()
     if isinstance(v, float):
-        return f"{v:.17g}"
+        r = repr(v)
+        return r[:-2] if r.endswith(".0") else r
     return str(v)
 
 
@@ -37,8 +41,10 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
     root.set("author", "rifi")
     root.set("version", "0.1.0")
 
-    # UnitDefinitions: right after <CoSimulation> (FMI 2.0 schema order)
-    used = sorted({u for vr, u in enumerate(lay.units) if lay.rows[vr].type == "Real"})
+    # UnitDefinitions: right after <CoSimulation> (FMI 2.0 schema order).  A Real whose table
+    # unit is "" has no single unit (e.g. ft_noise_std: N for forces, N.m for torques): it gets
+    # no unit attribute, and its description says which units apply
+    used = sorted({u for vr, u in enumerate(lay.units) if lay.rows[vr].type == "Real" and u})
     units = Element("UnitDefinitions")
     for name in used:
         if name not in UNITS:
@@ -65,8 +71,10 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
         if sv.get("name") != lay.names[vr] or int(sv.get("valueReference")) != vr:
             raise FmuError(f"{cls.__name__}: ModelVariables out of table order at {sv.get('name')}")
         typ = sv[0]
-        if row.type == "Real":
+        if row.type == "Real" and lay.units[vr]:
             typ.set("unit", lay.units[vr])
+        if row.type == "Real" and row.causality in ("parameter", "input"):
+            typ.set("start", _fmt(float(lay.starts[vr])))     # the shortest exact text
         if row.type in ("Real", "Integer"):
             if row.min is not None:
                 typ.set("min", _fmt(row.min))

@@ -27,17 +27,20 @@ a frozen parameter dataclass built from the variables' values, and a call into
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
+import sys
+import weakref
 from operator import itemgetter
-from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmus._layout import UNITS, Var, layout_of  # noqa: F401 - the adapters' names
 from fmus.errors import FmuError
 
 __all__ = [
@@ -46,29 +49,6 @@ __all__ = [
     "WRENCH_UNITS", "WRENCH_LABELS", "POSE_UNITS", "POSE_LABELS", "TWIST_UNITS", "TWIST_LABELS",
     "JOINT_LABELS", "LINK_POSES_UNITS", "LINK_POSES_LABELS", "M6_UNITS", "M6_LABELS",
 ]
-
-# ---------------------------------------------------------------------------------------
-# Units: name -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
-UNITS: dict[str, dict[str, int]] = {
-    "1": {},
-    "s": {"s": 1},
-    "Hz": {"s": -1},
-    "1/s": {"s": -1},
-    "1/s2": {"s": -2},
-    "m": {"m": 1},
-    "m/s": {"m": 1, "s": -1},
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "kg": {"kg": 1},
-    "kg.m": {"kg": 1, "m": 1},
-    "kg.m2": {"kg": 1, "m": 2},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N/m": {"kg": 1, "s": -2},
-    "N.s/m": {"kg": 1, "s": -1},
-    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
-    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
-}
 
 JOINT_LABELS = tuple(f"joint {i}" for i in range(1, 7))
 WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
@@ -99,8 +79,13 @@ _VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunab
 #: only Exception: a KeyboardInterrupt raised inside the model's code by Ctrl-C took the
 #: same path uncompensated, and the heap was corrupted when the interpreter freed the class
 #: at exit: "corrupted double-linked list" / SIGSEGV) and hands one reference of each over
-#: here, exactly once per exception (:meth:`TableSlave._escape`).  The failed instance is
-#: kept alive: a small, bounded leak per failure.
+#: here, exactly once per exception (:meth:`TableSlave._escape`): one reference added with
+#: Py_IncRef (the one pythonfmu releases without owning it) and one held by this list, so
+#: the failed instance is kept alive: a small, bounded leak per failure.  The list alone (as
+#: before issue 23) left each of them one reference short: the reference cycle that
+#: pythonfmu's per-variable getters made hid it until the instance was freed at
+#: fmi2FreeInstance (_no_access); the instance was then freed under the list (SIGSEGV in the
+#: garbage collector after two failures).
 _KEEPALIVE: list = []
 
 
@@ -119,109 +104,115 @@ def _check_pythonfmu(resources) -> None:
                        "load FMUs of one pythonfmu version in one process, or rebuild")
 
 
-@dataclass(frozen=True)
-class Var:
-    """One row of an adapter's variable table (a scalar, or a vector ``name[1..size]``)."""
+# ---------------------------------------------------------------------------------------
+# Life cycle in a host that loads and frees FMUs many times (issue 23): an FMU's code is
+# imported once per process under its private package name and stays, shared by every later
+# instance of the same build, of this extraction or of a new one (one build = one name = the
+# same code), so no module is imported twice and nothing grows with the number of loads.
+# What one load adds goes when its instance is freed:
+# * the instance itself, at fmi2FreeInstance (when pythonfmu drops its reference), not at
+#   some later garbage collection: it holds no reference cycle (_no_access), so its library
+#   object (Pinocchio models and data, buffers, histories) is released at once;
+# * sys.path: pythonfmu inserts the resources folder at every fmi2Instantiate and never
+#   removes it.  A duplicate goes at once, the folder itself (and its finders in
+#   sys.path_importer_cache) when no live instance comes from it;
+# * the package's search path follows the live instances' extractions: controllers/ and
+#   plant/ import some names on first use (PEP 562), and a host deletes an extraction once
+#   its instances are freed, possibly the one the package was first imported from.
+# pythonfmu 0.7.0 keeps 1-2 kB per instantiation (the class's MRO as a list and the reprs
+# of its classes, the folder's string) that nothing can release from here; the entry module
+# that build_fmus.py writes keeps it at that (pythonfmu_entry).
 
-    name: str
-    type: str                  # "Real" | "Integer" | "Boolean" | "String"
-    causality: str             # "parameter" | "input" | "output"
-    variability: str           # "fixed" | "tunable" | "discrete" | "continuous"
-    unit: str | tuple          # Real: a unit of UNITS, or one per element; others: "" (FMI 2: no unit)
-    description: str
-    start: Any = 0.0           # parameters and inputs: scalar, or one value per element
-    size: int = 0              # 0: scalar, n: vector name[1..n]
-    min: float | None = None
-    max: float | None = None
-    min_exclusive: bool = False  # the value must be > min (FMI's min is inclusive): written as
-                                 # <ExclusiveMinimum variables="..."> of the rifi annotation
-    labels: tuple = ()         # per-element description suffix
-    depends: tuple | None = None   # outputs: names of the inputs it depends on (direct feedthrough)
-    elementwise: bool = False  # outputs: element i depends on element i of each input in depends
-    group: str = ""            # outputs: lazy group refreshed by TableSlave._refresh(group)
+#: the private package of this copy ("rifi_<Model>_<hash>" in an FMU; None from the sources)
+_PACKAGE = (__name__[:-len(".fmus._table")]
+            if __name__.startswith("rifi_") and __name__.endswith(".fmus._table") else None)
+_LIVE: dict = {}          # weakref of each live instance -> the resources folder it came from
 
-    def scalars(self):
-        """(scalar name, element index or None, start, unit, label) of each scalar."""
-        if self.size == 0:
-            yield self.name, None, self.start, self.unit, ""
+
+def pythonfmu_entry(module_globals: dict) -> None:
+    """The first statement of an FMU's entry module (build_fmus.py writes it), run when it is
+    imported and again at every fmi2Instantiate: pythonfmu 0.7.0's findClass compiles the
+    module's source, runs it in the module's dict (fresh locals), takes the class of that name
+    from the module, then Py_DECREFs the dict, a reference it only borrowed
+    (PyModule_GetDict).  One reference is added for each run; without it the dict is freed
+    under the module at the first fmi2FreeInstance (SIGSEGV at the next instantiation).  An
+    adapter class defined in the entry module itself hid this: each run made a new class whose
+    methods referenced the dict, and findClass's list of its MRO kept it alive, ~10 kB a load."""
+    _incref(module_globals)
+
+
+_PY_INCREF = None
+
+
+def _incref(obj) -> None:
+    """Py_IncRef(obj): a reference that no Python object holds, for pythonfmu 0.7.0 to release
+    (pythonfmu_entry, TableSlave._escape)."""
+    global _PY_INCREF
+    if _PY_INCREF is None:
+        fn = ctypes.pythonapi["Py_IncRef"]          # a function object of our own
+        fn.argtypes, fn.restype = [ctypes.py_object], None
+        _PY_INCREF = fn
+    _PY_INCREF(obj)
+
+
+def _no_access(*_args):
+    """The getter and setter of every variable TableSlave registers: pythonfmu's
+    register_variable otherwise makes a closure over the instance for each variable, a
+    reference cycle that keeps a freed instance (and its library object) alive until the
+    garbage collector runs.  TableSlave reads and writes self._rv itself: never called."""
+    raise FmuError("TableSlave variables are read and written through its value list")
+
+
+def _adopt(slave) -> None:
+    """A new instance of this package (TableSlave.__init__): count it, drop the sys.path entry
+    pythonfmu has just added if the folder is there already, search the package from it."""
+    folder = slave.resources
+    if _PACKAGE is None or not folder:
+        return                          # in-process use from the source tree
+    _LIVE[weakref.ref(slave, _released)] = folder
+    while sys.path.count(folder) > 1:
+        sys.path.remove(folder)         # the first one: the entry this fmi2Instantiate made
+    _search_from(folder)
+
+
+def _released(ref) -> None:
+    """weakref callback: an instance of this package is gone (fmi2FreeInstance)."""
+    try:
+        folder = _LIVE.pop(ref, None)
+        live = set(_LIVE.values())
+        if live:
+            _search_from(next(iter(live)), unless=live)
+        if folder is None or folder in live:
             return
-        starts = self.start if isinstance(self.start, (list, tuple)) else (self.start,) * self.size
-        units = self.unit if isinstance(self.unit, tuple) else (self.unit,) * self.size
-        if len(starts) != self.size or len(units) != self.size:
-            raise FmuError(f"table row {self.name}: {len(starts)} starts / {len(units)} units "
-                           f"for size {self.size}")
-        for i in range(self.size):
-            label = self.labels[i] if self.labels else f"element {i + 1}"
-            yield f"{self.name}[{i + 1}]", i, starts[i], units[i], label
+        gone = os.path.normpath(folder)
+
+        def under(path):
+            if not isinstance(path, str):
+                return False
+            path = os.path.normpath(path)
+            return path == gone or path.startswith(gone + os.sep)
+        sys.path[:] = [p for p in sys.path if not under(p)]
+        for key in [k for k in sys.path_importer_cache if under(k)]:
+            sys.path_importer_cache.pop(key, None)
+    except BaseException:               # noqa: BLE001 - a weakref callback must not raise
+        pass
 
 
-@dataclass
-class _Layout:
-    """Per-class index tables derived once from VARIABLES (value reference = list index)."""
-
-    names: list = field(default_factory=list)        # scalar name by vr
-    rows: list = field(default_factory=list)         # Var by vr
-    starts: list = field(default_factory=list)
-    units: list = field(default_factory=list)
-    labels: list = field(default_factory=list)
-    where: dict = field(default_factory=dict)        # var name -> slice (vector) or int (scalar)
-    readable: dict = field(default_factory=dict)     # type -> frozenset of vrs
-    settable: dict = field(default_factory=dict)     # type -> frozenset of parameter/input vrs
-    fixed: frozenset = frozenset()
-    tunable: frozenset = frozenset()
-    group_vrs: dict = field(default_factory=dict)    # group -> frozenset of its output vrs
-    group_triggers: dict = field(default_factory=dict)  # group -> frozenset of input vrs
-
-
-_LAYOUTS: dict = {}
-
-
-def layout_of(cls) -> _Layout:
-    """The index tables of a TableSlave subclass (built on first use, then cached)."""
-    key = (cls.__module__, cls.__qualname__, id(cls.VARIABLES))
-    lay = _LAYOUTS.get(key)
-    if lay is not None:
-        return lay
-    lay = _Layout()
-    seen = set()
-    for row in cls.VARIABLES:
-        if row.name in seen:
-            raise FmuError(f"{cls.__name__}: variable {row.name} declared twice")
-        seen.add(row.name)
-        vr0 = len(lay.names)
-        for name, _i, start, unit, label in row.scalars():
-            lay.names.append(name)
-            lay.rows.append(row)
-            lay.starts.append(start)
-            lay.units.append(unit)
-            lay.labels.append(label)
-        lay.where[row.name] = slice(vr0, len(lay.names)) if row.size else vr0
-    vrs_of = {n: (range(w.start, w.stop) if isinstance(w, slice) else range(w, w + 1))
-              for n, w in lay.where.items()}
-    for t in _TYPES:
-        lay.readable[t] = frozenset(vr for vr, r in enumerate(lay.rows) if r.type == t)
-        lay.settable[t] = frozenset(vr for vr, r in enumerate(lay.rows)
-                                    if r.type == t and r.causality in ("parameter", "input"))
-    lay.fixed = frozenset(vr for vr, r in enumerate(lay.rows)
-                          if r.causality == "parameter" and r.variability == "fixed")
-    lay.tunable = frozenset(vr for vr, r in enumerate(lay.rows)
-                            if r.causality == "parameter" and r.variability == "tunable")
-    inputs = {r.name for r in cls.VARIABLES if r.causality == "input"}
-    groups: dict = {}
-    triggers: dict = {}
-    for row in cls.VARIABLES:
-        if row.causality != "output" or not row.group:
-            continue
-        groups.setdefault(row.group, set()).update(vrs_of[row.name])
-        deps = triggers.setdefault(row.group, set())
-        for d in row.depends or ():
-            if d not in inputs:
-                raise FmuError(f"{cls.__name__}: output {row.name} depends on {d}, not an input")
-            deps.update(vrs_of[d])
-    lay.group_vrs = {g: frozenset(v) for g, v in groups.items()}
-    lay.group_triggers = {g: frozenset(v) for g, v in triggers.items()}
-    _LAYOUTS[key] = lay
-    return lay
+def _search_from(folder: str, unless=()) -> None:
+    """Point the __path__ of the package and of its subpackages at ``folder``'s copy (nothing
+    if the package's search path is in one of the folders ``unless`` already)."""
+    pkg = sys.modules.get(_PACKAGE)
+    base = os.path.join(folder, _PACKAGE)
+    path = getattr(pkg, "__path__", None)
+    if path is None or list(path) == [base] or not os.path.isdir(base):
+        return
+    if any(list(path) == [os.path.join(f, _PACKAGE)] for f in unless):
+        return
+    for name, mod in list(sys.modules.items()):
+        if name == _PACKAGE or name.startswith(_PACKAGE + "."):
+            sub = getattr(mod, "__path__", None)
+            if isinstance(sub, list):
+                sub[:] = [os.path.join(folder, *name.split("."))]
 
 
 class TableSlave(Fmi2Slave):
@@ -243,6 +234,7 @@ class TableSlave(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         _check_pythonfmu(self.resources)
+        _adopt(self)
         lay = layout_of(type(self))
         self._lay = lay
         self._rv = list(lay.starts)
@@ -253,10 +245,10 @@ class TableSlave(Fmi2Slave):
         self._plans: dict = {}      # (kind, len, first vr, last vr) -> (vrs, plan)
         self._more_plans: dict = {}   # the same key, other lists -> [(vrs, plan), ...]
         # pythonfmu only needs the declarations: get_real / set_real ... below read and write
-        # the flat list directly (no per-variable getter or setter closures)
+        # the flat list directly (no per-variable getter or setter closures, see _no_access)
         for vr, (name, row) in enumerate(zip(lay.names, lay.rows)):
             kw = dict(causality=_CAUSALITY[row.causality], variability=_VARIABILITY[row.variability],
-                      description=self._describe(vr))
+                      description=self._describe(vr), getter=_no_access, setter=_no_access)
             if row.causality == "output":
                 kw["initial"] = Fmi2Initial.calculated
             self.register_variable(_TYPES[row.type](name, **kw), nested=False)
@@ -297,7 +289,10 @@ class TableSlave(Fmi2Slave):
     def _escape(self, where: str, exc: BaseException):
         """The exception ``exc`` is about to leave an FMI entry point: compensate pythonfmu's
         extra Py_XDECREF (see _KEEPALIVE), exactly once, then report and raise it."""
-        _KEEPALIVE.append((type(self), self, self.log_queue))
+        held = (type(self), self, self.log_queue)
+        for obj in held:
+            _incref(obj)
+        _KEEPALIVE.append(held)
         self._fail(where, exc)
 
     def _bad_vrs(self, kind: str, vrs, allowed) -> FmuError:
@@ -600,8 +595,9 @@ def sensor_rows(defaults, prefix: str = "", which: str = "") -> tuple:
         Var(f"{p}ft_bias", "Real", "parameter", "fixed", WRENCH_UNITS,
             f"constant bias added to the {w}force/torque sensor wrench", list(d.ft_bias), 6,
             labels=WRENCH_LABELS),
-        Var(f"{p}ft_noise_std", "Real", "parameter", "fixed", "1", f"standard deviation of the "
-            f"{w}force/torque sensor's white noise, per component (N or N.m)", d.ft_noise_std, min=0.0),
+        Var(f"{p}ft_noise_std", "Real", "parameter", "fixed", "", f"standard deviation of the "
+            f"{w}force/torque sensor's white noise, the same number on each wrench component: "
+            "N for the forces, N.m for the torques (no single unit)", d.ft_noise_std, min=0.0),
         Var(f"{p}ft_cutoff_hz", "Real", "parameter", "fixed", "Hz", f"first-order low-pass cut-off "
             f"of the {w}force/torque sensor (0: no filter)", d.ft_cutoff_hz, min=0.0),
         Var(f"{p}encoder_counts_per_rev", "Integer", "parameter", "fixed", "counts/rev",
@@ -623,7 +619,7 @@ def sensor_stiffness_rows(where: str) -> tuple:
     return (
         Var("sensor_stiffness", "Real", "parameter", "fixed", "N/m", "wrist force sensor "
             f"translational stiffness about {where}, in series with the contact or grasp (0: rigid "
-            "sensor; ~1e7 is the order of a JR3, an assumption, see plant.sensor_spring)", 0.0,
+            "sensor; ~1e7 N/m is the order of a JR3 sensor, an assumption)", 0.0,
             min=0.0),
         Var("sensor_rot_stiffness", "Real", "parameter", "fixed", "N.m/rad", "wrist force sensor "
             "rotational stiffness (0: k_s R^2 / 2, R = 33.5 mm)", 0.0, min=0.0),

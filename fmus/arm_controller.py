@@ -47,8 +47,9 @@ VARIABLES = (
         "'dual' (eq. 19, two arms holding an object)", _D.mode),
     Var("arm_index", "Integer", "parameter", "fixed", "", "this arm's place 1 or 2 in eqs. 15-17",
         _D.arm_index, min=1, max=2),
-    Var("sample_period", _R, "parameter", "fixed", "s", "controller sample period h = lambda; "
-        "must equal the communication step size", _D.sample_period, min=0.0, min_exclusive=True),
+    Var("sample_period", _R, "parameter", "fixed", "s", "controller sample period h = lambda, the "
+        "one-sample delay of eqs. 27, 31; must equal the communication step size",
+        _D.sample_period, min=0.0, min_exclusive=True),
     Var("base", _R, "parameter", "fixed", POSE_UNITS, "arm base pose in world", _POSE(_D.base), 7,
         labels=POSE_LABELS),
     Var("tool", _R, "parameter", "fixed", POSE_UNITS, "tool point pose in the flange frame",
@@ -57,8 +58,8 @@ VARIABLES = (
         _D.pedestal),
     Var("grasp", _R, "parameter", "fixed", POSE_UNITS, "object frame in the tool frame (dual mode)",
         _POSE(_D.grasp), 7, labels=POSE_LABELS),
-    Var("D_bar", _R, "parameter", "fixed", "kg.m2", "diagonal of the constant inertia D-bar of "
-        "the time-delay estimate (eq. 8)", _D.D_bar.tolist(), 6, min=0.0, min_exclusive=True,
+    Var("D_bar", _R, "parameter", "fixed", "kg.m2", "diagonal of the constant inertia D-bar (eq. 2) "
+        "of the time-delay estimate (eq. 8)", _D.D_bar.tolist(), 6, min=0.0, min_exclusive=True,
         labels=JOINT_LABELS),
     Var("tau_max", _R, "parameter", "fixed", "N.m", "joint torque saturation |tau| <= tau_max",
         _D.tau_max.tolist(), 6, min=0.0, min_exclusive=True,
@@ -69,32 +70,33 @@ VARIABLES = (
     Var("motion_duration", _R, "parameter", "fixed", "s", "duration of the quintic/slerp motion "
         "after a set-point change", _D.motion_duration, min=0.0),
     # tunable parameters: the impedance (eqs. 13, 18) may change during a run
-    Var("impedance_form", "String", "parameter", "tunable", "", "target inertia M: 'kappa' "
-        "(M = kappa J^-T D_bar J^-1), 'diagonal' (m_trans, m_rot) or 'full' (M_full)",
+    Var("impedance_form", "String", "parameter", "tunable", "", "target inertia M of eq. 13: "
+        "'kappa' (M = kappa J^-T D_bar J^-1), 'diagonal' (m_trans, m_rot) or 'full' (M_full)",
         _D.impedance_form),
-    Var("kappa", _R, "parameter", "tunable", "1", "kappa of M = kappa J^-T D_bar J^-1", _D.kappa,
-        min=0.0, min_exclusive=True),
-    Var("m_trans", _R, "parameter", "tunable", "kg", "translational target inertia (diagonal form)",
-        _D.m_trans, min=0.0, min_exclusive=True),
-    Var("m_rot", _R, "parameter", "tunable", "kg.m2", "rotational target inertia (diagonal form)",
-        _D.m_rot, min=0.0, min_exclusive=True),
-    Var("M_full", _R, "parameter", "tunable", M6_UNITS, "full 6x6 SPD target inertia, row-major "
-        "(used when impedance_form = 'full')", _M_DIAG, 36, labels=M6_LABELS),
-    Var("b_ratio", _R, "parameter", "tunable", "1/s", "damping ratio: B = b_ratio M (paper 62.9)",
-        _D.b_ratio, min=0.0),
-    Var("k_ratio", _R, "parameter", "tunable", "1/s2", "stiffness ratio: K = k_ratio M (paper 631)",
-        _D.k_ratio, min=0.0),
+    Var("kappa", _R, "parameter", "tunable", "1", "kappa of M = kappa J^-T D_bar J^-1 (eq. 13)",
+        _D.kappa, min=0.0, min_exclusive=True),
+    Var("m_trans", _R, "parameter", "tunable", "kg", "translational target inertia (eq. 13, "
+        "diagonal form)", _D.m_trans, min=0.0, min_exclusive=True),
+    Var("m_rot", _R, "parameter", "tunable", "kg.m2", "rotational target inertia (eq. 13, "
+        "diagonal form)", _D.m_rot, min=0.0, min_exclusive=True),
+    Var("M_full", _R, "parameter", "tunable", M6_UNITS, "full 6x6 SPD target inertia M of eq. 13, "
+        "row-major (used when impedance_form = 'full')", _M_DIAG, 36, labels=M6_LABELS),
+    Var("b_ratio", _R, "parameter", "tunable", "1/s", "damping ratio: B = b_ratio M in eq. 18 "
+        "(paper 62.9)", _D.b_ratio, min=0.0),
+    Var("k_ratio", _R, "parameter", "tunable", "1/s2", "stiffness ratio: K = k_ratio M in eq. 18 "
+        "(paper 631)", _D.k_ratio, min=0.0),
     # inputs
     # start: the paper's single-arm configuration (rod down on the surface), so that a lone
     # FMU runs with its defaults (q = 0 is the PUMA's wrist singularity: J is singular)
-    Var("q", _R, "input", "continuous", "rad", "joint positions (encoders)", SURFACE_Q0.tolist(),
-        6, labels=JOINT_LABELS),
-    Var("wrench", _R, "input", "continuous", WRENCH_UNITS, "own force/torque sensor: wrench the "
-        "end effector exerts, world axes, about the tool point", [0.0] * 6, 6, labels=WRENCH_LABELS),
+    Var("q", _R, "input", "continuous", "rad", "joint positions q_k (encoders; eqs. 8, 11)",
+        SURFACE_Q0.tolist(), 6, labels=JOINT_LABELS),
+    Var("wrench", _R, "input", "continuous", WRENCH_UNITS, "own force/torque sensor: wrench f the "
+        "end effector exerts, world axes, about the tool point (f of eq. 24; f_i of eq. 14 in dual "
+        "mode)", [0.0] * 6, 6, labels=WRENCH_LABELS),
     Var("peer_wrench", _R, "input", "continuous", WRENCH_UNITS, "the peer arm's sensor wrench, "
-        "world axes (dual mode)", [0.0] * 6, 6, labels=WRENCH_LABELS),
+        "world axes (dual mode, eqs. 14, 33)", [0.0] * 6, 6, labels=WRENCH_LABELS),
     Var("peer_ee_pose", _R, "input", "continuous", POSE_UNITS, "the peer arm's end-effector pose, "
-        "world (dual mode)", [0.0] * 6 + [1.0], 7, labels=POSE_LABELS),
+        "world (dual mode; p_peer of eq. 16)", [0.0] * 6 + [1.0], 7, labels=POSE_LABELS),
     Var("xi", _R, "input", "continuous", WRENCH_UNITS, "dual: desired internal wrench, object "
         "axes (eq. 17); single: desired end-point wrench f_d, world axes (eq. 24)", [0.0] * 6, 6,
         labels=WRENCH_LABELS),
@@ -117,14 +119,15 @@ VARIABLES = (
         "wrench f_Id, world axes (eq. 17)", size=6, labels=WRENCH_LABELS, depends=_INPUTS,
         group="law"),
     Var("xi_measured", _R, "output", "discrete", WRENCH_UNITS, "measured internal wrench xi, "
-        "object axes", size=6, labels=WRENCH_LABELS, depends=_INPUTS, group="law"),
-    Var("desired_pose", _R, "output", "discrete", POSE_UNITS, "desired pose of the trajectory "
+        "object axes (eq. 17 inverted)", size=6, labels=WRENCH_LABELS, depends=_INPUTS,
+        group="law"),
+    Var("desired_pose", _R, "output", "discrete", POSE_UNITS, "desired pose x_d of eq. 18 "
         "(object in dual mode, tool in single mode)", size=7, labels=POSE_LABELS,
         depends=_INPUTS, group="law"),
-    Var("position_error", _R, "output", "discrete", "m", "desired minus measured position",
-        size=3, labels=("x", "y", "z"), depends=_INPUTS, group="law"),
-    Var("orientation_error", _R, "output", "discrete", "rad", "angle of R_d R^T",
-        depends=_INPUTS, group="law"),
+    Var("position_error", _R, "output", "discrete", "m", "desired minus measured position "
+        "(dx of eq. 18)", size=3, labels=("x", "y", "z"), depends=_INPUTS, group="law"),
+    Var("orientation_error", _R, "output", "discrete", "rad", "angle of R_d R^T (the orientation "
+        "part of dx, eq. 18)", depends=_INPUTS, group="law"),
     Var("H_hat", _R, "output", "discrete", "N.m", "time-delay estimate H-hat of the unknown "
         "dynamics (eq. 8)", size=6, labels=JOINT_LABELS, depends=_INPUTS, group="law"),
     Var("force_error", _R, "output", "discrete", WRENCH_UNITS, "wrench error df of eq. 18 "

@@ -36,12 +36,12 @@ _P = lambda M: se3_to_pose(M).tolist()   # noqa: E731
 
 def _arm_outputs(i):
     return (
-        Var(f"q{i}", _R, "output", "continuous", "rad", f"arm {i} joint positions (encoders)",
+        Var(f"q{i}", _R, "output", "continuous", "rad", f"arm {i} joint positions q of eq. 1 (encoders)",
             size=6, labels=JOINT_LABELS, depends=(), group="plant"),
-        Var(f"qd{i}", _R, "output", "continuous", "rad/s", f"arm {i} joint velocities", size=6,
+        Var(f"qd{i}", _R, "output", "continuous", "rad/s", f"arm {i} joint velocities qd of eq. 1", size=6,
             labels=JOINT_LABELS, depends=(), group="plant"),
         Var(f"wrench{i}", _R, "output", "continuous", WRENCH_UNITS, f"arm {i} force/torque sensor: "
-            f"wrench end effector {i} exerts on the object, world axes, about its tool point",
+            f"wrench end effector {i} exerts on the object, world axes, about its tool point (f~ of eq. 1)",
             size=6, labels=WRENCH_LABELS, depends=(), group="plant"),
     )
 
@@ -82,7 +82,7 @@ VARIABLES = (
         list(_D.q2_seed), 6, labels=JOINT_LABELS),
     Var("pedestal", "Boolean", "parameter", "fixed", "", "both arms on their pedestals",
         _D.pedestal),
-    Var("friction", "Boolean", "parameter", "fixed", "", "joint friction (viscous + Coulomb)",
+    Var("friction", "Boolean", "parameter", "fixed", "", "joint friction F of eq. 1 (viscous + Coulomb)",
         _D.friction),
     Var("substep", _R, "parameter", "fixed", "s", "integration sub-step (0: safe default)", 0.0,
         min=0.0),
@@ -90,9 +90,9 @@ VARIABLES = (
         "of the rigid constraints (0, 0: default)", [0.0, 0.0], 2, min=0.0, labels=("kp", "kd")),
     *sensor_rows(SensorParams(), "arm1_", "arm 1 "),
     *sensor_rows(SensorParams(), "arm2_", "arm 2 "),
-    Var("tau1", _R, "input", "continuous", "N.m", "arm 1 joint torques, held over the step",
+    Var("tau1", _R, "input", "continuous", "N.m", "arm 1 joint torques tau of eq. 1, held over the step",
         [0.0] * 6, 6, labels=JOINT_LABELS),
-    Var("tau2", _R, "input", "continuous", "N.m", "arm 2 joint torques, held over the step",
+    Var("tau2", _R, "input", "continuous", "N.m", "arm 2 joint torques tau of eq. 1, held over the step",
         [0.0] * 6, 6, labels=JOINT_LABELS),
     *_arm_outputs(1),
     *_arm_outputs(2),
@@ -114,7 +114,7 @@ VARIABLES = (
         "encoders) or 'flexible' (motor inertia G^2 Jm, spring and damper to the link, "
         "motor-side encoders), both arms", _D.joint_model),
     Var("joint_stiffness", _R, "parameter", "fixed", "N.m/rad", "joint (gear) stiffness, joint "
-        "side, both arms (flexible; defaults are estimates, see plant.surface_contact)",
+        "side, both arms (flexible; the defaults are estimates)",
         list(_JK), 6, min=0.0, min_exclusive=True, labels=JOINT_LABELS),
     Var("joint_damping", _R, "parameter", "fixed", "N.m.s/rad", "joint (gear) damping, joint "
         "side, both arms (flexible)", list(_JD), 6, min=0.0, labels=JOINT_LABELS),

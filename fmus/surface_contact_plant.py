@@ -46,7 +46,7 @@ VARIABLES = (
         "flange frame", se3_to_pose(_D.tool).tolist(), 7, labels=POSE_LABELS),
     Var("pedestal", "Boolean", "parameter", "fixed", "", "PUMA 560 mounted on its pedestal",
         _D.pedestal),
-    Var("friction", "Boolean", "parameter", "fixed", "", "joint friction (viscous + Coulomb)",
+    Var("friction", "Boolean", "parameter", "fixed", "", "joint friction F of eq. 1 (viscous + Coulomb)",
         _D.friction),
     Var("surface_normal", _R, "parameter", "fixed", "1", "surface normal in world (normalised)",
         list(_D.surface_normal), 3, labels=_XYZ),
@@ -59,14 +59,14 @@ VARIABLES = (
     Var("baumgarte", _R, "parameter", "fixed", ("1/s2", "1/s"), "drift corrector gains (kp, kd) "
         "for weld/point (0, 0: default)", [0.0, 0.0], 2, min=0.0, labels=("kp", "kd")),
     *sensor_rows(SensorParams()),
-    Var("tau", _R, "input", "continuous", "N.m", "joint torques, held over the step", [0.0] * 6, 6,
+    Var("tau", _R, "input", "continuous", "N.m", "joint torques tau of eq. 1, held over the step", [0.0] * 6, 6,
         labels=JOINT_LABELS),
-    Var("q", _R, "output", "continuous", "rad", "joint positions (encoders)", size=6,
+    Var("q", _R, "output", "continuous", "rad", "joint positions q of eq. 1 (encoders)", size=6,
         labels=JOINT_LABELS, depends=(), group="plant"),
-    Var("qd", _R, "output", "continuous", "rad/s", "joint velocities", size=6, labels=JOINT_LABELS,
+    Var("qd", _R, "output", "continuous", "rad/s", "joint velocities qd of eq. 1", size=6, labels=JOINT_LABELS,
         depends=(), group="plant"),
     Var("wrench", _R, "output", "continuous", WRENCH_UNITS, "force/torque sensor: wrench the tool "
-        "exerts on the surface, world axes, about the tool point", size=6, labels=WRENCH_LABELS,
+        "exerts on the surface, world axes, about the tool point (f~ of eq. 1)", size=6, labels=WRENCH_LABELS,
         depends=(), group="plant"),
     Var("tip_position", _R, "output", "continuous", "m", "tool point position in world", size=3,
         labels=_XYZ, depends=(), group="plant"),
@@ -80,7 +80,7 @@ VARIABLES = (
         "encoders) or 'flexible' (motor inertia G^2 Jm, spring and damper to the link, "
         "motor-side encoders)", _D.joint_model),
     Var("joint_stiffness", _R, "parameter", "fixed", "N.m/rad", "joint (gear) stiffness, joint "
-        "side (flexible; defaults are estimates, see plant.surface_contact)",
+        "side (flexible; the defaults are estimates)",
         list(_D.joint_stiffness), 6, min=0.0, min_exclusive=True, labels=JOINT_LABELS),
     Var("joint_damping", _R, "parameter", "fixed", "N.m.s/rad", "joint (gear) damping, joint "
         "side (flexible)", list(_D.joint_damping), 6, min=0.0, labels=JOINT_LABELS),

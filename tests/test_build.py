@@ -90,18 +90,55 @@ def test_variable_list_snapshot(dist, model):
     assert [v.valueReference for v in md.modelVariables] == list(range(len(got)))
 
 
+#: Reals with no single unit (no unit attribute): their description names the units
+NO_SINGLE_UNIT = re.compile(r"(arm[12]_)?ft_noise_std")
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_every_variable_has_description_and_every_real_a_defined_unit(dist, model):
     md = _md(dist, model)
     units = {u.name for u in md.unitDefinitions}
     for v in md.modelVariables:
         assert v.description, v.name
-        if v.type == "Real":
+        if v.type == "Real" and NO_SINGLE_UNIT.fullmatch(v.name):
+            # the same number on forces (N) and torques (N.m): no unit is right for it
+            assert v.unit is None, v.name
+            assert "N for the forces, N.m for the torques" in v.description, v.name
+        elif v.type == "Real":
             assert v.unit in units, v.name
         if v.causality in ("parameter", "input"):
             assert v.start is not None, v.name
         else:
             assert v.initial == "calculated" and v.start is None, v.name
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_binaries_are_linux64_only(dist, model):
+    """rifi's loader (fmus/native/rifi_loader.c) is Linux x86-64 only: the FMU claims nothing
+    else (pythonfmu's win64 DLL is dropped), and fmpy reads the same from the zip."""
+    import fmpy
+    with zipfile.ZipFile(dist[model]) as z:
+        binaries = sorted(n for n in z.namelist() if n.startswith("binaries/"))
+    md = _md(dist, model)
+    ident = md.coSimulation.modelIdentifier
+    assert [n for n in binaries if not n.endswith("/")] == [
+        f"binaries/linux64/{ident}.so", f"binaries/linux64/{ident}_pythonfmu.so"]
+    assert all(n.startswith("binaries/linux64/") for n in binaries), binaries
+    assert fmpy.supported_platforms(str(dist[model])) == ["linux64"]
+    assert md.modelExchange is None and ident == model
+
+
+def test_real_start_values_are_written_exactly(dist):
+    """The XML's Real starts read back to the table's doubles (pythonfmu's 16 significant
+    digits wrote q[3] = deg2rad(-190) one ulp off) and are the shortest such text."""
+    import numpy as np
+    md = _md(dist, "ArmController")
+    starts = {v.name: v.start for v in md.modelVariables}
+    assert float(starts["q[3]"]) == float(np.deg2rad(-190.0))
+    assert starts["tau_max[1]"] == "97.6" and float(starts["tau_max[1]"]) == 97.6
+    for v in md.modelVariables:
+        if v.type == "Real" and v.start is not None:
+            assert v.start == repr(float(v.start)).removesuffix(".0"), (v.name, v.start)
 
 
 @pytest.mark.parametrize("model", MODELS)

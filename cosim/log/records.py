@@ -13,7 +13,7 @@ __all__ = ["run_record", "engine_version", "versions", "json_dumps"]
 
 
 def run_record(sc, status, message, t_end, points, **extra):
-    """The `run` metadata record of a log (README "MCAP logs"): how the run ended."""
+    """The `run` metadata record of a log (docs/logs.md): how the run ended."""
     return {"status": status, "message": message, "t_end": repr(t_end), "points": str(points),
             "algorithm": sc.algorithm, "step_size": repr(sc.step_size),
             "guids": json_dumps({n: i.model.guid for n, i in sc.instances.items()}), **extra}

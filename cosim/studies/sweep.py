@@ -409,7 +409,7 @@ def _bar(total, initial, progress):
 # --------------------------------------------------------------------------- command line
 def configure(p):
     from cosim.studies.executor import add_executor_options
-    p.add_argument("sweep", help="sweep TOML file (see the README: Parameter studies)")
+    p.add_argument("sweep", help="sweep TOML file (docs/cli.md: Parameter studies)")
     p.add_argument("-o", "--output", metavar="DIR", default=None,
                    help="output folder (default runs/<sweep name>)")
     add_executor_options(p)

@@ -22,7 +22,12 @@
  *    PYTHONPATH and the host's signal handlers;
  * 3. imports the packages the bundled code needs and reports a missing one through the
  *    FMI logger (fmi2Instantiate returns NULL), never by crashing;
- * 4. dlopen()s pythonfmu's binary (local scope) and forwards every call to it unchanged.
+ * 4. dlopen()s pythonfmu's binary (local scope) and forwards every call to it unchanged:
+ *    one copy per process.  A copy already loaded with the same GNU build ID (an earlier
+ *    extraction's, or another rifi FMU's: every rifi FMU carries the same file) is used
+ *    again.  glibc never unloads that binary (its STB_GNU_UNIQUE symbols make it NODELETE),
+ *    so a host that extracts the FMU afresh for each run (fmpy's simulate_fmu, OSP libcosim)
+ *    kept one more ~0.3 MB copy mapped at every run, whether it unloaded this loader or not.
  * Python is never finalised: it lives until the process exits, as in a Python host.
  * After each instance is made the loader empties pythonfmu's static PyState (its exported
  * finalizePythonInterpreter()): at process exit pythonfmu's C++ static destructor and its
@@ -36,8 +41,11 @@
 #include <Python.h>
 
 #include <dlfcn.h>
+#include <elf.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <limits.h>
+#include <link.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -274,6 +282,77 @@ static int start_python(const char *dir, char *err) {
     return rc;
 }
 
+/* ---- one pythonfmu binary per process ----------------------------------------------------- */
+#define BUILD_ID_MAX 64
+
+/* The GNU build ID among the ELF notes [p, p + n), aligned to `align`; its length, or 0. */
+#define ALIGN_UP(x, a) (((x) + (a) - 1) & ~((size_t)(a) - 1))
+static size_t note_build_id(const unsigned char *p, size_t n, size_t align, unsigned char *out) {
+    size_t off = 0;
+    if (align != 8) align = 4;               /* as glibc reads notes */
+    while (off + sizeof(ElfW(Nhdr)) <= n) {
+        const ElfW(Nhdr) *h = (const ElfW(Nhdr) *)(p + off);
+        size_t name = off + sizeof *h, desc = ALIGN_UP(name + h->n_namesz, align);
+        if (desc + h->n_descsz > n) break;
+        if (h->n_type == NT_GNU_BUILD_ID && h->n_namesz == 4 && memcmp(p + name, "GNU", 4) == 0
+            && h->n_descsz > 0 && h->n_descsz <= BUILD_ID_MAX) {
+            memcpy(out, p + desc, h->n_descsz);
+            return h->n_descsz;
+        }
+        off = ALIGN_UP(desc + h->n_descsz, align);
+    }
+    return 0;
+}
+
+/* The GNU build ID of the ELF file at path (read from its PT_NOTE segments), or 0. */
+static size_t file_build_id(const char *path, unsigned char *out) {
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return 0;
+    size_t got = 0;
+    ElfW(Ehdr) eh;
+    ElfW(Phdr) ph[64];
+    unsigned char notes[4096];
+    if (pread(fd, &eh, sizeof eh, 0) == (ssize_t)sizeof eh && memcmp(eh.e_ident, ELFMAG, SELFMAG) == 0
+        && eh.e_ident[EI_CLASS] == ELFCLASS64 && eh.e_phentsize == sizeof *ph
+        && eh.e_phnum <= sizeof ph / sizeof *ph
+        && pread(fd, ph, eh.e_phnum * sizeof *ph, eh.e_phoff) == (ssize_t)(eh.e_phnum * sizeof *ph))
+        for (size_t i = 0; i < eh.e_phnum && !got; i++)
+            if (ph[i].p_type == PT_NOTE && ph[i].p_filesz <= sizeof notes
+                && pread(fd, notes, ph[i].p_filesz, ph[i].p_offset) == (ssize_t)ph[i].p_filesz)
+                got = note_build_id(notes, ph[i].p_filesz, ph[i].p_align, out);
+    close(fd);
+    return got;
+}
+
+struct twin { const unsigned char *id; size_t n; char name[PATH_MAX]; };
+
+/* dl_iterate_phdr callback: stop at the first loaded object whose build ID is t->id. */
+static int find_twin(struct dl_phdr_info *info, size_t size, void *data) {
+    struct twin *t = data;
+    if (!info->dlpi_name || !info->dlpi_name[0]) return 0;
+    for (int i = 0; i < info->dlpi_phnum; i++) {
+        const ElfW(Phdr) *ph = &info->dlpi_phdr[i];
+        unsigned char id[BUILD_ID_MAX];
+        if (ph->p_type != PT_NOTE) continue;
+        size_t n = note_build_id((const unsigned char *)(info->dlpi_addr + ph->p_vaddr),
+                                 ph->p_memsz, ph->p_align, id);
+        if (n == t->n && memcmp(id, t->id, n) == 0) {
+            snprintf(t->name, sizeof t->name, "%s", info->dlpi_name);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* A handle on a copy of the binary at path already loaded in the process, or NULL. */
+static void *loaded_twin(const char *path) {
+    unsigned char id[BUILD_ID_MAX];
+    struct twin t = {id, file_build_id(path, id), ""};
+    if (!t.n || !dl_iterate_phdr(find_twin, &t)) return NULL;
+    /* by the name it was loaded under: no file is opened (it may be deleted by now) */
+    return dlopen(t.name, RTLD_NOW | RTLD_NOLOAD);
+}
+
 #define FMI_LOAD(n) if (!(r_##n = (__typeof__(&n))dlsym(h, #n))) \
     return fail(err, "rifi: %s has no %s", path, #n);
 static int load_pythonfmu(const char *dir, char *err) {
@@ -282,7 +361,8 @@ static int load_pythonfmu(const char *dir, char *err) {
         return fail(err, "rifi: resources/rifi_python.txt names no model");
     snprintf(path, sizeof path, "%s/%s_pythonfmu.so", dir, model);
     /* never closed: Python objects made through it live as long as the interpreter */
-    void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    void *h = loaded_twin(path);
+    if (!h) h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!h) return fail(err, "rifi: cannot load pythonfmu's binary: %s", dlerror());
     FMI_API(FMI_LOAD)
     r_finalizePythonInterpreter = (void (*)(void))dlsym(h, "finalizePythonInterpreter");
