@@ -1,4 +1,4 @@
-"""Benchmark of the co-simulation master (issue 5).
+"""Benchmark of the co-simulation master.
 
     python benchmarks/bench_cosim.py [--repeat 5] [--scenario scenarios/dual_arm_motion.toml]
 
@@ -14,7 +14,7 @@ Two figures, each the median of >= 5 runs, both paths timed side by side in one 
   log's cost on both paths, (FMUs + MCAP) / (in-process + MCAP cost per step measured
   through the FMUs), the share of a logged run that FMI costs.
 
-Issue 18's figures end the output as one JSON line (``--json``: only that line). Each step
+The figures end the output as one JSON line (``--json``: only that line). Each step
 figure is a difference of medians of loops timed in the same rounds: ``step_us_models`` the
 in-process loop, ``step_us_pythonfmu`` and ``step_us_fmi_project`` the FMU loop's extra split
 by relaying the same calls through do-nothing pythonfmu FMUs, ``step_us_log`` the simulating
@@ -64,8 +64,8 @@ __all__ = ["run_inprocess", "main"]
 _INDEXED = re.compile(r"^(.+)\[(\d+)\]$")
 
 #: The clock of the per-step split (models, FMI, log, reference): this process's CPU time, so
-#: that the figures and their ratios to the reference hold on a shared machine (issue 18: "the
-#: same on a fast or a slow machine"); the real-time factors are wall-clock by definition.
+#: that the figures and their ratios to the reference hold on a shared machine (the
+#: same on a fast or a slow machine); the real-time factors are wall-clock by definition.
 CLOCK = time.process_time
 
 
@@ -428,7 +428,7 @@ def main(argv=None):
     ap.add_argument("--out", default="/tmp/rifi_bench.mcap")
     ap.add_argument("--profile", action="store_true", help="cProfile one MCAP run")
     ap.add_argument("--json", action="store_true",
-                    help="print only the one JSON line of figures (issue 18)")
+                    help="print only the one JSON line of figures")
     args = ap.parse_args(argv)
     if args.json:                      # the report goes nowhere, the JSON line to stdout
         import contextlib
@@ -558,7 +558,7 @@ def _report(args, sc, master, rows):
           f"machine sets the scale: a slower reference means a loaded host)")
     rtf_med, ratio = sim / med["fmu_mcap_loop"], med["cpu_loop_nolog"] / med["inproc"]
     verdict = {True: "met", False: "NOT met"}
-    print(f"  issue 5's targets: real-time factor with MCAP >= 20: {verdict[rtf_med >= 20]} "
+    print(f"  targets: real-time factor with MCAP >= 20: {verdict[rtf_med >= 20]} "
           f"({rtf_med:.2f}); FMI overhead ratio <= 1.25: {verdict[ratio <= 1.25]} ({ratio:.3f})")
     L_proc = (med["fmu_mcap_proc_loop"] - med["fmu_nolog_loop"]) / n
     # the same in the simulating process's CPU time: what logging costs the loop itself,

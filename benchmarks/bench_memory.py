@@ -1,4 +1,4 @@
-"""Peak memory of a run against its length (issue 14): flat when only logging.
+"""Peak memory of a run against its length: flat when only logging.
 
     python benchmarks/bench_memory.py [--scenario scenarios/dual_arm_motion.toml]
                                       [--short 2.5] [--long 400]
@@ -17,7 +17,7 @@ so wall times from different machines can be compared.
     python benchmarks/bench_memory.py --reload [--loads 200] [--executions 40]
 
 measures instead the resident set of one host process that loads the FMUs again and again
-(issue 23): fmpy loading each of the four FMUs from a fresh extraction --loads times
+: fmpy loading each of the four FMUs from a fresh extraction --loads times
 (instantiate, 5 doSteps, terminate, free, unload, delete the folder), and OSP libcosim
 running the dual_arm_step SSP --executions times (80 steps each), then the same loop with
 three CommsDelay FMUs only and with three do-nothing C FMUs (libcosim's own share; the C FMU

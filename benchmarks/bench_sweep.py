@@ -1,4 +1,4 @@
-"""Benchmark of ``rifi sweep``'s executors (issue 17).
+"""Benchmark of ``rifi sweep``'s executors.
 
     python benchmarks/bench_sweep.py [--sweep scenarios/sweep_kappa_stiffness.toml] [--repeat 1]
 

@@ -4,7 +4,7 @@ The stability theory (Theorems 1 and 2) is in controllers.stability.
 
 The names below are imported on first use (PEP 562): ``import controllers.stability`` (the
 theory, in every `rifi run`) then does not import the law, pinocchio and the plant with it
-(issue 18, start-up).
+(a process's start-up).
 """
 
 import importlib

@@ -13,7 +13,7 @@ def _scipy_dgesv():
 
     Why not ``from scipy.linalg.lapack import dgesv``: that import costs a process 0.25-0.8 s
     (scipy.linalg and scipy._lib; measured with -X importtime on the 2-core machines), the
-    extension module alone ~12 ms (issue 18, start-up). Why scipy's dgesv at all: it is the
+    extension module alone costs start-up time. Why scipy's dgesv at all: it is the
     fastest small solve from Python, and the alternatives measured (numpy's own LAPACK
     through numpy.linalg._umath_linalg, Eigen's PartialPivLU) round differently by ~1e-16,
     which the closed loop of the rigid dual-arm scene grows to 2e-10 in 2.5 s: the outputs

@@ -173,7 +173,7 @@ def _command_of(argv):
 def _parser(command=None):
     """The parser; with ``command`` given, only that extension module is imported (the others
     get a placeholder sub-parser): `rifi run` must not pay for importing review, sweep and
-    the rest (issue 18, start-up). Without it (`rifi --help`, a typo) every one is imported."""
+    the rest (they would add to every run's start-up). Without it (`rifi --help`, a typo) every one is imported."""
     p = argparse.ArgumentParser(prog="rifi", description="FMI co-simulation of robust "
                                 "internal-force impedance control of two PUMA 560 arms")
     p.add_argument("--debug", action="store_true",

@@ -82,7 +82,7 @@ _VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunab
 #: here, exactly once per exception (:meth:`TableSlave._escape`): one reference added with
 #: Py_IncRef (the one pythonfmu releases without owning it) and one held by this list, so
 #: the failed instance is kept alive: a small, bounded leak per failure.  The list alone (as
-#: before issue 23) left each of them one reference short: the reference cycle that
+#: before) left each of them one reference short: the reference cycle that
 #: pythonfmu's per-variable getters made hid it until the instance was freed at
 #: fmi2FreeInstance (_no_access); the instance was then freed under the list (SIGSEGV in the
 #: garbage collector after two failures).
@@ -105,7 +105,7 @@ def _check_pythonfmu(resources) -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# Life cycle in a host that loads and frees FMUs many times (issue 23): an FMU's code is
+# Life cycle in a host that loads and frees FMUs many times: an FMU's code is
 # imported once per process under its private package name and stays, shared by every later
 # instance of the same build, of this extraction or of a new one (one build = one name = the
 # same code), so no module is imported twice and nothing grows with the number of loads.

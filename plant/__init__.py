@@ -3,7 +3,7 @@
 Plain classes with a step-style API; no FMI code here (fmus/ adapts them).
 
 The names below are imported on first use (PEP 562): a module that needs plant.errors or
-plant.puma560 (the controllers) does not import both scenes with them (issue 18, start-up).
+plant.puma560 (the controllers) does not import both scenes with them (start-up time).
 """
 
 import importlib

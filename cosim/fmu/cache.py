@@ -1,5 +1,5 @@
 """A per-user cache of what opening an FMU file costs every process: its extracted folder and
-its parsed model description (issue 18, start-up: about 25 ms an FMU for each, measured).
+its parsed model description (each costs a process's start-up some milliseconds an FMU).
 
 Entries are keyed by the SHA-256 of the FMU's bytes, so a rebuilt or copied FMU is never
 confused with another; the parsed description also by the source of cosim/fmu/info.py, whose

@@ -275,7 +275,7 @@ def bound_cases(horizon: float = DEFAULT_HORIZON, rtol: float = 0.005, stiffness
     return out
 
 
-#: The plant sets `rifi explain-bounds` found for the paper's experimental bounds (issue 16 item 4)
+#: The plant sets `rifi explain-bounds` found for the paper's experimental bounds
 EXPERIMENTAL_SETS = SCENARIOS / "experimental_sets.toml"
 
 

@@ -18,7 +18,7 @@ THRESHOLDS = {
     "agree": 0.02,
     # compliant rows bisect to 2 %, and the linearised loop leaves out the contact's unilaterality
     "agree_compliant": 0.05,
-    # issue 16: the exact linearisation crosses 1 at the simulated bound within 2 % (the bisection's width)
+    # the exact linearisation crosses 1 at the simulated bound within 2 % (the bisection's width)
     "exact_vs_sim": 0.02,
     # the paper quotes its bounds to one or two digits ("approximately 0.8": +-0.05 is 6 %)
     "paper": 0.10,

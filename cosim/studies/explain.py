@@ -1,4 +1,4 @@
-"""Can contact compliance alone explain the paper's single-arm experimental bounds? (issue 16, item 4)
+"""Can contact compliance alone explain the paper's single-arm experimental bounds?
 
 Section V-A found kappa* ~ 0.8 (M = kappa J^-T D_bar J^-1; theory 0.5) and the diagonal bound
 (23, 0.8) against the theory's (36, 1.3), a scale s = 23/36 = 0.639 along the ray (36, 1.3).

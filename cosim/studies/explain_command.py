@@ -16,7 +16,7 @@ from cosim.studies.explain import (DEFAULT_ND, DEFAULT_NK, K_RANGE, SCENARIO, TO
 
 
 
-HELP = "search plausible plant parameters (contact, grasp, joints) for the paper's experimental bounds (issue 16)"
+HELP = "search plausible plant parameters (contact, grasp, joints) for the paper's experimental bounds"
 
 
 def _range(text, name, log=False):

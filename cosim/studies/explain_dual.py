@@ -1,5 +1,5 @@
 """Can joint flexibility, with contact and grasp compliance, explain the paper's experimental
-bounds of BOTH set-ups? (issue 16, item 4; ``rifi explain-bounds --setup dual``)
+bounds of BOTH set-ups? (``rifi explain-bounds --setup dual``)
 
 The paper's experiments: single arm (section V-A) kappa* ~ 0.8 and the diagonal bound (23, 0.8)
 against the theory's (36, 1.3), a scale s = 23/36 = 0.639 along that ray; dual arm (section V-B)
@@ -16,7 +16,7 @@ with flexible joints (plant.joint_model = "flexible") K_j = s_K * JOINT_STIFFNES
 flexible_joints: (4e4, 4e4, 2e4, 5e3, 5e3, 5e3) N m/rad) and D_j = 2 zeta_j sqrt(K_j B_j)
 (B_j = G_j^2 Jm_j, puma560.ARMATURE). The bounds are those of the exact linearisation of the
 simulated loop (cosim.theory.linearise, cosim.theory.linearise_dual): no closed form covers flexible joints or a
-compliant grasp, and the linearisation crosses 1 within 1 % of the FMUs' bisection (issue 16:
+compliant grasp, and the linearisation crosses 1 within 1 % of the FMUs' bisection (
 0.4 % and 0.1 % at k_g = 1e6, 1e7; 0.2 % for a flexible single arm). Each bound costs seconds
 (single) to ~10 s (dual), so the search is: a one-at-a-time sensitivity at a base point (which
 two parameters move the bounds most: the map's axes, from the data), a map over those two, and

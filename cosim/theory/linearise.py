@@ -49,7 +49,7 @@ SETTLE_KAPPA = 6.0
 #: contact's columns carried 1e-2 relative noise and the spectral radius moved 0.945 .. 1.05
 #: between steps at 1e9 N/m (eigenvalue condition numbers ~2e8); with 1e6 (a 1e-2 N step at
 #: delta 1e-8, still linear: the law is linear in the wrench, the plant's contact force moves by
-#: ~1e-2 N) the radius agrees to 4 digits across steps 5e-9 .. 2e-8 (issue 16, item 4 of the brief).
+#: ~1e-2 N) the radius agrees to 4 digits across steps 5e-9 .. 2e-8.
 RAD, NEWTON = 1.0, 1e6
 
 

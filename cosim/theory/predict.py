@@ -338,7 +338,7 @@ def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
     {"bound": float or None (no value stabilises the loop), "stiffness", "damping", "note",
     "bound_zoh", "substeps", "exact"}: "bound" with the plant's own sub-steps and sensor timing (the
     improved model), "bound_zoh" the plant discretised exactly with the sensor read at t_k (the
-    model before issue 16), "exact" the bound of the exact linearisation (cosim.theory.linearise; kappa
+    model that came first), "exact" the bound of the exact linearisation (cosim.theory.linearise; kappa
     form up to EXACT_MAX_STIFFNESS only, else None)."""
     from controllers import stability as st
     plant = rig.plant(sc)
