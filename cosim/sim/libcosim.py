@@ -259,15 +259,13 @@ class LibcosimSession:
             return "libcosim gave no message"
 
     def close(self):
-        """Free the execution (libcosim frees its FMU instances) and the archive."""
-        errors = []
-        for name in ("_ex", "_ts", "_obs", "_manip"):
-            if getattr(self, name, None) is not None:
-                setattr(self, name, None)
+        """Free the execution (libcosim frees its FMU instances) and the archive; nothing to
+        report (the session's errors end the run while it steps)."""
+        self._ex = self._ts = self._obs = self._manip = None
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
-        return errors
+        return []
 
 
 def open_libcosim_session(master, stop_flag=()):

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import ScenarioError
+from cosim.errors import AlgebraicLoopError, ScenarioError
 from cosim.log.records import json_dumps, versions
 from cosim.scenario import Scenario
 from cosim.schedule import call_order, schedule
@@ -115,6 +115,12 @@ class Master:
         self.extra = extra
         self.layers = schedule(scenario, extra)
         self.calls = call_order(scenario, extra)
+        # initialization mode's order: the declared dependencies (a CommsDelay's y follows u
+        # there for any N); where a delay of N >= 1 breaks a loop, the stepping order
+        try:
+            self.init_calls = call_order(scenario, extra, initial=True)
+        except AlgebraicLoopError:
+            self.init_calls = self.calls
         self._build_slots(extra)
 
     # -- V: every scalar value the master reads or sets, one float64 slot each ----------

@@ -9,8 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.errors import AlgebraicLoopError, FMUError
-from cosim.schedule import call_order
+from cosim.errors import FMUError
 from cosim.sim.loop import run_loop
 from cosim.sim.records import parameter_error
 from cosim.sim.slave import Slave, make_callbacks
@@ -46,12 +45,8 @@ def _exit_init(master, slaves, V):
     (OSP libcosim does).  A controller's tau is evaluated here from its inputs at t_0; the
     first communication point sets the same inputs again (same values, same sample).
     """
-    try:     # the declared dependencies: a CommsDelay's y follows u there for any N
-        calls = call_order(master.scenario, master.extra, initial=True)
-    except AlgebraicLoopError:    # a delay of N >= 1 breaks a loop: its stepping order
-        calls = master.calls
     for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in \
-            master._compile(slaves, V, "feedthrough", calls):
+            master._compile(slaves, V, "feedthrough", master.init_calls):
         if kind == "set":
             view[:] = V[src]
             if not direct:

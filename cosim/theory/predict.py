@@ -136,12 +136,13 @@ def predict(sc, numerical=True):
     rec["peer_delay"] = peer
     rec["loop_gain_eigenvalues"] = _cplx(g)
     rec["spectral_radius_e0"] = float(np.abs(1.0 - g).max())
-    rec["spectral_radius"] = max(st.delay_loop_radius(x, e) for x in g)   # z^e (z-1) + g = 0
-    rec["kappa_bound"] = st.kappa_bound(e)
     if peer:
         from controllers import peer_delay as pd
         rec["spectral_radius"] = pd.theorem2_delayed_radius(J1, J2, D1, D2, M1, M2, p1, p2, e, peer)
         rec["kappa_bound"] = pd.peer_delay_kappa_bound(e, peer)
+    else:
+        rec["spectral_radius"] = max(st.delay_loop_radius(x, e) for x in g)   # z^e (z-1) + g = 0
+        rec["kappa_bound"] = st.kappa_bound(e)
     rec["stable"] = rec["spectral_radius"] < 1.0
     rec["kappa_bound_e0"] = st.kappa_bound(0)
     arm = arms[0]
