@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
 import sys
 import time
@@ -54,38 +53,19 @@ import fmus.dual_arm_object_plant  # noqa: E402,F401
 import fmus.surface_contact_plant  # noqa: E402,F401
 import plant.dual_arm_object  # noqa: E402,F401
 import plant.surface_contact  # noqa: E402,F401
-from cosim.theory.linearise import adapter_values  # noqa: E402
+import cosim.theory.linearise  # noqa: E402,F401
+import cosim.theory.linearise_dual  # noqa: E402,F401
 from cosim.sim.master import Master  # noqa: E402
 from cosim.log.mcap import layout  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
 
 __all__ = ["run_inprocess", "main"]
 
-_INDEXED = re.compile(r"^(.+)\[(\d+)\]$")
 
 #: The clock of the per-step split (models, FMI, log, reference): this process's CPU time, so
 #: that the figures and their ratios to the reference hold on a shared machine (the
 #: same on a fast or a slow machine); the real-time factors are wall-clock by definition.
 CLOCK = time.process_time
-
-
-def _inputs(sc, inst, names):
-    return {n: [float(x) for x in np.ravel(sc.value(f"{inst}.{n}"))] for n in names}
-
-
-def _apply_events(sc, k, inputs):
-    for ev in sc.events:
-        if ev.k != k:
-            continue
-        for inst, sname, v in ev.sets:
-            m = _INDEXED.match(sname)
-            base, i = (m.group(1), int(m.group(2)) - 1) if m else (sname, None)
-            if inst not in inputs or base not in inputs[inst]:
-                raise ValueError(f"in-process path: event on {inst}.{sname} not supported")
-            if i is None:
-                inputs[inst][base] = [float(v)]
-            else:
-                inputs[inst][base][i] = float(v)
 
 
 # slices of the flat lists the adapters exchange (DualArmObject.outputs_flat and
@@ -97,87 +77,54 @@ _D_IW, _D_XI, _D_H = slice(0, 6), slice(12, 18), slice(29, 35)
 def run_inprocess(sc, link_poses=True):
     """Step the library classes exactly as the adapters and the master do (feedthrough order).
 
-    The same calls as the FMUs make (the flat-list APIs ``evaluate_flat``, ``ee_pose``,
-    ``advance`` / ``outputs_flat``, ``link_poses_flat``) in the master's order, with fresh
-    input lists per call as pythonfmu hands them over: what is left between this and the
-    FMU run is the FMI layer. Supports the shipped scenarios without CommsDelay:
-    single_arm_step (arm1 + SurfaceContactPlant) and dual_arm_* (arm1, arm2 +
-    DualArmObjectPlant). Returns {'time', 'tau1', 'wrench1', 'q1', ... } numpy arrays over
-    the n_steps + 1 points.
+    The scenario's closed loop in-process (cosim.theory.loops.Loop / DualLoop, the loop the
+    exact linearisation steps): each sample the plant's flat outputs, the controllers'
+    ``evaluate_flat`` and ``ee_pose`` (the peer's share_ee_pose) with fresh input lists, then
+    ``commit`` and the plant's step: the calls the FMUs make, so that what is left between this
+    and the FMU run is the FMI layer. Feedthrough scenarios without CommsDelay: single_arm_step
+    (arm1 + SurfaceContactPlant) and dual_arm_* (arm1, arm2 + DualArmObjectPlant). Returns
+    {'time', 'tau1', 'wrench1', 'q1', ... } numpy arrays over the n_steps + 1 points.
     """
-    from controllers.impedance import ArmController
-    from fmus.arm_controller import VARIABLES as ARM_VARS
-    from fmus.arm_controller import params_from_values as arm_params
-
     if sc.algorithm != "feedthrough":
         raise ValueError("in-process path: feedthrough ordering only")
-    models = {n: i.model.model_name for n, i in sc.instances.items()}
-    arms = sorted(n for n, m in models.items() if m == "ArmController")
-    plant_name = next(n for n, m in models.items() if m.endswith("Plant"))
-    dual = models[plant_name] == "DualArmObjectPlant"
-    if any(m == "CommsDelay" for m in models.values()):
+    if any(i.model.model_name == "CommsDelay" for i in sc.instances.values()):
         raise ValueError("in-process path: no CommsDelay")
-    ctrl = {a: ArmController(arm_params(adapter_values(sc, a, ARM_VARS))) for a in arms}
-    inputs = {a: _inputs(sc, a, ("xi", "setpoint")) for a in arms}
-    h, N = sc.step_size, sc.n_steps
+    loop = _Loop(sc)
     rec = {k: [] for k in ("tau1", "tau2", "wrench1", "wrench2", "q1", "q2", "xi_measured1",
                            "internal_wrench1", "H_hat1")}
-    if dual:
-        from fmus.dual_arm_object_plant import VARIABLES as PLANT_VARS
-        from fmus.dual_arm_object_plant import params_from_values as plant_params
-        from plant.dual_arm_object import DualArmObject
-        plant = DualArmObject(plant_params(adapter_values(sc, plant_name, PLANT_VARS)))
-        y = plant.outputs_flat()
-        c1, c2 = ctrl["arm1"], ctrl["arm2"]
-        in1, in2 = inputs["arm1"], inputs["arm2"]
-        for k in range(N + 1):
-            _apply_events(sc, k, inputs)
-            q1, w1, q2, w2 = y[_Q1], y[_W1], y[_Q2], y[_W2]
-            # share_* depend on q and wrench only: arm 2's first, as the master reads them
-            p2 = c2.ee_pose(y[_Q2]).tolist()
-            tau1, d1 = c1.evaluate_flat(y[_Q1], y[_W1], y[_W2], p2, list(in1["setpoint"]),
-                                        list(in1["xi"]))
-            p1 = c1.ee_pose(y[_Q1]).tolist()
-            tau2, d2 = c2.evaluate_flat(y[_Q2], y[_W2], y[_W1], p1, list(in2["setpoint"]),
-                                        list(in2["xi"]))
-            if link_poses:
-                plant.link_poses_flat()
-            for key, v in (("tau1", tau1), ("tau2", tau2), ("wrench1", w1), ("wrench2", w2),
-                           ("q1", q1), ("q2", q2), ("xi_measured1", d1[_D_XI]),
-                           ("internal_wrench1", d1[_D_IW]), ("H_hat1", d1[_D_H])):
+    N = sc.n_steps
+    for k in range(N + 1):
+        loop.apply_events()
+        out = loop.sample()
+        if link_poses:
+            loop.plant.link_poses_flat()
+        (tau1, d1), y = out[0], loop.y
+        if len(out) == 2:
+            for key, v in (("tau2", out[1][0]), ("wrench2", y[_W2]), ("q2", y[_Q2])):
                 rec[key].append(v)
-            if k == N:
-                break
-            c1.commit()
-            c2.commit()
-            plant.advance(tau1, tau2, h)       # tau_k held over [t_k, t_k+1)
-            y = plant.outputs_flat()
-    else:
-        from fmus.surface_contact_plant import VARIABLES as PLANT_VARS
-        from fmus.surface_contact_plant import params_from_values as plant_params
-        from plant.surface_contact import SurfaceContact
-        plant = SurfaceContact(plant_params(adapter_values(sc, plant_name, PLANT_VARS)))
-        y = plant.outputs()
-        c1 = ctrl["arm1"]
-        in1 = inputs["arm1"]
-        for k in range(N + 1):
-            _apply_events(sc, k, inputs)
-            q, w = y.q.tolist(), y.wrench.tolist()
-            tau1, d1 = c1.evaluate_flat(list(q), list(w), None, None, list(in1["setpoint"]),
-                                        list(in1["xi"]))
-            if link_poses:
-                plant.link_poses_flat()
-            for key, v in (("tau1", tau1), ("wrench1", w), ("q1", q),
-                           ("xi_measured1", d1[_D_XI]), ("internal_wrench1", d1[_D_IW]),
-                           ("H_hat1", d1[_D_H])):
-                rec[key].append(v)
-            if k == N:
-                break
-            c1.commit()
-            y = plant.step(tau1, h)             # tau_k held over [t_k, t_k+1)
+            q1, w1 = y[_Q1], y[_W1]
+        else:
+            q1, w1 = y.q, y.wrench
+        for key, v in (("tau1", tau1), ("wrench1", w1), ("q1", q1), ("xi_measured1", d1[_D_XI]),
+                       ("internal_wrench1", d1[_D_IW]), ("H_hat1", d1[_D_H])):
+            rec[key].append(v)
+        if k == N:
+            break
+        loop.advance()           # tau_k held over [t_k, t_k+1)
     out = {k: np.array(v, dtype=float) for k, v in rec.items() if v}
-    out["time"] = sc.start_time + np.arange(N + 1) * h
+    out["time"] = sc.start_time + np.arange(N + 1) * sc.step_size
     return out
+
+
+def _Loop(sc):
+    """The scenario's closed loop in-process, at t_0 (no settling: cosim.theory.loops.build_loop
+    settles it for the linearisation)."""
+    from cosim import rig
+    if sc.instances[rig.plant(sc)].model.model_name == "DualArmObjectPlant":
+        from cosim.theory.linearise_dual import DualLoop
+        return DualLoop(sc)
+    from cosim.theory.linearise import Loop
+    return Loop(sc)
 
 
 def machine_reference():
@@ -296,7 +243,7 @@ class _TypedRelay:
 
 class PythonfmuFloor:
     """Do-nothing pythonfmu FMUs (floor_fmu.py), one per scenario instance, stepped with the
-    master's per-step calls through the loop's raw entry points (cosim.sim.slave.raw_entry).
+    master's per-step calls through the loop's raw entry points (cosim.fmu.fmi.raw_call).
 
     :meth:`time_per_step`: the calls alone, pythonfmu's floor.  :meth:`run_relayed`: the
     calls relayed to fresh adapter objects, the direct path with pythonfmu in between.
@@ -312,7 +259,7 @@ class PythonfmuFloor:
         from pythonfmu import FmuBuilder
 
         from benchmarks.floor_fmu import N_VALUES
-        from cosim.sim.slave import raw_entry
+        from cosim.fmu import fmi
 
         self._master = master
         self._tmp = tempfile.TemporaryDirectory(prefix="rifi_floor_")
@@ -336,11 +283,11 @@ class PythonfmuFloor:
             is_get, n = kind == "get", len(names)
             first = 0 if is_get else N_VALUES        # outputs first, then inputs
             f = self._fmus[name]
-            fn = raw_entry(f._functions["fmi2GetReal" if is_get else "fmi2SetReal"], True)
+            fn = fmi.raw_call(f, "fmi2GetReal" if is_get else "fmi2SetReal", hold_gil=True)
             self._calls.append((is_get, name, fn, ctypes.c_void_p(f.component),
                                 (ctypes.c_uint * n)(*range(first, first + n)),
                                 ctypes.c_size_t(n), (ctypes.c_double * n)()))
-        self._steps = [(raw_entry(f._functions["fmi2DoStep"], True), ctypes.c_void_p(f.component))
+        self._steps = [(fmi.raw_call(f, "fmi2DoStep", hold_gil=True), ctypes.c_void_p(f.component))
                        for f in self._fmus.values()]
 
     def time_per_step(self, n_steps):
@@ -404,11 +351,11 @@ class PythonfmuFloor:
                 s.relay = None
 
     def close(self):
-        from cosim.sim.slave import _drop_pythonfmu_state
+        from cosim.fmu import fmi
         for f in self._fmus.values():
             # before freeInstance, which closes the library: else pythonfmu 0.7.0 corrupts
             # the heap at exit (the instance keeps its own reference to the state until freed)
-            _drop_pythonfmu_state(f)
+            fmi.drop_pythonfmu_state(f)
             f.terminate()
             f.freeInstance()
         self._fmus.clear()
@@ -506,9 +453,45 @@ def _rounds(args, sc, master, master_raw, master_no_tf, floor):
 
 
 def _report(args, sc, master, rows):
-    sim = sc.stop_time - sc.start_time
+    """Print the per-step split of the rounds and return the figures (``--json``)."""
+    d = _split(sc, rows)
+    _print_split(args, sc, rows, d)
+    figures = _figures(sc, rows, d)
+    if args.profile:
+        import cProfile
+        import pstats
+        pr = cProfile.Profile()
+        pr.enable()
+        master.run(args.out)
+        pr.disable()
+        pstats.Stats(pr).sort_stats("tottime").print_stats(20)
+    return figures
+
+
+def _split(sc, rows):
+    """The medians of the rounds and the per-step split derived from them (s a step, this
+    process's CPU time: the loops' CPU times from RunResult.loop_cpu_time, the in-process paths
+    timed with CLOCK): F the FMI cost, L the log's, M the models', F_ad the adapters' own,
+    F_py pythonfmu's, F0 its floor."""
     med = {k: statistics.median(v) for k, v in rows.items()}
     n = sc.n_steps + 1
+    log_cost = med["cpu_loop_mcap"] - med["cpu_loop_nolog"]
+    return {"med": med, "n": n, "sim": sc.stop_time - sc.start_time, "log_cost": log_cost,
+            "F": (med["cpu_loop_nolog"] - med["inproc"]) / n, "L": log_cost / n, "M": med["inproc"] / n,
+            "F0": med["floor"], "F_ad": (med["direct"] - med["inproc"]) / n,
+            "F_py": (med["relayed"] - med["direct"]) / n,
+            "ratio": med["cpu_loop_nolog"] / med["inproc"], "rtf_med": (sc.stop_time - sc.start_time)
+            / med["fmu_mcap_loop"],
+            "L_proc": (med["fmu_mcap_proc_loop"] - med["fmu_nolog_loop"]) / n,
+            # the same in the simulating process's CPU time: what logging costs the loop itself,
+            # whatever the other core (the writer, other work) does to the wall clock
+            "L_cpu": (med["cpu_loop_mcap_proc"] - med["cpu_loop_nolog"]) / n,
+            "L_cpu_in": (med["cpu_loop_mcap"] - med["cpu_loop_nolog"]) / n}
+
+
+def _print_split(args, sc, rows, d):
+    med, n, sim = d["med"], d["n"], d["sim"]
+    F, L, M, F0, F_ad, F_py = d["F"], d["L"], d["M"], d["F0"], d["F_ad"], d["F_py"]
     print(f"scenario {Path(args.scenario).name}: {sim:g} s simulated, {n} points, "
           f"h = {sc.step_size} s, median of {len(rows['inproc'])} runs")
     print(f"  FMUs + MCAP   loop {med['fmu_mcap_loop']:.3f} s  -> real-time factor "
@@ -522,20 +505,11 @@ def _report(args, sc, master, rows):
           f"real-time factor {sim / med['fmu_no_tf_loop']:.2f}")
     print(f"  FMUs, no MCAP loop {med['fmu_nolog_loop']:.3f} s  -> {sim / med['fmu_nolog_loop']:.2f}x")
     print(f"  in-process         {med['inproc']:.3f} s CPU -> {sim / med['inproc']:.2f}x")
-    print(f"  FMI overhead ratio (FMUs no MCAP / in-process, CPU time): "
-          f"{med['cpu_loop_nolog'] / med['inproc']:.3f}")
-    # the per-step split, in this process's CPU time (CLOCK): the loops' CPU times from
-    # RunResult.loop_cpu_time, the in-process paths timed with CLOCK
-    log_cost = med["cpu_loop_mcap"] - med["cpu_loop_nolog"]
+    print(f"  FMI overhead ratio (FMUs no MCAP / in-process, CPU time): {d['ratio']:.3f}")
     print(f"  the same ratio with the MCAP log on both paths, (FMUs + MCAP) / (in-process + "
-          f"MCAP cost): {med['cpu_loop_mcap'] / (med['inproc'] + log_cost):.3f}")
-    F, L, M = ((med["cpu_loop_nolog"] - med["inproc"]) / n, log_cost / n, med["inproc"] / n)
+          f"MCAP cost): {med['cpu_loop_mcap'] / (med['inproc'] + d['log_cost']):.3f}")
     print(f"  per step (CPU time): MCAP log in process {L * 1e6:.0f} us; FMI {F * 1e6:.0f} us; "
           f"models {M * 1e6:.0f} us")
-    F0 = med["floor"]
-    h = sc.step_size
-    F_ad = (med["direct"] - med["inproc"]) / n
-    F_py = (med["relayed"] - med["direct"]) / n
     print(f"  where the FMI cost goes, per step: the adapters' own code {F_ad * 1e6:.0f} us "
           f"(adapter objects called from Python, minus in-process); pythonfmu "
           f"{F_py * 1e6:.0f} us (the same calls relayed through do-nothing pythonfmu FMUs, "
@@ -544,6 +518,7 @@ def _report(args, sc, master, rows):
           f"master's loop and the rest {(F - F_ad - F_py) * 1e6:.0f} us")
     # both targets, as bounds on the model time M, with pythonfmu's share as the least FMI
     # cost no project code can remove
+    h = sc.step_size
     lo, lo_py, hi, hi_py = 4 * F, 4 * F_py, h / 20 - F - L, h / 20 - F_py - L
     print(f"  what the targets need of the models M (now {M * 1e6:.0f} us): a ratio <= 1.25 "
           f"needs M >= 4 F = {lo * 1e6:.0f} us, 20x needs M <= h/20 - F - L = {hi * 1e6:.0f} us; "
@@ -556,35 +531,34 @@ def _report(args, sc, master, rows):
     print(f"  machine reference workload: median {med['reference'] * 1e3:.1f} ms "
           f"(rounds {ref[0] * 1e3:.1f} to {ref[-1] * 1e3:.1f} ms; the same work on a quiet "
           f"machine sets the scale: a slower reference means a loaded host)")
-    rtf_med, ratio = sim / med["fmu_mcap_loop"], med["cpu_loop_nolog"] / med["inproc"]
     verdict = {True: "met", False: "NOT met"}
-    print(f"  targets: real-time factor with MCAP >= 20: {verdict[rtf_med >= 20]} "
-          f"({rtf_med:.2f}); FMI overhead ratio <= 1.25: {verdict[ratio <= 1.25]} ({ratio:.3f})")
-    L_proc = (med["fmu_mcap_proc_loop"] - med["fmu_nolog_loop"]) / n
-    # the same in the simulating process's CPU time: what logging costs the loop itself,
-    # whatever the other core (the writer, other work) does to the wall clock
-    L_cpu = (med["cpu_loop_mcap_proc"] - med["cpu_loop_nolog"]) / n
-    L_cpu_in = (med["cpu_loop_mcap"] - med["cpu_loop_nolog"]) / n
+    print(f"  targets: real-time factor with MCAP >= 20: {verdict[d['rtf_med'] >= 20]} "
+          f"({d['rtf_med']:.2f}); FMI overhead ratio <= 1.25: {verdict[d['ratio'] <= 1.25]} "
+          f"({d['ratio']:.3f})")
     print(f"  the MCAP log in a writer process (rifi run): loop {med['fmu_mcap_proc_loop']:.3f} s "
-          f"-> {sim / med['fmu_mcap_proc_loop']:.2f}x; its cost in the loop {L_proc * 1e6:.0f} us "
-          f"a step (in process: {L * 1e6:.0f} us); in the loop's CPU time {L_cpu * 1e6:.1f} us "
-          f"a step (in process: {L_cpu_in * 1e6:.1f} us)")
+          f"-> {sim / med['fmu_mcap_proc_loop']:.2f}x; its cost in the loop {d['L_proc'] * 1e6:.0f} us "
+          f"a step (in process: {L * 1e6:.0f} us); in the loop's CPU time {d['L_cpu'] * 1e6:.1f} us "
+          f"a step (in process: {d['L_cpu_in'] * 1e6:.1f} us)")
     print(f"  whole process `rifi run {Path(args.scenario).name} -o X.mcap`: "
           f"{med['whole_process']:.2f} s")
+
+
+def _figures(sc, rows, d):
+    """The figures of ``--json``: the medians' split, then the same from each path's fastest
+    round (additive noise, other work on the host or a VM's stolen time, only ever slows a
+    round, so the minimum is the steadier estimate on a shared machine)."""
+    med, n, M, F, F_py = d["med"], d["n"], d["M"], d["F"], d["F_py"]
     ref_s = med["reference"]
     total = med["cpu_loop_mcap_proc"] / n
     figures = {
         "reference_ms": ref_s * 1e3, "step_us_total": total * 1e6, "step_us_models": M * 1e6,
         "step_us_fmi_project": (F - F_py) * 1e6, "step_us_pythonfmu": F_py * 1e6,
-        "step_us_log": L_cpu * 1e6, "step_us_log_wall": L_proc * 1e6,
-        "step_us_log_in_process": L * 1e6, "step_us_log_in_process_cpu": L_cpu_in * 1e6,
+        "step_us_log": d["L_cpu"] * 1e6, "step_us_log_wall": d["L_proc"] * 1e6,
+        "step_us_log_in_process": d["L"] * 1e6, "step_us_log_in_process_cpu": d["L_cpu_in"] * 1e6,
         "total_over_reference": total / ref_s, "models_over_reference": M / ref_s,
-        "rtf_fmu_mcap": sim / med["fmu_mcap_proc_loop"],
-        "rtf_fmu_mcap_in_process": rtf_med, "whole_process_s": med["whole_process"],
-        "fmi_overhead_ratio": ratio}
-    # the same split from each path's fastest round: additive noise (other work on the host,
-    # a VM's stolen time) only ever slows a round, so the minimum is the steadier estimate on a
-    # shared machine; the medians above are what the issue quotes
+        "rtf_fmu_mcap": d["sim"] / med["fmu_mcap_proc_loop"],
+        "rtf_fmu_mcap_in_process": d["rtf_med"], "whole_process_s": med["whole_process"],
+        "fmi_overhead_ratio": d["ratio"]}
     lo = {k: min(v) for k, v in rows.items()}
     m_lo, f_lo = lo["inproc"] / n, (lo["cpu_loop_nolog"] - lo["inproc"]) / n
     f_py_lo = (lo["relayed"] - lo["direct"]) / n
@@ -594,14 +568,6 @@ def _report(args, sc, master, rows):
         "min_step_us_log": (lo["cpu_loop_mcap_proc"] - lo["cpu_loop_nolog"]) / n * 1e6,
         "min_total_over_reference": lo["cpu_loop_mcap_proc"] / n / lo["reference"],
         "min_models_over_reference": m_lo / lo["reference"], "min_whole_process_s": lo["whole_process"]})
-    if args.profile:
-        import cProfile
-        import pstats
-        pr = cProfile.Profile()
-        pr.enable()
-        master.run(args.out)
-        pr.disable()
-        pstats.Stats(pr).sort_stats("tottime").print_stats(20)
     return figures
 
 

@@ -159,6 +159,33 @@ def _pose(M):
     return pose
 
 
+@dataclasses.dataclass(slots=True)
+class LawOutput:
+    """What the law computes at one sample (ArmController._law), for evaluate() and
+    evaluate_flat(). The vectors are lists of floats unless noted, not always new ones
+    (single mode: internal_wrench is the wrench input; a held pose is the trajectory's).
+
+    A slotted dataclass, not frozen (a frozen one takes ~1 us to build): building it and
+    reading the nine fields evaluate_flat() needs costs ~35 ns more than a tuple and its
+    unpacking, a NamedTuple ~130 ns.
+    """
+
+    tau: np.ndarray                  # (6,) saturated joint torque (eq. 19 / 24), N m
+    tau_demand: np.ndarray           # (6,) the torque before saturation
+    internal_wrench: list            # f_I (eqs. 14/33; single mode: the measured wrench f)
+    internal_wrench_desired: list    # f_Id (eq. 17; single mode: f_d = xi)
+    xi_measured: list                # dual: J_o^T f_I in object axes; single: f
+    desired_pose: list               # 7: the desired object pose (dual) or tool pose (single)
+    desired_ee_position: list        # 3: the desired end-effector position
+    desired_ee_rotation: np.ndarray  # (3, 3) R_d, the desired end-effector rotation
+    position_error: list             # 3: desired minus measured position (object or tool)
+    orientation_error: float         # |log3(R_d R^T)|, rad
+    H_hat: np.ndarray                # (6,) the estimate of eq. 8 (this sample's cached array)
+    force_error: list                # df = f_I - f_Id (eq. 13 / 24)
+    tool_placement: pin.SE3          # oMf, the measured tool pose (nominal kinematics)
+    time: float                      # t_k = k h
+
+
 class ArmController:
     """The law of eq. 19 (dual) or eq. 24 (single) for one PUMA 560, sampled every h.
 
@@ -319,25 +346,25 @@ class ArmController:
                 raise ControllerError("peer (PeerData) is required in mode='dual', got None")
             f_peer = _vec("peer.wrench", peer.wrench, 6).tolist()
             x_peer = _vec("peer.ee_pose", peer.ee_pose, 7).tolist()[:3]
-        (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, (ee_pos, R_d), pos_err, rot_norm, H_hat,
-         df, oMf, t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
-        desired_pose = np.array(obj_pose)
+        r = self._law(q, f, f_peer, x_peer, setpoint, xi)
+        tau = r.tau
+        desired_pose = np.array(r.desired_pose)
         diagnostics = {
-            "ee_pose": _pose(oMf),
-            "internal_wrench": np.array(f_I),
-            "internal_wrench_desired": np.array(f_Id),
-            "xi_measured": np.array(xi_meas),
+            "ee_pose": _pose(r.tool_placement),
+            "internal_wrench": np.array(r.internal_wrench),
+            "internal_wrench_desired": np.array(r.internal_wrench_desired),
+            "xi_measured": np.array(r.xi_measured),
             "desired_pose": desired_pose,
-            "position_error": np.array(pos_err),
-            "orientation_error": np.float64(rot_norm),
-            "H_hat": H_hat.copy(),   # the array is cached for this sample (_kin)
-            "force_error": np.array(df),
-            "tau_demand": tau_demand,
-            "saturated": tau != tau_demand,
-            "desired_ee_pose": (rt_to_pose(np.array(ee_pos), R_d) if self._dual
-                                else desired_pose.copy()),
+            "position_error": np.array(r.position_error),
+            "orientation_error": np.float64(r.orientation_error),
+            "H_hat": r.H_hat.copy(),   # the array is cached for this sample (_kin)
+            "force_error": np.array(r.force_error),
+            "tau_demand": r.tau_demand,
+            "saturated": tau != r.tau_demand,
+            "desired_ee_pose": (rt_to_pose(np.array(r.desired_ee_position), r.desired_ee_rotation)
+                                if self._dual else desired_pose.copy()),
             "sample": np.int64(self._k),
-            "time": np.float64(t),
+            "time": np.float64(r.time),
         }
         return tau.copy(), diagnostics
 
@@ -356,26 +383,21 @@ class ArmController:
         if self._dual:
             q, f, setpoint, xi, f_peer, x_peer = _input_lists(
                 _DUAL_INPUTS, (q, wrench, setpoint, xi, peer_wrench, peer_ee_pose))
-            x_peer = x_peer[:3]
         else:
             q, f, setpoint, xi = _input_lists(_SINGLE_INPUTS, (q, wrench, setpoint, xi))
-        (tau, _demand, f_I, f_Id, xi_meas, obj_pose, _ee, pos_err, rot_norm, H_hat, df, _oMf,
-         _t) = self._law(q, f, f_peer, x_peer, setpoint, xi)
-        # one list of floats in table order (the FMU writes it with one slice assignment)
-        flat = f_I + f_Id + xi_meas + obj_pose + pos_err
-        flat.append(rot_norm)
-        flat += H_hat.tolist()
-        flat += df
-        return tau.tolist(), flat
+        r = self._law(q, f, f_peer, x_peer, setpoint, xi)
+        # one list of floats in table order (the FMU writes it with one slice assignment),
+        # built in one expression (no intermediate lists)
+        return r.tau.tolist(), [*r.internal_wrench, *r.internal_wrench_desired, *r.xi_measured,
+                                *r.desired_pose, *r.position_error, r.orientation_error,
+                                *r.H_hat.tolist(), *r.force_error]
 
     def _law(self, q, f, f_peer, x_peer, setpoint, xi):
         """The law at sample k from checked inputs, lists of floats (f_peer, x_peer None in
-        single mode).
+        single mode; of x_peer, the peer's end-effector pose or position, the first three
+        numbers are read).
 
-        Stores the pending sample for commit(); returns (tau, tau_demand, f_I, f_Id, xi_meas,
-        obj_pose, (ee_pos, R_d), pos_err, rot_norm, H_hat, df, oMf, t): f_I, f_Id, xi_meas,
-        obj_pose, pos_err, df and ee_pos (the desired end-effector position; R_d its
-        rotation) lists of floats, rot_norm the angle |log3(R_d R^T)|.
+        Stores the pending sample for commit(); returns a :class:`LawOutput`.
         The 6-vector algebra runs on Python floats (a numpy call on 6 numbers costs ~0.5 us,
         a float operation ~30 ns), in the order of the vector expressions in the comments.
         Products use ndarray.dot: the same BLAS call as @, with ~0.3 us less dispatch.
@@ -433,8 +455,8 @@ class ArmController:
 
         self._pending = (q, tau, traj, setpoint)
         r0, r1, r2 = rot_err
-        return (tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, (ee_pos, R_d), pos_err,
-                math.sqrt(r0 * r0 + r1 * r1 + r2 * r2), H_hat, df, oMf, t)
+        return LawOutput(tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, ee_pos, R_d, pos_err,
+                         math.sqrt(r0 * r0 + r1 * r1 + r2 * r2), H_hat, df, oMf, t)
 
     def _rhs(self, J, qd, Jdqd, accel_d, twist_d, dx, df):
         """nu - Jdot qd (eqs. 18, 11) for the M of the diagonal and full forms, or given B, K."""

@@ -634,6 +634,21 @@ def contact_loop_model(
     -------
     ContactLoopModel
     """
+    J, D, D_bar, M, B, K, Kc, Cc, h, e, Fv, Ks = _contact_loop_inputs(
+        J, D, D_bar, M, B, K, k_contact, c_contact, h, normal, extra_delay, joint_damping,
+        static_stiffness)
+    Ac, Bc, Cf = _contact_plant(J, D, Kc, Cc, Fv, Ks)
+    sampled = _sampled_plant(Ac, Bc, h, substeps)
+    gains = _contact_law_gains(J, D_bar, M, B, K, Kc, Cc, h)
+    Phi, Gam, C_force = _contact_loop_matrices(J, Kc, Cc, Cf, sampled, gains, e, substeps)
+    return ContactLoopModel(Phi=Phi, Gamma=Gam, C_force=C_force)
+
+
+def _contact_loop_inputs(J, D, D_bar, M, B, K, k_contact, c_contact, h, normal, extra_delay,
+                         joint_damping, static_stiffness):
+    """The arguments of :func:`contact_loop_model` checked and as arrays, in the order it
+    checks them: (J, D, D_bar, M, B, K, K_c, C_c, h, e, F_v, K_s), with F_v and K_s zero
+    matrices when not given."""
     J = _jacobian("J", J)
     D = _spd("D", D)
     D_bar = _spd("D_bar", D_bar)
@@ -649,9 +664,16 @@ def contact_loop_model(
     else:
         Fv = np.asarray(joint_damping, dtype=float)
         Fv = _psd("joint_damping", np.diag(Fv) if Fv.shape == (6,) else Fv)
-
     Ks = np.zeros((6, 6)) if static_stiffness is None else _matrix("static_stiffness", static_stiffness, (6, 6))
-    # continuous plant x = [dq, dqd]: xdot = Ac x + Bc tau
+    return J, D, D_bar, M, B, K, Kc, Cc, h, e, Fv, Ks
+
+
+def _contact_plant(J, D, Kc, Cc, Fv, Ks):
+    """The continuous plant of :func:`contact_loop_model`: eq. 1 linearised about the contact
+    equilibrium, D dqdd = dtau - F_v dqd - K_s dq - J^T f with f = K_c J dq + C_c J dqd.
+
+    Returns (Ac, Bc, Cf): xdot = Ac x + Bc tau for x = [dq, dqd], and the sensed wrench
+    f = Cf x."""
     Dinv = np.linalg.inv(D)
     Ac = np.zeros((12, 12))
     Ac[:6, 6:] = np.eye(6)
@@ -659,24 +681,50 @@ def contact_loop_model(
     Ac[6:, 6:] = -Dinv @ (J.T @ Cc @ J + Fv)
     Bc = np.vstack([np.zeros((6, 6)), Dinv])
     Cf = np.hstack([Kc @ J, Cc @ J])  # sensed wrench of a plant state
+    return Ac, Bc, Cf
+
+
+def _sampled_plant(Ac, Bc, h, substeps):
+    """The plant over one sample with the torque held: (Ad, Bd, Af, Bf).
+
+    substeps None: the exact zero-order hold (expm of the augmented system), Af = Bf = None.
+    n: n semi-implicit Euler sub-steps (:func:`_euler_substeps`), (Af, Bf) up to the start of
+    the last sub-step, where the sensor reads the wrench."""
     if substeps is None:
         aug = np.zeros((18, 18))
         aug[:12, :12] = Ac * h
         aug[:12, 12:] = Bc * h
         import scipy.linalg   # here, not at import: 0.3-0.5 s of `rifi run`'s start-up
         E = scipy.linalg.expm(aug)  # zero-order hold, exact
-        Ad, Bd = E[:12, :12], E[:12, 12:]
-    else:
-        Ad, Bd, Af, Bf = _euler_substeps(Ac, Bc, h, substeps)
+        return E[:12, :12], E[:12, 12:], None, None
+    return _euler_substeps(Ac, Bc, h, substeps)
 
-    # controller: tau_k = Fq q_k + Fv v_k + Fq1 q_{k-1} + Fq2 q_{k-2} + tau_{k-1} + Ffd f_dk
+
+def _contact_law_gains(J, D_bar, M, B, K, Kc, Cc, h):
+    """The law of eq. 24 with the estimate of eq. 8 and controllers/tde.py's finite
+    differences, linearised in contact:
+    tau_k = Fq q_k + Fv v_k + Fq1 q_{k-1} + Fq2 q_{k-2} + tau_{k-1} + Ffd f_dk.
+
+    Returns (Kf, Fq, Fv, Fq1, Fq2, Ffd), Kf = D_bar J^-1 M^-1 the gain on the sensed wrench
+    (Fq and Fv include the wrench K_c J q_k + C_c J v_k)."""
     Kf = D_bar @ np.linalg.solve(J, np.linalg.inv(M))  # D_bar J^-1 M^-1 (eq. 24)
     Fq = -Kf @ (B @ J / h + K @ J + Kc @ J) - D_bar / h**2  # eq. 24 and qdd_{k-1} of eq. 8
     Fq1 = Kf @ B @ J / h + 2.0 * D_bar / h**2
     Fq2 = -D_bar / h**2
     Fv = -Kf @ Cc @ J  # damper part of the sensed wrench
     Ffd = Kf
+    return Kf, Fq, Fv, Fq1, Fq2, Ffd
 
+
+def _contact_loop_matrices(J, Kc, Cc, Cf, sampled, gains, e, substeps):
+    """Phi, Gamma and C_force of :class:`ContactLoopModel` from the sampled plant
+    (:func:`_sampled_plant`) and the law's gains (:func:`_contact_law_gains`).
+
+    State z_k = [dq_k, dqd_k, q_{k-1}, q_{k-2}, (f_k,) tau_{k-1}, ..., tau_{k-L}], L = max(1, e);
+    f_k, the sensor reading, is a state only with sub-steps. The plant holds tau_k (e = 0, the
+    one-sample delay of eq. 27) or tau_{k-e}."""
+    Ad, Bd, Af, Bf = sampled
+    Kf, Fq, Fv, Fq1, Fq2, Ffd = gains
     L = max(1, e)
     w = 0 if substeps is None else 6  # the sensor reading as a state
     n = 24 + w + 6 * L
@@ -716,7 +764,7 @@ def contact_loop_model(
         C_force[:, iq], C_force[:, iv] = Kc @ J, Cc @ J
     else:
         C_force[:, iff] = np.eye(6)
-    return ContactLoopModel(Phi=Phi, Gamma=Gam, C_force=C_force)
+    return Phi, Gam, C_force
 
 
 def _euler_substeps(Ac, Bc, h, n):

@@ -25,6 +25,8 @@ operations, so that a sample costs a list look-up instead of ~12 us of scalar ev
 Tests check it against ``evaluate`` and ``ee_point``.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 import pinocchio as pin
 
@@ -37,6 +39,7 @@ __all__ = [
     "ee_from_object",
     "RigidGrasp",
     "TrajectorySamples",
+    "Sample",
     "quat_to_matrix",
     "matrix_to_quat",
     "pose_to_rt",
@@ -237,12 +240,22 @@ class RigidGrasp:
         return out
 
 
+class Sample(NamedTuple):
+    """The desired motion at one sample: the object's pose (7), the end effector's position (3),
+    rotation ((3, 3) array), twist (6) and acceleration (6); lists of floats but the rotation,
+    read-only.  A named tuple: the law unpacks it on its hot path."""
+
+    pose: list
+    ee_position: list
+    ee_rotation: np.ndarray
+    ee_twist: list
+    ee_accel: list
+
+
 class TrajectorySamples:
     """An ObjectTrajectory and the end effector's trajectory at the samples t_k = k h.
 
-    ``row(k)`` is (object pose (7), end-effector position (3), rotation ((3, 3) array),
-    twist (6), acceleration (6)) at t_k = k h, lists of floats but the rotation; treat them
-    as read-only.  Without a grasp the end effector is the trajectory's own frame (single
+    ``row(k)`` is the :class:`Sample` at t_k = k h.  Without a grasp the end effector is the trajectory's own frame (single
     mode).  The moving samples are computed BLOCK at a time with array operations; the
     rests before and after the motion are computed once.
 
@@ -292,8 +305,8 @@ class TrajectorySamples:
 
     def _row_of(self, point):
         ee = point if self.grasp is None else self.grasp.ee_point(point)
-        return (point.pose().tolist(), ee.position.tolist(), ee.rotation, ee.twist.tolist(),
-                ee.accel.tolist())
+        return Sample(point.pose().tolist(), ee.position.tolist(), ee.rotation, ee.twist.tolist(),
+                      ee.accel.tolist())
 
     def row(self, k):
         """The samples at t_k = k h (the tests of ObjectTrajectory.evaluate on the same t)."""
@@ -308,7 +321,7 @@ class TrajectorySamples:
             self._fill(k)
             j = 0
         r = self._lists[j]   # [pose 7, ee position 3, twist 6, accel 6]
-        return r[:7], r[7:10], self._Re[j], r[10:16], r[16:]
+        return Sample(r[:7], r[7:10], self._Re[j], r[10:16], r[16:])
 
     def _fill(self, k):
         """The moving samples k, k + 1, ... (at most BLOCK)."""

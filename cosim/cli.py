@@ -79,17 +79,18 @@ def _theory_fn():
     """scenario -> the theory record per segment between parameter-changing events
     (cosim.theory.predict.segments), if cosim.theory.predict can be imported (it needs controllers/,
     plant/); a prediction that fails is recorded as unavailable, with the reason."""
+    from cosim.theory.record import Unavailable
     try:
         from cosim.theory.predict import predict, segments
     except ImportError as e:
         reason = f"cosim.theory.predict: {e}"   # e is unbound once the except block ends
-        return lambda sc: {"available": False, "reason": reason}
+        return lambda sc: Unavailable(reason=reason)
 
     def safe(sc):
         try:
             return predict(sc, numerical=False)     # never half a minute before a run
         except Exception as e:  # noqa: BLE001 - the theory record must not stop a run
-            return {"available": False, "reason": f"{type(e).__name__}: {e}"}
+            return Unavailable(reason=f"{type(e).__name__}: {e}")
     return lambda sc: segments(sc, safe)
 
 
@@ -158,9 +159,9 @@ def _cmd_theory(args):
         print(f"rifi theory: {sc.path}: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.json:
-        print(json.dumps(data, indent=2, default=str))
+        print(json.dumps(data.as_dict(), indent=2, default=str))
     else:
-        from cosim.theory.predict import format_text
+        from cosim.theory.text import format_text
         print(format_text(data))
     return EXIT_OK
 

@@ -12,6 +12,8 @@ __all__ = ["jsonable", "toml_value"]
 
 def jsonable(obj):
     """Plain JSON data: numpy scalars and arrays to Python, inf and nan to None."""
+    if hasattr(obj, "as_dict"):              # a record (cosim.theory.record, cosim.studies.bound)
+        return jsonable(obj.as_dict())
     if isinstance(obj, dict):
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -32,6 +32,18 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
     from the bundled sources when the build left ``rifi_build.json`` in the resources.
     """
     lay = layout_of(cls)
+    _set_header(root, cls, resources)
+    _add_unit_definitions(root, cls, lay)
+    _add_vendor_annotations(root, cls)
+    _complete_variables(root, cls, lay)
+    _set_model_structure(root, lay)
+    return root
+
+
+def _set_header(root: Element, cls, resources: str | None) -> None:
+    """The root's attributes: the GUID of ``rifi_build.json`` in the resources (when the
+    build left one), the description (the first line of the class docstring), author and
+    version."""
     if resources:
         stamp = os.path.join(resources, "rifi_build.json")
         if os.path.exists(stamp):
@@ -41,9 +53,13 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
     root.set("author", "rifi")
     root.set("version", "0.1.0")
 
-    # UnitDefinitions: right after <CoSimulation> (FMI 2.0 schema order).  A Real whose table
-    # unit is "" has no single unit (e.g. ft_noise_std: N for forces, N.m for torques): it gets
-    # no unit attribute, and its description says which units apply
+
+def _add_unit_definitions(root: Element, cls, lay) -> None:
+    """UnitDefinitions of the units the Real variables use, right after <CoSimulation> (FMI
+    2.0 schema order); FmuError for a unit that UNITS does not define.
+
+    A Real whose table unit is "" has no single unit (e.g. ft_noise_std: N for forces, N.m
+    for torques): it gets no unit attribute, and its description says which units apply."""
     used = sorted({u for vr, u in enumerate(lay.units) if lay.rows[vr].type == "Real" and u})
     units = Element("UnitDefinitions")
     for name in used:
@@ -54,9 +70,14 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
     pos = list(root).index(root.find("CoSimulation")) + 1
     root.insert(pos, units)
 
+
+def _add_vendor_annotations(root: Element, cls) -> None:
+    """VendorAnnotations/Tool "rifi" before ModelVariables: the class's VENDOR_ANNOTATION and
+    ExclusiveMinimum, the variables whose minimum is exclusive (read back by
+    cosim/scenario.py, which checks ranges before FMUs start); nothing when both are empty."""
     annotation = dict(cls.VENDOR_ANNOTATION or {})
     exclusive = [r.name for r in cls.VARIABLES if r.min_exclusive]
-    if exclusive:   # read back by cosim/scenario.py, which checks ranges before FMUs start
+    if exclusive:
         annotation["ExclusiveMinimum"] = {"variables": " ".join(exclusive)}
     if annotation:
         va = Element("VendorAnnotations")
@@ -65,6 +86,11 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
             SubElement(tool, tag, attrib)
         root.insert(list(root).index(root.find("ModelVariables")), va)
 
+
+def _complete_variables(root: Element, cls, lay) -> None:
+    """Each ScalarVariable from its table row: unit, the shortest exact start of Real
+    parameters and inputs, min/max, initial ("exact" for parameters, "calculated" for
+    outputs, which lose their start); FmuError when ModelVariables is not in table order."""
     svs = root.find("ModelVariables").findall("ScalarVariable")
     for vr, sv in enumerate(svs):
         row = lay.rows[vr]
@@ -88,17 +114,18 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
             sv.set("initial", "calculated")
             typ.attrib.pop("start", None)
 
-    # ModelStructure: indices are 1-based positions in ModelVariables (= vr + 1)
-    structure = root.find("ModelStructure")
-    for child in list(structure):
-        structure.remove(child)
+
+def _output_dependencies(lay) -> dict:
+    """{vr: sorted 1-based ModelVariables indices} of each output's direct-feedthrough
+    inputs (the rows' ``depends``; an elementwise output element depends on the same element
+    of each input)."""
     index_of = {}
     for vr, row in enumerate(lay.rows):
         index_of.setdefault(row.name, []).append(vr + 1)
-    params = [vr + 1 for vr, r in enumerate(lay.rows) if r.causality == "parameter"]
-    outputs = [(vr, r) for vr, r in enumerate(lay.rows) if r.causality == "output"]
     deps_of = {}
-    for vr, row in outputs:
+    for vr, row in enumerate(lay.rows):
+        if row.causality != "output":
+            continue
         deps = []
         for d in row.depends or ():
             if row.elementwise:
@@ -107,14 +134,24 @@ def complete_model_description(root: Element, cls, resources: str | None = None)
             else:
                 deps.extend(index_of[d])
         deps_of[vr] = sorted(deps)
-    if outputs:
+    return deps_of
+
+
+def _set_model_structure(root: Element, lay) -> None:
+    """ModelStructure rebuilt: Outputs with their dependencies and InitialUnknowns, the same
+    outputs depending on those inputs plus the parameters (knowns with initial="exact").
+    Indices are 1-based positions in ModelVariables (= vr + 1)."""
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    params = [vr + 1 for vr, r in enumerate(lay.rows) if r.causality == "parameter"]
+    deps_of = _output_dependencies(lay)   # in vr order: the outputs' order
+    if deps_of:
         node = SubElement(structure, "Outputs")
-        for vr, _row in outputs:
+        for vr, deps in deps_of.items():
             SubElement(node, "Unknown", {"index": str(vr + 1),
-                                         "dependencies": " ".join(map(str, deps_of[vr]))})
-        # Initialization: the same inputs plus the parameters (knowns with initial="exact")
+                                         "dependencies": " ".join(map(str, deps))})
         node = SubElement(structure, "InitialUnknowns")
-        for vr, _row in outputs:
+        for vr, deps in deps_of.items():
             SubElement(node, "Unknown", {"index": str(vr + 1),
-                                         "dependencies": " ".join(map(str, sorted(deps_of[vr] + params)))})
-    return root
+                                         "dependencies": " ".join(map(str, sorted(deps + params)))})

@@ -173,8 +173,20 @@ class DualArmObject:
                      Puma560(p.pedestal, p.tool2, p.base2, p.friction))
         self.mass = p.object_mass
         self.inertia_principal = rod_inertia(self.mass, p.object_length)
-        # initial configuration: each arm's tool at object_pose0 * grasp_i^-1
         oMo0 = pose_to_se3(p.object_pose0, "object_pose0")
+        qs = self._initial_joints(oMo0)
+        flexible = p.joint_model == "flexible"
+        q = self._build_model(qs, oMo0, flexible)
+        self._tau = self._static_torques(qs, oMo0)
+        self._set_springs(sensor)
+        h_max = self._set_joint_model(q, qs, flexible)
+        self._set_substep(qs, h_max)
+        self._init_dynamics(q, flexible)
+
+    def _initial_joints(self, oMo0):
+        """[q1, q2]: each arm's tool at object_pose0 * grasp_i^-1 (inverse kinematics from the
+        seeds); PlantError naming the arm that cannot reach its grasp."""
+        p = self.params
         qs = []
         for i, (arm, seed) in enumerate(zip(self.arms, (p.q1_seed, p.q2_seed))):
             try:
@@ -182,8 +194,12 @@ class DualArmObject:
             except PlantError as e:
                 raise PlantError(f"grasp{i + 1}: arm {i + 1} cannot reach its grasp of object_pose0="
                                  f"{list(np.round(p.object_pose0, 4))}: {e}") from None
-        # --- the combined model --------------------------------------------------------------
-        flexible = p.joint_model == "flexible"
+        return qs
+
+    def _build_model(self, qs, oMo0, flexible):
+        """The combined model of both arms and (free object) the rod (dual_model.build_model),
+        its data and the fixed poses of the clamped object; returns the initial configuration
+        q (nq) with the free rod placed on arm 1's grasp."""
         ids = build_model(self.arms, self.grasps, self.mass, self.inertia_principal, self.free, flexible)
         self._ids, model = ids, ids.model
         self._pose_frames = ids.link_fids[0] + ids.link_fids[1]
@@ -199,16 +215,25 @@ class DualArmObject:
         self._pose_fixed = se3_to_pose(oMo0)
         # fixed world grasp frames of the clamped object: the tool poses at q0 (exactly consistent)
         self._oMg_fixed = [self.arms[i].fkine_se3(qs[i]) for i in range(2)]
-        # each arm carries an equal share of the weight at the object frame, moved to its tool
-        # point: the static start with zero internal wrench (eqs. 14-15), so the controllers
-        # see no internal-force error at t0
-        f_half = np.array([0.0, 0.0, 0.5 * p.object_weight])
+        return q
+
+    def _static_torques(self, qs, oMo0):
+        """The held torques before the first step (12): tau_i = g_i(q_i) + J_i^T w_i, each arm
+        carrying an equal share of the weight at the object frame moved to its tool point, the
+        static start with zero internal wrench (eqs. 14-15), so the controllers see no
+        internal-force error at t0."""
+        f_half = np.array([0.0, 0.0, 0.5 * self.params.object_weight])
         x_obj = oMo0.translation
         w = [np.concatenate((f_half, np.cross(x_obj - self.arms[i].fkine(qs[i])[:3, 3], f_half)))
              for i in range(2)]
-        self._tau = np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w[i]
-                                    for i in range(2)])
-        # --- stiffness, damping, sub-step ---------------------------------------------------------
+        return np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w[i]
+                               for i in range(2)])
+
+    def _set_springs(self, sensor):
+        """Stiffness and damping of the grasp springs (DualArmObjectParams' defaults), or the
+        sensor spring alone (rigid grasp), or the sensor in series with the grasp spring
+        (SeriesSpring, its deflections a state); _k, _kr the effective stiffnesses."""
+        p = self.params
         k = float(p.grasp_stiffness)
         kr = float(p.grasp_rot_stiffness) if p.grasp_rot_stiffness is not None else k * ROT_STIFFNESS_RADIUS ** 2
         c = float(p.grasp_damping) if p.grasp_damping is not None else 0.4 * math.sqrt(k * self.mass / 2.0)
@@ -227,17 +252,27 @@ class DualArmObject:
                 self._x = np.zeros(12)   # the sensors' deflections (world axes)
         keff = self._K12 if self._series is None else self._series.k_eq
         self._k, self._kr = float(keff[0]), float(keff[3])
+
+    def _set_joint_model(self, q, qs, flexible):
+        """Friction and the joint model: flexible joints (plant.flexible_joints, friction on
+        the motors) or rigid ones; returns the largest sub-step they allow (accuracy of the
+        fastest joint mode, or the friction limit _common.friction_substep)."""
+        p = self.params
         self._flex = None
         self._friction = FrictionModel(2) if p.friction else None
         if flexible:  # friction on the motors; resolve the fastest joint mode (accuracy)
-            Minv = pin.computeMinverse(model, self.data, q)
+            Minv = pin.computeMinverse(self.model, self.data, q)
             Minv = np.triu(Minv) + np.triu(Minv, 1).T
             self._flex = FlexibleJoints(p.joint_stiffness, p.joint_damping, 2, q[:12], self._tau,
                                         np.diag(Minv)[:12], self._friction)
-            h_max = self._flex.max_substep
-        else:
-            D_diag = np.concatenate([np.diag(self.arms[i].inertia(qs[i])) for i in range(2)])
-            h_max = C.friction_substep(D_diag) if p.friction else np.inf
+            return self._flex.max_substep
+        D_diag = np.concatenate([np.diag(self.arms[i].inertia(qs[i])) for i in range(2)])
+        return C.friction_substep(D_diag) if p.friction else np.inf
+
+    def _set_substep(self, qs, h_max):
+        """The integration sub-step (the module docstring's defaults, at most h_max), its
+        division of a macro step, the Baumgarte gains, and fastest_mode (rad/s)."""
+        p = self.params
         if p.grasp_model == "rigid":  # a sensor spring is implicit: the same sub-step
             h_default = min(C.RIGID_SUBSTEP_MAX, h_max)
         else:
@@ -249,9 +284,13 @@ class DualArmObject:
         self.substep = float(p.substep) if p.substep is not None else h_default
         self._division = C.SubstepDivision(self.substep)
         self._kp, self._kd = C.baumgarte_gains(self.substep, p.baumgarte)
-        # --- rigid constraints ------------------------------------------------------------------
+
+    def _init_dynamics(self, q, flexible):
+        """The rigid grasp's constraint models, the work buffers, the sensors and the state at
+        t = 0 (at rest in q) with the grasp wrenches of the static torques."""
+        p = self.params
         if self.rigid:
-            self._cmodels, self._cdatas = rigid_constraints(ids, self.data, self.grasps, self._oMg_fixed,
+            self._cmodels, self._cdatas = rigid_constraints(self._ids, self.data, self.grasps, self._oMg_fixed,
                                                             self._kp, self._kd)
             self._cd = (self._cdatas[0], self._cdatas[1])   # element proxies, looked up once
             self._prox = C.prox_settings()
@@ -315,7 +354,7 @@ class DualArmObject:
         """Series sensors: their deflections x at the end of the sub-step that _compliant_dv
         set up (e+ ~ e + h G v+, e'+ = G v+), v the sub-step's new velocity."""
         Gv = self._G @ v
-        h = self._series._h
+        h = self._series.h
         self._x = self._series.node(self._x, self._e + h * Gv, Gv, h)
 
     def _grasp_wrenches(self):
@@ -373,6 +412,11 @@ class DualArmObject:
         flat = q1 + vl[0:6] + wm[0:6] + q2 + vl[6:12] + wm[6:12] + pose + twist
         flat.append(self._drift())
         return flat
+
+    def division(self, dt):
+        """(dt, n, h): the macro step dt checked and divided into n sub-steps h <= substep, as
+        step() and advance() integrate it."""
+        return self._division(dt)
 
     def step(self, tau1, tau2, dt):
         """Integrate [t, t + dt) with tau1, tau2 held; return the outputs at t + dt."""

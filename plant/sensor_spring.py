@@ -93,6 +93,11 @@ class SeriesSpring:
         self.k_eq = self.k_s * self.k_o / (self.k_s + self.k_o)  # the undamped series stiffness
         self._h = None
 
+    @property
+    def h(self):
+        """The sub-step of the last coefficients(), force() or node() (None before any)."""
+        return self._h
+
     def coefficients(self, h):
         """(F0, K_eff, C_eff) of F = F0 x + K_eff e + C_eff e' over a sub-step h (module
         docstring): F = beta x^ - (c_s / h) x with beta = k_s + c_s / h."""

@@ -159,6 +159,16 @@ class SurfaceContact:
         self.normal = n / np.linalg.norm(n)
         self.surface_point = (oMtool0.translation.copy() if p.surface_point is None
                               else np.asarray(p.surface_point, dtype=float))
+        D0 = self._set_normal_mass(q0, flexible)
+        h_max = self._set_joint_model(q0, D0, flexible)
+        self._set_substep(h_max)
+        self._set_contact_model(sensor, oMtool0)
+        self._init_state(q0, flexible)
+
+    def _set_normal_mass(self, q0, flexible):
+        """normal_mass m_n = 1/(J_n D^-1 J_n^T) at q0, the tool's effective mass along the
+        normal (the links' inertia D(q0) alone with flexible joints); returns D(q0)."""
+        arm = self.arm
         if flexible:
             D0 = pin.crba(self.model, self.data, q0)
             D0 = np.triu(D0) + np.triu(D0, 1).T
@@ -167,15 +177,26 @@ class SurfaceContact:
         Jv0 = arm.jacobian(q0)[:3]
         Jn0 = self.normal @ Jv0
         self.normal_mass = 1.0 / float(Jn0 @ np.linalg.solve(D0, Jn0))  # m_n = 1/(J_n D^-1 J_n^T)
+        return D0
+
+    def _set_joint_model(self, q0, D0, flexible):
+        """Friction, the held torque before the first step (static at q0, zero contact force)
+        and the joint model: flexible joints (plant.flexible_joints, springs pre-loaded by
+        g(q0)) or rigid ones; returns the largest sub-step they allow."""
+        p = self.params
         self._friction = FrictionModel(1) if p.friction else None
-        self._tau = arm.gravity(q0)  # initial held torque: static at q0, zero contact force
+        self._tau = self.arm.gravity(q0)  # initial held torque: static at q0, zero contact force
         self._flex = None
         if flexible:  # friction on the motors; springs pre-loaded by g(q0): links at q0
             self._flex = FlexibleJoints(p.joint_stiffness, p.joint_damping, 1, q0, self._tau,
                                         np.diag(np.linalg.inv(D0)), self._friction)
-            h_max = self._flex.max_substep
-        else:
-            h_max = C.friction_substep(np.diag(D0)) if p.friction else np.inf
+            return self._flex.max_substep
+        return C.friction_substep(np.diag(D0)) if p.friction else np.inf
+
+    def _set_substep(self, h_max):
+        """The integration sub-step (the module docstring's defaults, at most h_max), its
+        division of a macro step and the Baumgarte gains."""
+        p = self.params
         if p.contact_model == "compliant":  # a series sensor only softens it
             omega = np.sqrt(p.contact_stiffness / self.normal_mass)
             h_default = min(C.OMEGA_H / omega, C.COMPLIANT_SUBSTEP_MAX, h_max)
@@ -185,6 +206,12 @@ class SurfaceContact:
         self._division = C.SubstepDivision(self.substep)   # (dt, n, h) of the last step, checked once
         self._h = self.substep
         self._kp, self._kd = C.baumgarte_gains(self.substep, p.baumgarte)
+
+    def _set_contact_model(self, sensor, oMtool0):
+        """The surface plane and the contact's dynamics: the weld's constraint model, the
+        series springs (a compliant sensor on the compliant contact), or the sensor spring
+        alone on a rigid contact (6 axes on the weld, the normal on the point)."""
+        p = self.params
         self._plane_offset = float(self.normal @ self.surface_point)
         self._zero6 = np.zeros(6)
         self._k = float(p.contact_stiffness)
@@ -208,6 +235,11 @@ class SurfaceContact:
             rows = 6 if self._model_kind == "sensor_weld" else 1
             self._Ks, self._Cs = sensor.k[:rows], sensor.c[:rows]
             self._full = UpperToFull(6)
+
+    def _init_state(self, q0, flexible):
+        """The work buffers, the sensors and the state at t = 0 (at rest in q0) with its
+        contact wrench and first sensor reading."""
+        p = self.params
         self._link_friction = None if flexible else self._friction  # rigid: on the joint
         self._tau_eff = np.empty(6)   # tau - F(qd) of the sub-step (work buffer)
         self._ft = ForceTorqueSensor(p.sensors)
@@ -319,6 +351,11 @@ class SurfaceContact:
                                   self._wrench_meas.copy(), tip, bool(self._in_contact))
         return SurfaceOutputs(self._enc.measure(self._q), self._v.copy(), self._wrench_meas.copy(), tip,
                               bool(self._in_contact))
+
+    def division(self, dt):
+        """(dt, n, h): the macro step dt checked and divided into n sub-steps h <= substep, as
+        step() integrates it."""
+        return self._division(dt)
 
     def step(self, tau, dt):
         """Integrate [t, t + dt) with tau held; return the outputs at t + dt."""

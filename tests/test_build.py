@@ -144,7 +144,7 @@ def test_real_start_values_are_written_exactly(dist):
 @pytest.mark.parametrize("model", MODELS)
 def test_default_experiment_and_state_capability(dist, model):
     md = _md(dist, model)
-    assert md.defaultExperiment.startTime == "0.0"
+    assert float(md.defaultExperiment.startTime) == 0.0     # a str or (older fmpy) a float
     assert float(md.defaultExperiment.stepSize) == 0.005
     cs = md.coSimulation
     assert cs.canGetAndSetFMUstate and not cs.canSerializeFMUstate

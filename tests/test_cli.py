@@ -125,4 +125,4 @@ def test_theory_unavailable_is_recorded_not_raised(monkeypatch):
     monkeypatch.setitem(sys.modules, "cosim.theory.predict", None)   # the import then fails
     theory = cli._theory_fn()
     got = theory(None)
-    assert got["available"] is False and got["reason"].startswith("cosim.theory.predict: ")
+    assert got.available is False and got.reason.startswith("cosim.theory.predict: ")

@@ -29,8 +29,8 @@ def test_map_on_a_tiny_grid(S, tiny):
     from cosim.theory.predict import compliant_prediction
     kb, sb = E.bounds_at(S, 1e8, tiny["c"][0, 1])
     assert (kb, sb) == (tiny["kappa"][0, 1], tiny["scale"][0, 1])
-    assert compliant_prediction(S.sc, "kappa", k=1e8, c=tiny["c"][0, 1])["bound"] == pytest.approx(kb, rel=1e-9)
-    assert compliant_prediction(S.sc, "diagonal", ray=E.RAY, k=1e8, c=tiny["c"][0, 1])["bound"] == \
+    assert compliant_prediction(S.sc, "kappa", k=1e8, c=tiny["c"][0, 1]).bound == pytest.approx(kb, rel=1e-9)
+    assert compliant_prediction(S.sc, "diagonal", ray=E.RAY, k=1e8, c=tiny["c"][0, 1]).bound == \
         pytest.approx(sb, rel=1e-9)
     # stiff contact, zeta 0.5: kappa* near the rigid 0.5 (issue 16 table: 0.507 at 1e8)
     assert 0.45 < tiny["kappa"][0, 1] < 0.6

@@ -85,8 +85,8 @@ def test_one_real_point_is_the_analytic_contact_model():
     values = {"contact_stiffness": 1e6, "contact_zeta": 0.5, "joint_scale": D.RIGID, "joint_zeta": 0.5}
     b = D.bounds("single", values)
     sc = D._scenario("single").with_values(D.overrides("single", values))
-    kappa = compliant_prediction(sc.with_values({"arm1.impedance_form": "kappa"}), "kappa")["bound"]
-    scale = compliant_prediction(sc, "diagonal", D.TARGETS["single"][2])["bound"]
+    kappa = compliant_prediction(sc.with_values({"arm1.impedance_form": "kappa"}), "kappa").bound
+    scale = compliant_prediction(sc, "diagonal", D.TARGETS["single"][2]).bound
     assert b["kappa"] == pytest.approx(kappa, rel=0.02) and b["scale"] == pytest.approx(scale, rel=0.02)
     assert b["objective"] == pytest.approx(E.objective(b["kappa"], b["scale"], *D.TARGETS["single"][:2]))
 

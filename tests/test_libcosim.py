@@ -156,8 +156,8 @@ def test_kappa_bound_bisected_in_libcosim_meets_the_jacobi_theory(theorem):
     from cosim.theory.predict import predict
     spec = _bound_spec(theorem, "libcosim")
     theory = predict(load_base(spec))
-    assert theory["algorithm"] == "jacobi" and theory["theorem"] == theorem
-    want = theory["kappa_bound"]
+    assert theory.algorithm == "jacobi" and theory.theorem == theorem
+    want = theory.kappa_bound
     assert want == pytest.approx(1.0 if theorem == 1 else 1.2071067811865475, rel=1e-6)
     res = find_bound(spec)
     assert res.converged and res.stable_side == "above"
@@ -171,8 +171,8 @@ def test_cli_run_engine_libcosim_and_review(tmp_path, capsys):
     assert main(["run", "--engine", "libcosim", str(SCEN / "dual_arm_step.toml"), "-o", str(out),
                  "--quiet"]) == 0
     r = load(out)
-    assert r.status == "completed" and r.record["engine"] == "libcosim"
-    assert r.record["engine_version"].startswith("libcosimpy ")
+    assert r.status == "completed" and r.record.engine == "libcosim"
+    assert r.record.engine_version.startswith("libcosimpy ")
     assert main(["review", str(out)]) == 0
     text = capsys.readouterr().out
     assert "stepped by libcosim" in text and "algorithm = jacobi" in text

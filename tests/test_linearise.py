@@ -41,7 +41,7 @@ def test_exact_and_improved_analytic_radius_agree(loop):
     sc = Scenario.load(SCENARIOS / "single_arm_step.toml").with_values({**ROW, "arm1.kappa": 2.0})
     loop.set_impedance(kappa=2.0)
     exact = L.linearise(loop).radius
-    assert predict(sc)["spectral_radius"] == pytest.approx(exact, rel=2e-3)
+    assert predict(sc).spectral_radius == pytest.approx(exact, rel=2e-3)
 
 
 # --- flexible joints (plant.joint_model = "flexible"): motor theta, w are states -------------------

@@ -155,14 +155,21 @@ def test_the_gil_is_held_only_in_calls_into_pythonfmu_fmus():
     import ctypes
     import ctypes.util
     import cosim.sim.slave as cm
+    from cosim.fmu import fmi
     libc = ctypes.CDLL(ctypes.util.find_library("c"))
-    released, held = cm.raw_entry(libc.abs), cm.raw_entry(libc.abs, hold_gil=True)
+    released, held = fmi.raw_entry(libc.abs), fmi.raw_entry(libc.abs, hold_gil=True)
     assert not released._flags_ & ctypes._FUNCFLAG_PYTHONAPI
     assert held._flags_ & ctypes._FUNCFLAG_PYTHONAPI
     assert released(ctypes.c_int(-3)) == held(ctypes.c_int(-3)) == 3
     sc = single(stop_time=0.01)
     slaves = {n: cm.Slave(i, None, []) for n, i in sc.instances.items()}
     assert all(s.pythonfmu for s in slaves.values())
+    # the loop's entry point, from the slave's table or from the FMU alone: the same pointer
+    for s in slaves.values():
+        raw = fmi.raw_call(s.fmu, "fmi2DoStep")
+        assert raw._flags_ & ctypes._FUNCFLAG_PYTHONAPI
+        assert ctypes.cast(raw, ctypes.c_void_p).value == \
+            ctypes.cast(s.fn["fmi2DoStep"], ctypes.c_void_p).value
     for s in slaves.values():
         s.close()
 
@@ -325,7 +332,7 @@ def test_ctrl_c_inside_model_code_exits_cleanly():
     """Regression: exit status 0, never SIGABRT/SIGSEGV at interpreter exit (4 processes).
 
     Also guards the exit-time use-after-free of pythonfmu's static PyState (see
-    cosim.sim.slave._drop_pythonfmu_state): without that fix about half of the processes,
+    cosim.fmu.fmi.drop_pythonfmu_state): without that fix about half of the processes,
     interrupted or not, aborted at exit ("corrupted double-linked list" in libgfortran's
     fini) when stdout/stderr are pipes, as here."""
     import os

@@ -166,8 +166,8 @@ def test_same_table_on_every_executor(tmp_path, scheduler):
     pred = predict(Scenario.load(SCEN).with_values({
         "plant.contact_model": "compliant", "stop_time": 0.3, "arm1.kappa": 0.9,
         "plant.contact_stiffness": 1e5}))
-    assert pred["model"] == "compliant-linearised"
-    assert rows[0]["theory.spectral_radius"] == pytest.approx(pred["spectral_radius"])
+    assert pred.model == "compliant-linearised"
+    assert rows[0]["theory.spectral_radius"] == pytest.approx(pred.spectral_radius)
     assert rows[0]["t_end"] == pytest.approx(0.3)
     assert tables["local2"] == rows
     assert tables["tcp"] == rows

@@ -6,7 +6,9 @@ import pytest
 from cosim.studies.bound import BoundSpec, find_bound
 from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
-from cosim.theory.predict import compliant_prediction, format_text, predict
+from cosim.theory.predict import compliant_prediction, predict
+from cosim.theory.record import Bound, CompliantPrediction, NumericalPrediction, RigidPrediction, from_dict
+from cosim.theory.text import format_text
 
 SINGLE = SCENARIOS / "single_arm_step.toml"
 ROW = {"plant.contact_model": "compliant", "plant.contact_stiffness": 1e5, "plant.contact_damping": 650.0}
@@ -18,15 +20,16 @@ def _sc(values=ROW):
 
 def test_compliant_scenario_gets_the_compliant_model():
     rec = predict(_sc())
-    assert rec["model"] == "compliant-linearised"
-    for key in ("spectral_radius", "stable", "kappa_bound", "available", "theorem"):
-        assert key in rec
-    assert abs(rec["kappa_bound"] / rec["kappa_bound_rigid"] - 1.0) > 0.3   # not Theorem 1's 0.5
-    assert rec["bound"] == {"form": "kappa", "kappa": rec["kappa_bound"]}
+    assert isinstance(rec, CompliantPrediction) and rec.model == "compliant-linearised"
+    assert rec.available and rec.theorem == 1 and rec.stable == (rec.spectral_radius < 1.0)
+    assert abs(rec.kappa_bound / rec.kappa_bound_rigid - 1.0) > 0.3   # not Theorem 1's 0.5
+    assert rec.bound == Bound("kappa", kappa=rec.kappa_bound)
+    assert from_dict(rec.as_dict()) == rec          # the log's JSON reads back as the record
     text = format_text(rec)
     assert "(rigid)" not in text and "compliant-linearised" in text
     weld = predict(Scenario.load(SINGLE))
-    assert weld["model"] == "rigid" and weld["kappa_bound"] == pytest.approx(0.5)
+    assert isinstance(weld, RigidPrediction) and weld.kappa_bound == pytest.approx(0.5)
+    assert from_dict(weld.as_dict()) == weld
 
 
 def test_prediction_agrees_with_a_bisection_on_the_fmus():
@@ -37,8 +40,8 @@ def test_prediction_agrees_with_a_bisection_on_the_fmus():
                      rtol=0.02)
     res = find_bound(spec)
     assert res.converged
-    assert 0.98 * res.lo <= rec["kappa_bound"] <= 1.02 * res.hi, (rec["kappa_bound"], res.lo, res.hi)
-    old = compliant_prediction(_sc())["bound_zoh"]      # plant discretised exactly, sensor at t_k
+    assert 0.98 * res.lo <= rec.kappa_bound <= 1.02 * res.hi, (rec.kappa_bound, res.lo, res.hi)
+    old = compliant_prediction(_sc()).bound_zoh      # plant discretised exactly, sensor at t_k
     assert not (0.98 * res.lo <= old <= 1.02 * res.hi), (old, res.lo, res.hi)
 
 
@@ -51,26 +54,27 @@ FLEX = {"plant.joint_model": "flexible", "plant.substep": 5e-4, "plant.joint_sti
 
 def test_flexible_joints_get_the_numerical_model_and_its_bound_matches_the_fmus():
     rec = predict(_sc(FLEX))
-    assert rec["model"] == "numerical" and "flexible joints" in rec["why_numerical"]
+    assert isinstance(rec, NumericalPrediction) and "flexible joints" in rec.why_numerical
+    assert from_dict(rec.as_dict()) == rec
     assert "model: numerical" in format_text(rec)
     spec = BoundSpec(str(SINGLE), ("arm1.kappa",), 0.8, 0.92, overrides={**FLEX, "arm1.impedance_form": "kappa"},
                      rtol=0.02)
     res = find_bound(spec)
     assert res.converged
-    assert 0.98 * res.lo <= rec["kappa_bound"] <= 1.02 * res.hi, (rec["kappa_bound"], res.lo, res.hi)
+    assert 0.98 * res.lo <= rec.kappa_bound <= 1.02 * res.hi, (rec.kappa_bound, res.lo, res.hi)
 
 
 def test_a_sensor_spring_gets_the_numerical_model():
     """The JR3's own stiffness (plant.sensor_stiffness) makes even the weld compliant: no closed
     form covers it, so rifi theory uses the exact linearisation and says why."""
     rec = predict(Scenario.load(SINGLE).with_values({"plant.sensor_stiffness": 1e7}))
-    assert rec["model"] == "numerical" and "sensor_stiffness" in rec["why_numerical"]
-    assert 0.5 < rec["kappa_bound"] < 1.0    # above the rigid weld's 0.5 (measured 0.79)
+    assert rec.model == "numerical" and "sensor_stiffness" in rec.why_numerical
+    assert 0.5 < rec.kappa_bound < 1.0    # above the rigid weld's 0.5 (measured 0.79)
 
 
 def test_a_sensor_filter_on_the_weld_gets_the_numerical_model():
     """A low-pass wrench filter on the rigid weld: Theorem 1 leaves it out, the exact
     linearisation takes it (measured: kappa* 0.46 at 100 Hz against the weld's 0.5)."""
     rec = predict(Scenario.load(SINGLE).with_values({"plant.ft_cutoff_hz": 100.0}))
-    assert rec["model"] == "numerical" and "filter" in rec["why_numerical"]
-    assert 0.40 < rec["kappa_bound"] < 0.5
+    assert rec.model == "numerical" and "filter" in rec.why_numerical
+    assert 0.40 < rec.kappa_bound < 0.5

@@ -9,28 +9,26 @@ Messages are built from prebuilt bytes %-templates (faster than json.dumps).  Th
 keeps the values of BATCH steps and then writes them in one pass: their numbers formatted
 at once, exactly (round trip of every float64: orjson when it is installed, else '%.17g'),
 the messages of each step filled in one template, and the records appended to the writer's
-open chunk in one write (:class:`_ChunkAppender`; mcap 1.6.0's ``Writer.add_message`` costs
-~11 us a message in Python record plumbing).  In the dual-arm benchmark this costs about
-50 us a step timed alone and 60-80 us inside the co-simulation loop.
+open chunk in one write (cosim.log.chunk_appender, the one user of the mcap writer's private
+internals; mcap 1.6.0's ``Writer.add_message`` costs ~11 us a message in Python record
+plumbing).  In the dual-arm benchmark this costs about 50 us a step timed alone and
+60-80 us inside the co-simulation loop.
 """
 
 from __future__ import annotations
 
 import json
 import re
-import struct
 import time as _time
-from itertools import accumulate, chain, repeat
-from operator import add
 from dataclasses import dataclass
 from operator import itemgetter
 
 import numpy as np
-from mcap.opcode import Opcode
-from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from cosim.log import foxglove
+# the fast path (None from .of() on other mcap internals); tests patch it by this name
+from cosim.log.chunk_appender import ChunkAppender as _ChunkAppender
 from cosim.topics import TOPIC_NAMES, topic_known  # noqa: F401 - re-exported
 
 try:  # optional accelerator: 10x faster float formatting than '%.17g'
@@ -235,55 +233,18 @@ class McapLogger:
         # Every slot a topic uses is formatted once per step into a JSON number token; the
         # messages of a step are one bytes %-template of tokens: the used slots, then the
         # /tf time stamp, then the fields derived from the slots (norms, bools).
-        used, pos = [], {}
-
-        def tok(slot):
-            if slot not in pos:
-                pos[slot] = len(used)
-                used.append(slot)
-            return pos[slot]
-
-        messages, derived = [], []   # (channel, template, tokens); (kind, used positions)
-        for t in topics:
-            sid = self.writer.register_schema(t.schema_name, "jsonschema",
-                                              json.dumps(_schema(t)).encode())
-            cid = self.writer.register_channel(t.name, "json", sid)
-            parts, idx = [], []
-            for f in t.fields:
-                s_ = slots[f.signal]
-                if f.part:
-                    s_ = s_[f.part[0]:f.part[1]]
-                if f.kind == "vec":
-                    parts.append(f'"{f.name}":[' + ",".join(["%s"] * len(s_)) + "]")
-                    idx += [tok(j) for j in s_]
-                else:
-                    parts.append(f'"{f.name}":%s')
-                    if f.kind == "num":
-                        idx.append(tok(s_[0]))
-                    else:   # 'bool' of one slot, 'norm' of a vector
-                        derived.append((f.kind, [tok(j) for j in s_]))
-                        idx.append(("derived", len(derived) - 1))
-            messages.append((cid, "{" + ",".join(parts) + "}", idx))
+        tokens = _Tokens()
+        messages = [self._topic_message(t, slots, tokens) for t in topics]  # (channel, template, tokens)
         if tf:
-            sid = self.writer.register_schema("foxglove.FrameTransforms", "jsonschema",
-                                              foxglove.schema_bytes("FrameTransforms"))
-            cid = self.writer.register_channel("/tf", "json", sid)
-            one = ('{"timestamp":%s,"parent_frame_id":"world","child_frame_id":"FRAME",'
-                   '"translation":{"x":%s,"y":%s,"z":%s},'
-                   '"rotation":{"x":%s,"y":%s,"z":%s,"w":%s}}')
-            items, idx = [], []
-            for frame, sig, off in tf:
-                items.append(one.replace("FRAME", frame))
-                idx += [("stamp",)] + [tok(j) for j in slots[sig][off:off + 7]]
-            messages.append((cid, '{"transforms":[' + ",".join(items) + "]}", idx))
+            messages.append(self._tf_message(tf, slots, tokens))
         self._scene(scenario, bool(tf))
-        u = len(used)
+        u = len(tokens.used)
 
         def where(x):   # a token's index in a step's list [used slots..., stamp, derived...]
             return x if isinstance(x, int) else u if x[0] == "stamp" else u + 1 + x[1]
 
-        self._used = np.array(used, dtype=np.intp)
-        self._derived = [(kind, np.array(ps, dtype=np.intp)) for kind, ps in derived]
+        self._used = np.array(tokens.used, dtype=np.intp)
+        self._derived = [(kind, np.array(ps, dtype=np.intp)) for kind, ps in tokens.derived]
         self._channels = [cid for cid, _, _ in messages]
         # newlines between the messages: JSON text here never holds one
         self._template = "\n".join(fmt for _, fmt, _ in messages).encode()
@@ -295,6 +256,43 @@ class McapLogger:
         sid = self.writer.register_schema("foxglove.Log", "jsonschema",
                                           foxglove.schema_bytes("Log"))
         self._events = self.writer.register_channel("/events", "json", sid)
+
+    def _topic_message(self, t, slots, tokens):
+        """Register topic t's schema and channel; returns (channel, template, tokens) of its
+        message: a %s a number, the tokens' positions from ``tokens``."""
+        sid = self.writer.register_schema(t.schema_name, "jsonschema",
+                                          json.dumps(_schema(t)).encode())
+        cid = self.writer.register_channel(t.name, "json", sid)
+        parts, idx = [], []
+        for f in t.fields:
+            s_ = slots[f.signal]
+            if f.part:
+                s_ = s_[f.part[0]:f.part[1]]
+            if f.kind == "vec":
+                parts.append(f'"{f.name}":[' + ",".join(["%s"] * len(s_)) + "]")
+                idx += [tokens.of(j) for j in s_]
+            else:
+                parts.append(f'"{f.name}":%s')
+                if f.kind == "num":
+                    idx.append(tokens.of(s_[0]))
+                else:   # 'bool' of one slot, 'norm' of a vector
+                    idx.append(tokens.derive(f.kind, s_))
+        return cid, "{" + ",".join(parts) + "}", idx
+
+    def _tf_message(self, tf, slots, tokens):
+        """Register /tf; returns (channel, template, tokens) of its message: one transform a
+        frame, each stamped with the step's time."""
+        sid = self.writer.register_schema("foxglove.FrameTransforms", "jsonschema",
+                                          foxglove.schema_bytes("FrameTransforms"))
+        cid = self.writer.register_channel("/tf", "json", sid)
+        one = ('{"timestamp":%s,"parent_frame_id":"world","child_frame_id":"FRAME",'
+               '"translation":{"x":%s,"y":%s,"z":%s},'
+               '"rotation":{"x":%s,"y":%s,"z":%s,"w":%s}}')
+        items, idx = [], []
+        for frame, sig, off in tf:
+            items.append(one.replace("FRAME", frame))
+            idx += [("stamp",)] + [tokens.of(j) for j in slots[sig][off:off + 7]]
+        return cid, '{"transforms":[' + ",".join(items) + "]}", idx
 
     def _scene(self, scenario, has_tf):
         """The arms' geometry on /scene, once at the start (frame-locked to /tf, no expiry),
@@ -375,15 +373,7 @@ class McapLogger:
             for cid, t, data in zip(cids, tt, datas):
                 add_message(cid, t, data, t)
         else:
-            # MESSAGE records as Writer.add_message writes them: opcode, record length,
-            # channel, sequence 0, log and publish time, then the data
-            lens = list(map(len, datas))
-            records = [None] * (2 * n * m)
-            records[0::2] = map(_HEADER.pack, repeat(_OPCODE_MESSAGE),
-                                map(add, lens, repeat(22)), cids, repeat(0), tt, tt)
-            records[1::2] = datas
-            offsets = list(accumulate(map(add, lens, repeat(31)), initial=self._append.offset()))
-            self._append.write(b"".join(records), times, self._channels, offsets[:-1])
+            self._append.add_messages(datas, cids, tt, times, self._channels)
         self.n_messages += n * m
 
     def event(self, t_ns, message, level="info", name="cosim"):
@@ -410,77 +400,25 @@ class McapLogger:
                 self._stream.flush()
 
 
-class _MessageIndex(MessageIndex):
-    """MessageIndex whose records are written with one struct.pack (same bytes)."""
+class _Tokens:
+    """The slots of the master's V that a step's messages use, in order of first use (each
+    becomes one JSON number token a step), and the fields derived from them."""
 
-    def write(self, stream):
-        n = len(self.records)
-        stream.start_record(Opcode.MESSAGE_INDEX)
-        stream.write2(self.channel_id)
-        stream.write4(n * 16)
-        stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
-        stream.finish_record()
+    def __init__(self):
+        self.used, self._pos = [], {}
+        self.derived = []            # (kind 'bool' | 'norm', positions in used)
 
+    def of(self, slot):
+        """The position of slot's token among the used slots (added on first use)."""
+        if slot not in self._pos:
+            self._pos[slot] = len(self.used)
+            self.used.append(slot)
+        return self._pos[slot]
 
-_HEADER = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log, publish
-_OPCODE_MESSAGE = 0x05
-
-
-class _ChunkAppender:
-    """Appends MESSAGE records to mcap 1.6.0's open chunk, a batch of steps at a time.
-
-    The records are exactly those ``Writer.add_message`` writes; the message index entries
-    and statistics are added in bulk, then the writer closes the chunk if it is full
-    (checked once a batch: a chunk may exceed the writer's chunk size by one batch).
-    :meth:`of` returns None when the writer's internals are not the ones this was written
-    against: the caller then uses ``add_message``.
-    """
-
-    def __init__(self, writer):
-        self._chunk = writer._Writer__chunk_builder
-        self._stats = writer._Writer__statistics
-        self._maybe_finalize = writer._Writer__maybe_finalize_chunk
-        self._chunk.record_writer._buffer.tell()   # the attributes used below exist
-        self._chunk.message_indices.get
-        self._stats.channel_message_counts.__getitem__
-
-    @classmethod
-    def of(cls, writer):
-        try:
-            return cls(writer)
-        except AttributeError:
-            return None
-
-    def offset(self):
-        """Where the next record goes in the open chunk."""
-        return self._chunk.record_writer._buffer.tell()   # a new BytesIO once a chunk closes
-
-    def write(self, records, times, channels, offsets):
-        """records: the MESSAGE records of len(times) steps, one per channel of ``channels``
-        a step in that order, starting at offset(); offsets: where each record starts."""
-        chunk, stats = self._chunk, self._stats
-        chunk.record_writer._buffer.write(records)
-        indices = chunk.message_indices
-        counts = stats.channel_message_counts
-        m, n = len(channels), len(times)
-        for j, cid in enumerate(channels):
-            index = indices.get(cid)
-            if index is None:
-                index = indices[cid] = _MessageIndex(channel_id=cid, records=[])
-            index.records += zip(times, offsets[j::m])
-            counts[cid] += n
-        lo, hi = min(times), max(times)
-        chunk.num_messages = _extend_span(chunk, chunk.num_messages, lo, hi, n * m)
-        stats.message_count = _extend_span(stats, stats.message_count, lo, hi, n * m)
-        self._maybe_finalize()
-
-
-def _extend_span(record, count, lo, hi, n):
-    """Widen record's message start/end times to [lo, hi] (as Writer.add_message does for
-    the open chunk and the statistics); returns the new message count."""
-    record.message_start_time = lo if count == 0 else min(record.message_start_time, lo)
-    record.message_end_time = max(record.message_end_time, hi)
-    return count + n
+    def derive(self, kind, slots):
+        """A derived field ('bool' of one slot, 'norm' of a vector): its token reference."""
+        self.derived.append((kind, [self.of(j) for j in slots]))
+        return ("derived", len(self.derived) - 1)
 
 
 def _tokens(values):

@@ -174,10 +174,10 @@ def _writer(conn, result, claim, scenario, slots, compression):
 
 def _lost(logger, scenario, last_t, points):
     """The simulator died: finish what is there, and say so."""
-    from cosim.log.records import run_record
+    from cosim.log.records import RunRecord
     t = (last_t if last_t is not None else int(round(scenario.start_time * 1e9))) / 1e9
     message = f"lost the simulator at t = {t:.6g} s (the simulating process ended " \
               "without finishing the run)"
     logger.event(int(round(t * 1e9)), f"run lost: {message}", level="error")
-    logger.metadata("run", run_record(scenario, "lost", message, t, points))
+    logger.metadata("run", RunRecord.of(scenario, "lost", message, t, points).metadata())
     logger.finish()

@@ -194,6 +194,25 @@ def figure_cases(stop_time: float | None = None, motion_stop_time: float | None 
 def bound_cases(horizon: float = DEFAULT_HORIZON, rtol: float = 0.005, stiffnesses=STIFFNESSES,
                 compliant: bool = True) -> list[BoundCase]:
     """The rows of the bounds table and, with compliant, of the stiffness sweep."""
+    spec = _spec_maker(horizon, rtol)
+    out = _rigid_bound_cases(spec, horizon, rtol)
+    if compliant:
+        out += _compliant_bound_cases(spec, rtol, stiffnesses)
+    return out
+
+
+def _spec_maker(horizon, rtol):
+    """spec(scenario, params, lo, hi, overrides, ray=None, **kw): the BoundSpec of a row,
+    at the table's horizon and (unless kw says rtol) its rtol."""
+    def spec(scenario, params, lo, hi, ov, ray=None, **kw):
+        return BoundSpec(scenario, params, lo, hi, ray=ray, overrides=ov, horizon=horizon,
+                         rtol=kw.pop("rtol", rtol), **kw)
+    return spec
+
+
+def _rigid_bound_cases(spec, horizon, rtol) -> list[BoundCase]:
+    """The bounds table: Theorems 1 and 2 on rigid contact and grasp, the point contact,
+    the ball tip, the free rod and one extra sample of delay."""
     single, dual = str(SCENARIOS / SINGLE), str(SCENARIOS / DUAL)
     weld, point, tip = {"plant.contact_model": "weld"}, {"plant.contact_model": "point"}, ball_tip()
     clamped = {"plant.grasp_model": "rigid", "plant.object_constraint": "clamped"}
@@ -202,12 +221,7 @@ def bound_cases(horizon: float = DEFAULT_HORIZON, rtol: float = 0.005, stiffness
     dia2 = {"arm1.impedance_form": "diagonal", "arm2.impedance_form": "diagonal"}
     r1, r2 = PAPER["T1_diagonal"]["theory"], PAPER["T2_diagonal"]["theory"]
     m1, m2 = ("arm1.m_trans", "arm1.m_rot"), ("arm1.m_trans", "arm1.m_rot", "arm2.m_trans", "arm2.m_rot")
-
-    def spec(scenario, params, lo, hi, ov, ray=None, **kw):
-        return BoundSpec(scenario, params, lo, hi, ray=ray, overrides=ov, horizon=horizon,
-                         rtol=kw.pop("rtol", rtol), **kw)
-
-    out = [
+    return [
         BoundCase("T1_kappa", 1, "kappa", "rigid", None, spec(single, ("arm1.kappa",), 0.3, 1.2, {**weld, **kap1}),
                   "Theorem 1, M = kappa J^-T D_bar J^-1, weld", "T1_kappa"),
         BoundCase("T1_diagonal", 1, "diagonal", "rigid", None, spec(single, m1, 0.5, 2.0, {**weld, **dia1}, r1),
@@ -241,12 +255,19 @@ def bound_cases(horizon: float = DEFAULT_HORIZON, rtol: float = 0.005, stiffness
                             overrides={**weld, **kap1}, horizon=horizon, rtol=rtol),
                   "Theorem 1 with one extra sample of delay (CommsDelay on the sensor path), weld", None),
     ]
-    if not compliant:
-        return out
+
+
+def _compliant_bound_cases(spec, rtol, stiffnesses) -> list[BoundCase]:
+    """The stiffness sweep: Theorem 1's set-up on a compliant surface (two damping laws) and
+    Theorem 2's with a compliant grasp of the held rod, at each stiffness; one clamped row."""
     from cosim.scenario import Scenario
     from cosim.theory.predict import normal_mass
+    single, dual = str(SCENARIOS / SINGLE), str(SCENARIOS / DUAL)
+    kap1 = {"arm1.impedance_form": "kappa"}
+    kap2 = {"arm1.impedance_form": "kappa", "arm2.impedance_form": "kappa"}
     m_n = normal_mass(Scenario.load(single))
     comp = {"plant.contact_model": "compliant", **kap1}
+    out = []
     for k in stiffnesses:
         for series, c in ((SERIES_DEFAULT_C, None), (f"zeta = {ZETA:g}", 2 * ZETA * math.sqrt(k * m_n))):
             ov = {**comp, "plant.contact_stiffness": k}

@@ -10,40 +10,17 @@ import math
 
 from cosim.studies.bound import DEFAULT_HORIZON
 from cosim.reproduce.findings import THRESHOLDS, sweeps, vs_experiment
+from cosim.reproduce.sentences import SENTENCES, fmt, pct, quoted, sentence  # noqa: F401 - re-exported
 from cosim.helpers import toml_value
 from cosim.paper import PAPER
 
 __all__ = ["fmt", "bound_row", "sentence", "render_report", "SENTENCES"]
 
 
-def fmt(x, digits: int = 4) -> str:
-    """A number as the report prints it (the tests compare against this)."""
-    if x is None:
-        return "n/a"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    x = float(x)
-    if math.isinf(x):
-        return "inf"
-    if math.isnan(x):
-        return "nan"
-    return f"{x:.{digits}g}"
-
-
 def _pair(s, ray, digits=3):
     if s is None or ray is None:
         return "n/a"
     return f"({fmt(s * ray[0], digits)}, {fmt(s * ray[1], digits)})"
-
-
-def _quoted(v):
-    if isinstance(v, (list, tuple)):
-        return f"({fmt(v[0], 3)}, {fmt(v[1], 3)})"
-    return fmt(v, 3)
-
-
-def _pct(x):
-    return "n/a" if x is None else fmt(100 * x, 3)
 
 
 def bound_row(b) -> dict:
@@ -58,185 +35,20 @@ def bound_row(b) -> dict:
     else:
         simulated = fmt(s) if kappa else f"s = {fmt(s)}: {_pair(s, ray)}"
     rel = (s - th) / th if (s is not None and th) else None
-    return {"theory": theory, "simulated": simulated, "rel": _pct(rel),
+    return {"theory": theory, "simulated": simulated, "rel": pct(rel),
             "bracket": (f"[{fmt(sim['bracket'][0])}, {fmt(sim['bracket'][1])}]" if sim.get("bracket") else "n/a"),
             "runs": str(sim.get("n_runs", "n/a"))}
 
 
-# --------------------------------------------------------------------------- sentences
-
-
-def _s_agree(f):
-    i, o = f["inputs"], f["outcome"]
-    a, b = i["what"]
-    head = f"{f.get('row', f['name'])}: {a} {fmt(i['a'])}, {b} {fmt(i['b'])}"
-    if o is None:
-        return f"{head}: no comparison ({a} or {b} missing)."
-    pct = f"{_pct(abs(i['rel']))} % apart"
-    return (f"{head} ({pct}): they **agree** within {fmt(100 * f['threshold'])} %." if o else
-            f"{head} ({pct}): they **differ** by more than {fmt(100 * f['threshold'])} %.")
-
-
-def _conf_list(i, skip_first):
-    cs = i["configurations"][1:] if skip_first else i["configurations"][:1]
-    return ", ".join(f"{c['label']}: ({fmt(c['m'][0], 3)}, {fmt(c['m'][1], 3)})" for c in cs)
-
-
-def _s_chosen(f):
-    i = f["inputs"]
-    return (f"At the chosen configuration Theorem 1's diagonal bound is {_conf_list(i, False)}, "
-            + ("within" if f["outcome"] else "**not** within")
-            + f" {fmt(100 * f['threshold'])} % of the paper's theory {_quoted(i['paper'])} (quoted).")
-
-
-def _s_others(f):
-    i = f["inputs"]
-    return (f"At the other configurations it is {_conf_list(i, True)}: "
-            + ("every one also within " + fmt(100 * f["threshold"]) + " % of the paper's, so the match does not "
-               "depend on the choice." if f["outcome"] else
-               "not all within " + fmt(100 * f["threshold"]) + " % of the paper's: the match with the paper's "
-               "theory is a consequence of the chosen configuration, not a prediction."))
-
-
-def _s_free(f):
-    i = f["inputs"]
-    w = "with" if i["friction"] else "without"
-    return (f"Linearised free-space single arm (no contact, kappa = {fmt(i['kappa'])}) {w} the plant's joint "
-            f"friction: spectral radius {fmt(i['radius'])}, " + ("**stable**." if f["outcome"] else "**unstable**."))
-
-
-def _s_default(f):
-    i = f["inputs"]
-    if f["outcome"] is None:
-        return (f"At the plant's default contact (k = {fmt(i['k'])} N/m, c = {fmt(i['c'])} N s/m) no kappa "
-                "stabilises the linearised loop.")
-    return (f"At the plant's default contact (k = {fmt(i['k'])} N/m, c = {fmt(i['c'])} N s/m) the linearised loop "
-            f"needs kappa > {fmt(i['bound'], 3)}: "
-            + ("every kappa of Figs. 7-9 is above it." if f["outcome"] else
-               "not every kappa of Figs. 7-9 (" + ", ".join(fmt(k) for k in i["kappas"]) + ") is above it, "
-               "which is why the figures use the ball tip below, not this default."))
-
-
-def _s_predicted(f):
-    i, o = f["inputs"], f["outcome"]
-    head = f"Fig. {i['figure']} ({i['label']}): "
-    if o is None:
-        return head + f"simulated {fmt(i['stable'])} stable, predicted {fmt(i['predicted'])}: not compared."
-    word = "stable" if i["stable"] else "not stable"
-    return head + (f"{word}, as the {i['source']} predicts." if o else
-                   f"{word}, **against** the {i['source']}'s prediction.")
-
-
-def _s_decreasing(f):
-    i, o = f["inputs"], f["outcome"]
-    ov = ", ".join(f"{lab}: {_pct(x)} %" for lab, x in zip(i["labels"], i["overshoot"]))
-    if o is None:
-        return f"{i['group']}: overshoot {ov}; not every run has one, so the trend is not decided."
-    return f"{i['group']}: overshoot {ov}: " + ("it falls as M grows, as the paper reports." if o else
-                                                "it does **not** fall monotonically as M grows.")
-
-
-def _s_quiet(f):
-    i = f["inputs"]
-    return (f"Before the step (zero force commanded) the largest force in the {i['n']} completed step runs is "
-            f"{fmt(i['peak'], 3)} N ({i['key']}): "
-            + ("no start-up transient above " + fmt(f["threshold"]) + " N." if f["outcome"] else
-               "a start-up transient above " + fmt(f["threshold"]) + " N (the estimator's first samples, "
-               "arm*.tde_start, and the plant starting at tau = g(q0))."))
-
-
-def _s_claims(f):
-    i = f["inputs"]
-    return (f"{i['key']} ({i['label']}): " + ("meets all three claims of section V-C." if f["outcome"] else
-                                              "does **not** meet the claim(s) on " + ", ".join(i["failed"]) + "."))
-
-
-def _sweep_head(i):
-    return f"{'single' if i['theorem'] == 1 else 'dual'} arm, {i['series']}"
-
-
-def _s_monotone(f):
-    i, o = f["inputs"], f["outcome"]
-    bs = ", ".join(fmt(x, 3) for x in i["bounds"])
-    if o is None:
-        return f"{_sweep_head(i)}: simulated kappa* {bs} over k = {fmt(i['k'][0], 3)} .. {fmt(i['k'][-1], 3)} N/m: " \
-               "too few bounds found to say whether it is monotone in k."
-    return (f"{_sweep_head(i)}: simulated kappa* {bs} over k = {fmt(i['k'][0], 3)} .. {fmt(i['k'][-1], 3)} N/m "
-            f"(rigid: {fmt(i['rigid'], 3)}): " + ("monotone in k." if o else "**not** monotone in k."))
-
-
-def _s_crosses(f):
-    i = f["inputs"]
-    return (f"{_sweep_head(i)}: kappa* = {fmt(f['threshold'], 3)} (paper experiment, quoted) "
-            + (f"is crossed at k = {fmt(i['k_star'], 3)} N/m (log-linear interpolation)." if f["outcome"] else
-               f"is not crossed between {fmt(i['k'][0], 3)} and {fmt(i['k'][-1], 3)} N/m."))
-
-
-def _s_below(f):
-    i = f["inputs"]
-    return (f"{_sweep_head(i)}: " + (f"stable probes exist below the bound ({', '.join(i['rows'])}): the stable set "
-                                     "in kappa is not an interval there." if f["outcome"] else
-                                     "no probe below a bound was stable."))
-
-
-def _s_explains(f):
-    i, o = f["inputs"], f["outcome"]
-    head = (f"{_sweep_head(i)}: at k* = {fmt(i['k_star'], 3)} N/m the diagonal bound is s = {fmt(i['s'], 3)}, "
-            f"{fmt(i['r_sim'], 3)} times the rigid theory's {fmt(i['rigid'], 3)}; the paper's experiment is "
-            f"{fmt(i['r_exp'], 3)} times its theory (quoted numbers). Rerun: `{i['command']}`. ")
-    if o is None:
-        return head + "No ratio can be formed."
-    return head + ("One (k, c) reproduces both experimental bounds." if o else
-                   "One (k, c) does **not** reproduce both experimental bounds.")
-
-
-def _s_drifts(f):
-    i = f["inputs"]
-    return (f"Clamped rod, compliant grasp: {i['n']} of {i['of']} probes stop before the step"
-            + (f" (at t = {', '.join(fmt(t, 3) for t in i['t_end'])} s): the arms drift apart from the start (the "
-               "net force, Theorem 2's unreachable part, is held by nothing); the sweep holds the rod free."
-               if f["outcome"] else ": none drifts before the step.") + f" Rerun: `{i['command']}`.")
-
-
-def _s_reproduces(f):
-    i, o = f["inputs"], f["outcome"]
-    errs = ", ".join(f"{k} {_pct(v)} %" for k, v in i["errors"].items())
-    head = f"The {i['setup']} arm's found plant set on the FMUs: {errs} from the paper's experiment. "
-    if o is None:
-        return head + "A bound is missing: the data cannot decide."
-    return head + ("It reproduces both experimental bounds." if o else
-                   f"It does **not** reproduce both: it misses the {i['worse']} bound most.")
-
-
-def _s_common(f):
-    i = f["inputs"]
-    head = (f"In the stored search, the best joint stiffness gives both set-ups at best {_pct(i['best'])} % "
-            "(the worse of the two objectives). ")
-    return head + ("One joint stiffness explains both set-ups." if f["outcome"] else
-                   "No joint stiffness in the searched range explains both set-ups.")
-
-
-SENTENCES = {"agree": _s_agree, "reproduces": _s_reproduces, "common_joints": _s_common,
-             "chosen_matches": _s_chosen, "others_match": _s_others,
-             "free_space_stable": _s_free, "default_contact": _s_default, "as_predicted": _s_predicted,
-             "decreasing": _s_decreasing, "pre_step_quiet": _s_quiet, "claims_met": _s_claims,
-             "monotone": _s_monotone, "crosses": _s_crosses, "stable_below": _s_below,
-             "explains_diagonal": _s_explains, "drifts": _s_drifts}
-
-
-def sentence(f) -> str:
-    """The report's sentence for one finding, chosen by its outcome, with its rule."""
-    return f"{SENTENCES[f['check']](f)} [`{f['name']}`: {f['rule']}]"
+# --------------------------------------------------------------------------- sections
 
 
 def _say(results, w, section):
+    """The sentences of the findings of one section, a list item each."""
     for f in results.get("findings", []):
         if f["section"] == section:
             w(f"- {sentence(f)}")
     w("")
-
-
-# --------------------------------------------------------------------------- sections
 
 
 def render_report(results: dict) -> str:
@@ -285,7 +97,7 @@ def _setup(results, w):
     for c in s.get("calibration", []):
         w(f"| {c['choice']} | `{c['where']}` | {c['paper']} | {c['why']} |")
     if s.get("alternatives"):
-        w(f"\nTheorem 1 (weld) at other plausible single-arm set-ups, M along {_quoted(s['ray'])} "
+        w(f"\nTheorem 1 (weld) at other plausible single-arm set-ups, M along {quoted(s['ray'])} "
           "(`cosim.theory.predict.configuration_bounds`):\n")
         w("| set-up | diagonal bound (m1, m2) | kappa* | cond(J) | in joint limits | command |")
         w("|---|---|---|---|---|---|")
@@ -320,7 +132,7 @@ def _bounds(results, w):
         c = bound_row(b)
         p = PAPER.get(b.get("paper") or "", {})
         w(f"| {b['label']} | {c['theory']} | {(b.get('theory') or {}).get('source', 'n/a')} | {c['simulated']} "
-          f"| {c['rel']} | {c['bracket']} | {c['runs']} | {_quoted(p.get('theory'))} | {_quoted(p.get('experiment'))} |")
+          f"| {c['rel']} | {c['bracket']} | {c['runs']} | {quoted(p.get('theory'))} | {quoted(p.get('experiment'))} |")
     w("\nRerun one row:\n")
     for b in rows:
         w(f"- {b['label']}: `{b['command']}`")
@@ -347,8 +159,8 @@ def _experimental(results, w):
         model = (sets.get(setup) or {}).get("model", {}).get("kappa" if b["form"] == "kappa" else "scale")
         m1, e1 = vs_experiment(b)
         th = b.get("theory") or {}
-        w(f"| {b['label']} | {c['simulated']} | {fmt(m1)} | {_quoted(p.get('experiment'))} "
-          f"| {_pct(None if m1 is None else m1 / e1 - 1)} "
+        w(f"| {b['label']} | {c['simulated']} | {fmt(m1)} | {quoted(p.get('experiment'))} "
+          f"| {pct(None if m1 is None else m1 / e1 - 1)} "
           f"| {fmt(model)} | {fmt(th.get('bound'))} ({th.get('model', 'n/a')}) | {c['runs']} |")
     for setup in ("single", "dual"):
         e = sets.get(setup)
@@ -435,7 +247,7 @@ def _oscillation(results, w):
     w("|---|---|---|---|---|---|---|---|---|")
     for r in steps:
         m, th = r.get("step") or {}, r.get("theory") or {}
-        w(f"| {r.get('figure')} | {r.get('setup', '')} | {r.get('label', r['key'])} | {_pct(m.get('overshoot'))} "
+        w(f"| {r.get('figure')} | {r.get('setup', '')} | {r.get('label', r['key'])} | {pct(m.get('overshoot'))} "
           f"| {fmt(m.get('settling_time'), 3)} | {fmt(m.get('decay_ratio'), 3)} | {fmt(th.get('stable'))} "
           f"| {fmt((r.get('stability') or {}).get('stable'))} | {r.get('status', r.get('error', '?'))} |")
     w("\nEach row's command is under its figure below.\n")

@@ -50,7 +50,8 @@ def _theory_or_none(sc):
         from cosim.theory.predict import predict
         return predict(sc)
     except Exception as e:  # noqa: BLE001 - the MCAP theory record must not stop a run
-        return {"available": False, "reason": f"{type(e).__name__}: {e}"}
+        from cosim.theory.record import Unavailable
+        return Unavailable(reason=f"{type(e).__name__}: {e}")
 
 
 def _prediction(sc, form, value, kind) -> dict:
@@ -58,11 +59,11 @@ def _prediction(sc, form, value, kind) -> dict:
     from cosim.theory.predict import compliant_prediction, predict
     if kind == "rigid":
         th = predict(sc)
-        return {"source": "rigid theory", "spectral_radius": th.get("spectral_radius"), "stable": th.get("stable")}
+        return {"source": "rigid theory", "spectral_radius": th.spectral_radius, "stable": th.stable}
     p = compliant_prediction(sc, form, ray=value if form == "diagonal" else None)
     at = value[0] if form == "kappa" else 1.0  # kappa, or the scale 1 of its own ray (m1, m2)
-    return {"source": "linearised contact", "bound": p["bound"],
-            "stable": None if p["bound"] is None else at > p["bound"]}
+    return {"source": "linearised contact", "bound": p.bound,
+            "stable": None if p.bound is None else at > p.bound}
 
 
 def run_case(case: X.Case, outdir: str) -> dict:
@@ -121,16 +122,16 @@ def _bound_theory(case: X.BoundCase, simulated: float | None = None) -> dict | N
                 "exact": exact_bound(sc, simulated or 1.0)}
     if case.theory in ("rigid", "set"):   # "set": the scenario as set, in predict()'s own model
         th = predict(sc.with_values(spec.values(1.0)) if spec.ray else sc)  # the ray: diagonal_bound's scale
-        bound = th.get("kappa_bound") if case.form == "kappa" else (th.get("diagonal_bound") or {}).get("scale")
+        bound = th.kappa_bound if case.form == "kappa" else getattr(th.diagonal_bound, "scale", None)
         if case.theory == "rigid":
-            return {"source": "rigid theory (stability.py)", "bound": bound, "extra_delay": th["extra_delay"]}
-        return {"source": f"rifi theory ({th.get('model')})", "bound": bound, "model": th.get("model")}
+            return {"source": "rigid theory (stability.py)", "bound": bound, "extra_delay": th.extra_delay}
+        return {"source": f"rifi theory ({th.model})", "bound": bound, "model": th.model}
     if case.theory in ("compliant", "point"):
         ray = spec.ray[:2] if spec.ray else None
         p = (point_contact_prediction(sc, case.form, ray) if case.theory == "point"
              else compliant_prediction(sc, case.form, ray))
         return {"source": "linearised contact loop" + (", rigid point limit" if case.theory == "point" else ""),
-                **p}
+                **p.as_dict()}
     return None
 
 
@@ -179,7 +180,7 @@ def setup_theory() -> dict:
     for a in X.ALTERNATIVES:
         rec = configuration_bounds(single, a["values"], ray)
         sets = "".join(f" --set {k}={toml_value(v)}" for k, v in a["values"].items())
-        alts.append({**a, **rec, "command": f"rifi theory scenarios/{X.SINGLE}{sets} "
+        alts.append({**a, **rec.as_dict(), "command": f"rifi theory scenarios/{X.SINGLE}{sets} "
                                             "--set arm1.impedance_form=\"diagonal\" --json"})
     default_c = compliant_prediction(single.with_values({"plant.contact_model": "compliant"}), "kappa")
     return jsonable({"alternatives": alts, "ray": list(ray),

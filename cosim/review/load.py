@@ -107,25 +107,48 @@ class Run(Mapping):
         return v if isinstance(v, dict) else {}
 
     @property
-    def theory(self) -> dict:
-        v = self.metadata.get("theory", {}).get("json")
-        return v if isinstance(v, dict) else {}
+    def theory(self):
+        """The run's prediction (`theory` metadata) as its cosim.theory.record class
+        (Unavailable when the log has none)."""
+        from cosim.theory.record import from_dict
+        return from_dict(self.metadata.get("theory", {}).get("json"))
 
     @property
-    def record(self) -> dict:
-        """The `run` metadata (status, message, t_end, versions, guids), or {}."""
-        return self.metadata.get("run", {})
+    def theory_segments(self) -> list:
+        """The prediction per stretch between parameter-changing events (cosim.theory.record.Segment):
+        the `theory_segments` metadata, else one segment of the whole run."""
+        from cosim.theory.record import Segment
+        segs = self.metadata.get("theory_segments", {}).get("json")
+        if isinstance(segs, list) and segs:
+            return [Segment.from_dict(sg) for sg in segs if isinstance(sg, dict)]
+        t_end = self.t_end
+        return [Segment(self.resolved.get("start_time", 0.0), t_end, [], self.theory)]
+
+    @property
+    def record(self):
+        """The `run` metadata (cosim.log.records.RunRecord: status, message, t_end, versions,
+        guids, ...), or None when the file has none (the run was cut short)."""
+        from cosim.log.records import RunRecord
+        return RunRecord.from_metadata(self.metadata.get("run"))
+
+    @property
+    def t_end(self) -> float:
+        """When the run ended (s): its `run` record's t_end, else the last logged time."""
+        rec = self.record
+        if rec is not None and isinstance(rec.t_end, (int, float)):
+            return float(rec.t_end)
+        return float(self.last_time or 0.0)
 
     @property
     def status(self) -> str:
         """'completed' | 'diverged' | 'failed' | 'interrupted' from the `run` record;
         'lost' when the file has no `run` record (cut short: the run was killed)."""
-        return str(self.record.get("status", "lost"))
+        return str(self.record.status) if self.record is not None else "lost"
 
     @property
     def message(self) -> str:
-        if "message" in self.record:
-            return str(self.record["message"])
+        if self.record is not None:
+            return str(self.record.message)
         return (f"the file ends without a summary at t = {self.last_time:.6g} s"
                 if self.last_time is not None else "the file ends without a summary, no message")
 

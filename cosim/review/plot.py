@@ -78,14 +78,30 @@ def _limits(ax, plotted_unit_floor):
 
 def plot(runs, out) -> Path:
     """Write the figure of one run, or several overlaid; returns the PNG path."""
-    from matplotlib.lines import Line2D
     if not runs:
         raise ReviewError("--plot: no run to plot")
     labels = legend_labels(runs)
     fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
     many = len(runs) > 1
     cmap = plt.get_cmap("tab10")
-    wlabel, zeros = None, {}     # component -> [runs, max |x|, unit] drawn as zero (several runs)
+    wlabel, zeros = _draw_runs(ax, runs, many, cmap)
+    _dress_axes(ax, wlabel, many)
+    fig.suptitle(_title(runs, labels, many), fontsize=10)
+    bottom = _footer(fig, runs, labels, zeros, many, cmap)
+    fig.tight_layout(rect=(0, bottom, 1, 1))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _draw_runs(ax, runs, many, cmap):
+    """Draw every run's force, moment, position and orientation errors on the four panels
+    (one run: a colour a component; several: a colour a run, a line style a component) and
+    the step time.  Returns (the wrench panels' label, {component: [runs, max |x|, unit]}
+    of the components drawn as zero when several runs are drawn)."""
+    wlabel, zeros = None, {}
 
     def draw(a, t, y_si, scale, name, unit, color, ls, lw, r_i):
         y, note = _floor(y_si, scale, name, unit)
@@ -116,6 +132,12 @@ def plot(runs, out) -> Path:
         if t_step is not None:
             for a in ax.flat:
                 a.axvline(t_step, color="0.6", lw=0.6, ls=":")
+    return wlabel, zeros
+
+
+def _dress_axes(ax, wlabel, many):
+    """Axis labels, grids, limits (no noise magnified) and the panels' legends."""
+    from matplotlib.lines import Line2D
     ax[0, 0].set_ylabel(f"{wlabel} force (N)")
     ax[0, 1].set_ylabel(f"{wlabel} moment (N m)")
     ax[1, 0].set_ylabel("position error (mm)")
@@ -135,6 +157,10 @@ def plot(runs, out) -> Path:
             ax[1, 1].legend(loc="best", fontsize=7)
     ax[1, 0].set_xlabel("time (s)")
     ax[1, 1].set_xlabel("time (s)")
+
+
+def _title(runs, labels, many):
+    """The figure's title: the runs' files, or one run's description, status and label."""
     if many:
         title = f"{len(runs)} runs"
         files = sorted({Path(str(r.resolved.get("file", ""))).name for r in runs})
@@ -143,7 +169,13 @@ def plot(runs, out) -> Path:
         title = f"{runs[0].resolved.get('description') or runs[0].path.name}  [{runs[0].status}]"
         if labels[0] != runs[0].path.stem:
             title += f"\n{labels[0]}"
-    fig.suptitle(title, fontsize=10)
+    return title
+
+
+def _footer(fig, runs, labels, zeros, many, cmap):
+    """Below the panels: the note on components drawn as zero and, for several runs, the
+    legend of their colours.  Returns the height (figure fraction) they take."""
+    from matplotlib.lines import Line2D
     bottom, lines = 0.0, []
     if zeros:
         import textwrap
@@ -158,9 +190,4 @@ def plot(runs, out) -> Path:
                    bbox_to_anchor=(0.5, bottom), ncol=1 if len(runs) > 3 else len(runs),
                    fontsize=8, frameon=False)
         bottom += 0.03 * (len(runs) if len(runs) > 3 else 1) + 0.01
-    fig.tight_layout(rect=(0, bottom, 1, 1))
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return bottom

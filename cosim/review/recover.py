@@ -7,6 +7,7 @@ from pathlib import Path
 
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 
+from cosim.log.records import RunRecord
 from cosim.review.load import ReviewError, Run, iter_records, load
 
 __all__ = ["recover"]
@@ -60,12 +61,13 @@ def recover(src, dst) -> Run:
             if "run" not in run.metadata:
                 t_end = (t_last or 0) * 1e-9
                 n = len(run.time) if len(run.time) else len(points)
-                w.add_metadata("run", {
-                    "status": "lost", "t_end": repr(t_end), "points": str(n),
-                    "message": (f"the log ends without a summary at t = {t_end:.6g} s (the run was "
-                                f"killed or crashed); recovered by rifi review from {src.name}: "
-                                f"{n} points"),
-                    "recovered_from": str(src)})
+                res = run.resolved
+                w.add_metadata("run", RunRecord(
+                    "lost", (f"the log ends without a summary at t = {t_end:.6g} s (the run was "
+                             f"killed or crashed); recovered by rifi review from {src.name}: "
+                             f"{n} points"), t_end, n, res.get("algorithm"), res.get("step_size"),
+                    {i: v.get("guid") for i, v in res.get("instances", {}).items()},
+                    recovered_from=str(src)).metadata())
             w.finish()
         os.replace(tmp, dst)
     except BaseException:

@@ -91,7 +91,7 @@ def overrides(run) -> dict:
 
 def _fmus(run):
     from cosim.fmu.info import model_info
-    guids = run.record.get("guids") if isinstance(run.record.get("guids"), dict) else {}
+    guids = run.record.guids if run.record is not None and isinstance(run.record.guids, dict) else {}
     out = {}
     for name, inst in run.resolved.get("instances", {}).items():
         guid = guids.get(name, inst.get("guid"))
@@ -111,9 +111,9 @@ def _fmus(run):
 
 def summary(run, topics=None) -> dict:
     rec, res = run.record, run.resolved
-    versions = rec.get("versions") if isinstance(rec.get("versions"), dict) else {}
+    versions = rec.versions if rec is not None and isinstance(rec.versions, dict) else {}
     t0 = res.get("start_time", float(run.time[0]) if len(run.time) else None)
-    t_end = rec.get("t_end", run.last_time)
+    t_end = rec.t_end if rec is not None and rec.t_end is not None else run.last_time
     counts = {t: n for t, n in run.counts.items() if topics is None or t in topics}
     out = {
         "file": str(run.path),
@@ -128,12 +128,12 @@ def summary(run, topics=None) -> dict:
         else "the file ends without a summary, before any message",
         "last_time": run.last_time,
         "simulated": {"start": t0, "end": t_end},
-        "steps": rec.get("points", len(run.time)),
+        "steps": rec.points if rec is not None and rec.points is not None else len(run.time),
         "step_size": res.get("step_size"),
         "algorithm": res.get("algorithm"),
-        "engine": rec.get("engine", "rifi"),
-        "engine_version": rec.get("engine_version"),
-        "wall_time": rec.get("wall_time"),
+        "engine": (rec.engine if rec is not None else None) or "rifi",
+        "engine_version": rec.engine_version if rec is not None else None,
+        "wall_time": rec.wall_time if rec is not None else None,
         "window": {"from": run.window[0], "to": run.window[1]},
         "points_in_window": len(run.time),
         "topics": counts,
@@ -248,19 +248,16 @@ def metrics(run) -> dict:
 
 def _segments(run, timing):
     """Theory prediction beside what was measured, per segment between theory-changing events."""
-    segs = run.metadata.get("theory_segments", {}).get("json")
-    res = run.resolved
-    t_end = float(run.record.get("t_end", run.last_time or 0.0))
-    if not isinstance(segs, list) or not segs:
-        segs = [{"t0": res.get("start_time", 0.0), "t1": t_end, "changed": [], "prediction": run.theory}]
+    segs = run.theory_segments
+    t_end = run.t_end
     out = []
     for i, sg in enumerate(segs):
-        p = sg.get("prediction") or {}
+        p = sg.prediction
         # a run that ended early (diverged) ends its last segment where it ended
-        t0, t1 = float(sg.get("t0", 0.0)), min(float(sg.get("t1", t_end)), t_end)
-        pred = {k: p.get(k) for k in ("available", "theorem", "stable", "spectral_radius",
-                                     "kappa_bound", "reason") if k in p}
-        row = {"t0": t0, "t1": t1, "changed": sg.get("changed", []), "predicted": pred}
+        t0, t1 = sg.t0, min(sg.t1, t_end)
+        pred = {k: getattr(p, k) for k in ("available", "theorem", "stable", "spectral_radius",
+                                          "kappa_bound", "reason") if getattr(p, k, None) is not None}
+        row = {"t0": t0, "t1": t1, "changed": sg.changed, "predicted": pred}
         last = i == len(segs) - 1 or t1 >= t_end - 1e-12
         measured, why = {}, {}
         if timing["t_step"] is None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.sim.loop import run_loop
+from cosim.sim.loop import Watch, run_loop
 from cosim.sim.master import Master, RunResult, run_master
 from cosim.sim.session import open_session
 from cosim.scenario import Scenario
@@ -95,10 +95,10 @@ def run_branches(scenario, at, variants, outs=None, *, history=True, theory=None
     states = {}
     try:
         H = np.full((max(k_b, 1), m0.n_slots), np.nan)
-        events_done = []
-        status, *_ = run_loop(m0, sc0, session.slaves, session.steps, session.V, H, None, None,
-                           None, events_done, stop_flag, 0, k_b, keep_states=True)
-        if status != "paused":
+        watch = Watch(stop_flag=stop_flag)
+        end = run_loop(m0, session, H, watch, 0, k_b, keep_states=True)
+        events_done = watch.events_done
+        if end.status != "paused":
             session.close()
             session = None
             restore_signals(old)

@@ -137,11 +137,12 @@ class LibcosimSession:
         return O
 
     # ---- the loop --------------------------------------------------------------------
-    def loop(self, master, H, logger, callback, bar, events_done, stop_flag, k0=0,
-             keep_states=False):
-        """The points 0 .. N of this session's scenario, stepped by libcosim (the returns of
-        cosim.sim.loop's loop)."""
-        from cosim.sim.loop import check_stops, stop_tests
+    def loop(self, master, H, watch, k0=0, keep_states=False):
+        """The points 0 .. N of this session's scenario, stepped by libcosim (the
+        cosim.sim.loop.LoopEnd of cosim.sim.loop.run_loop)."""
+        from cosim.sim.loop import LoopEnd, check_stops, stop_tests
+        logger, callback, bar = watch.logger, watch.callback, watch.bar
+        events_done, stop_flag = watch.events_done, watch.stop_flag
         m, sc = self.master, self.master.scenario
         if k0:
             raise ScenarioError(sc.path, "--engine", "rifi's own master to go on from a "
@@ -196,24 +197,24 @@ class LibcosimSession:
                     callback(k, t)
                 if not finite:
                     bad = [f"{i}.{n}" for (i, n), s in m.slot.items() if not math.isfinite(V[s])]
-                    return ("diverged", k, _time.perf_counter() - loop0,
-                            f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}", t)
+                    return LoopEnd("diverged", k, _time.perf_counter() - loop0,
+                                   f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}", t)
                 why = check_stops(stops, V, t)
                 if why:
-                    return "diverged", k, _time.perf_counter() - loop0, why, t
+                    return LoopEnd("diverged", k, _time.perf_counter() - loop0, why, t)
                 O_now = O_next
                 if bar is not None and k < N:
                     bar.update(1)
         except FMUError as e:
             t = t0 + k * h
-            return ("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}", t)
+            return LoopEnd("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}", t)
         except KeyboardInterrupt:
             t = t0 + logged * h if logged >= 0 else t0
             from cosim.sim.slave import signal_text
-            return ("interrupted", logged, _time.perf_counter() - loop0,
-                    f"interrupted by {signal_text(stop_flag)} at t = {t:.6g} s", t)
-        return ("completed", N, _time.perf_counter() - loop0,
-                f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
+            return LoopEnd("interrupted", logged, _time.perf_counter() - loop0,
+                           f"interrupted by {signal_text(stop_flag)} at t = {t:.6g} s", t)
+        return LoopEnd("completed", N, _time.perf_counter() - loop0,
+                       f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
 
     def _start_first_point(self):
         """libcosim initialises on its first step, and its last-value observer then holds

@@ -9,22 +9,53 @@ import ctypes
 import math
 import time as _time
 from collections import defaultdict
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from cosim.errors import FMUError
-from cosim.sim.slave import raw_entry, signal_text
+from cosim.fmu.fmi import raw_entry
+from cosim.sim.slave import signal_text
 
-__all__ = ["run_loop", "apply_event", "stop_tests", "check_stops"]
+__all__ = ["Watch", "LoopEnd", "run_loop", "apply_event", "stop_tests", "check_stops"]
 
 
-def run_loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done, stop_flag,
-          k0=0, k_stop=None, keep_states=False):
-    """The stepping loop over the points k0 .. N.  Returns (status, last logged k, loop time,
-    message, t_end).  k_stop: return ("paused", ...) on reaching that point, before its
-    events (the state of a branch, cosim/sim/branch.py); k0: go on from such a point;
-    keep_states: the FMUs' states may be set back to an earlier point (fmi2DoStep's
-    noSetFMUStatePriorToCurrentPoint = fmi2False)."""
+@dataclass
+class Watch:
+    """What a stepping loop reports to and listens to: the log (None: no file), a callback
+    ``callback(k, t)`` after each point, a progress bar, the events applied so far (appended
+    as {"t", "message"}) and the stop flag the signal handlers set (cosim.sim.slave.defer_signals)."""
+
+    logger: object = None
+    callback: object = None
+    bar: object = None
+    events_done: list = field(default_factory=list)
+    stop_flag: list = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class LoopEnd:
+    """How a stepping loop ended: status ('completed' | 'diverged' | 'failed' | 'interrupted' |
+    'paused'), the last point logged (-1: none), the loop's wall time (s), the message and the
+    time the run ended at (the failing point for a failure)."""
+
+    status: str
+    last: int
+    loop_time: float
+    message: str
+    t_end: float
+
+
+def run_loop(master, session, H, watch, k0=0, k_stop=None, keep_states=False) -> LoopEnd:
+    """The stepping loop of ``master``'s scenario over the points k0 .. N on the instances of
+    ``session`` (cosim.sim.session.Session: its slaves, compiled steps and value vector V).
+    k_stop: end "paused" on reaching that point, before its events (the state of a branch,
+    cosim/sim/branch.py); k0: go on from such a point; keep_states: the FMUs' states may be set
+    back to an earlier point (fmi2DoStep's noSetFMUStatePriorToCurrentPoint = fmi2False)."""
+    sc = master.scenario
+    slaves, steps, V = session.slaves, session.steps, session.V
+    logger, callback, bar = watch.logger, watch.callback, watch.bar
+    events_done, stop_flag = watch.events_done, watch.stop_flag
     h = sc.step_size
     t0 = sc.start_time
     N = sc.n_steps
@@ -39,15 +70,14 @@ def run_loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done
     # flatten the schedule into closures-free tuples for speed
     def flat(ops):
         # mode 0: direct (V's memory), 1: Real via a buffer, 2: Integer / Boolean
-        return [(kind == "get", 0 if direct else 1 if view.dtype == np.float64 else 2, slave,
-                 raw_entry(fn, slave.pythonfmu), fname, ctypes.c_void_p(slave.c), vrs,
-                 ctypes.c_size_t(nv), buf, view,
-                 idx, src)
-                for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in ops]
+        return [(kind == "get", 0 if b.direct else 1 if b.view.dtype == np.float64 else 2, b.slave,
+                 raw_entry(b.fn, b.slave.pythonfmu), b.fname, ctypes.c_void_p(b.slave.c), b.vrs,
+                 ctypes.c_size_t(b.n), b.buf, b.view, b.idx, src)
+                for kind, b, src in ops]
     gets_sets = flat(steps)
     # Jacobi: t_0 is propagated in feedthrough order, so that the values a connection
     # carries at t_1 (one step old) are consistent ones, not the outputs' start values
-    first = flat(master._compile(slaves, V, "feedthrough")) if sc.algorithm == "jacobi" \
+    first = flat(master.compile(slaves, V, "feedthrough")) if sc.algorithm == "jacobi" \
         else gets_sets
     isfinite = np.isfinite
     take = V.take            # the ndarray method: np.take adds a Python-level wrapper
@@ -59,7 +89,7 @@ def run_loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done
     try:
         for k in range(k0, N + 1):
             if k == k_stop:
-                return "paused", logged, _time.perf_counter() - loop0, "", t0 + k * h
+                return LoopEnd("paused", logged, _time.perf_counter() - loop0, "", t0 + k * h)
             if stop_flag:
                 raise KeyboardInterrupt
             t = t0 + k * h                       # time from the step count, never t += h
@@ -97,11 +127,11 @@ def run_loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done
                 callback(k, t)
             if not finite:
                 bad = [f"{i}.{n}" for (i, n), s in slot.items() if not math.isfinite(V[s])]
-                return ("diverged", k, _time.perf_counter() - loop0,
-                        f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}", t)
+                return LoopEnd("diverged", k, _time.perf_counter() - loop0,
+                               f"diverged at t = {t:.6g} s: non-finite value in {', '.join(bad[:5])}", t)
             why = check_stops(stops, V, t) if stops else None
             if why:
-                return "diverged", k, _time.perf_counter() - loop0, why, t
+                return LoopEnd("diverged", k, _time.perf_counter() - loop0, why, t)
             if k == N:
                 break
             tk = c_double(t)
@@ -113,17 +143,17 @@ def run_loop(master, sc, slaves, steps, V, H, logger, callback, bar, events_done
                 bar.update(1)
     except FMUError as e:
         t = t0 + k * h
-        return ("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}", t)
+        return LoopEnd("failed", logged, _time.perf_counter() - loop0, f"failed at t = {t:.6g} s: {e}", t)
     except (ArithmeticError, ValueError, OSError) as e:
         t = t0 + k * h
-        return ("failed", logged, _time.perf_counter() - loop0,
-                f"failed at t = {t:.6g} s: {type(e).__name__}: {e}", t)
+        return LoopEnd("failed", logged, _time.perf_counter() - loop0,
+                       f"failed at t = {t:.6g} s: {type(e).__name__}: {e}", t)
     except KeyboardInterrupt:
         t = t0 + logged * h if logged >= 0 else t0   # the last point logged
-        return ("interrupted", logged, _time.perf_counter() - loop0,
-                f"interrupted by {signal_text(stop_flag)} at t = {t:.6g} s", t)
-    return ("completed", N, _time.perf_counter() - loop0,
-            f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
+        return LoopEnd("interrupted", logged, _time.perf_counter() - loop0,
+                       f"interrupted by {signal_text(stop_flag)} at t = {t:.6g} s", t)
+    return LoopEnd("completed", N, _time.perf_counter() - loop0,
+                   f"completed at t = {t0 + N * h:.6g} s", t0 + N * h)
 
 
 def stop_tests(master, sc):

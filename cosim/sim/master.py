@@ -29,22 +29,23 @@ from __future__ import annotations
 import ctypes
 import signal
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from cosim.errors import AlgebraicLoopError, ScenarioError
-from cosim.log.records import json_dumps, versions
+from cosim.log.records import RunRecord, engine_version, json_dumps, versions
 from cosim.scenario import Scenario
 from cosim.schedule import call_order, schedule
 from cosim.sim.output import Claim
 from cosim.sim.output import claim as claim_output
 from cosim.sim.records import check_sizes, drop_claim, finish_log, fmu_record
+from cosim.sim.loop import LoopEnd, Watch
 from cosim.sim.session import open_session
 from cosim.sim.slave import defer_signals, restore_signals, signal_text
 
-__all__ = ["Master", "RunResult", "run", "schedule", "call_order"]
+__all__ = ["Master", "Batch", "RunResult", "run", "schedule", "call_order"]
 
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
 _GET = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
@@ -96,6 +97,22 @@ class RunResult:
         return sim / self.loop_time if sim > 0 and self.loop_time > 0 else None
 
 
+@dataclass(frozen=True)
+class Batch:
+    """One get or set of a step: the FMU (cosim.sim.slave.Slave), its FMI function and name, the
+    value references and their count, the ctypes value array and a numpy view of it, the
+    slots of V the values belong to, and whether the array is V's own memory (direct)."""
+    slave: object
+    fn: object
+    fname: str
+    vrs: object
+    n: int
+    buf: object
+    view: np.ndarray
+    idx: np.ndarray
+    direct: bool
+
+
 # -- the master ---------------------------------------------------------------------------
 class Master:
     """Builds the schedule of a scenario and runs it.  Use :func:`run` for one call."""
@@ -105,7 +122,7 @@ class Master:
         from cosim.log.mcap import required_signals
         extra = list(required_signals(scenario))
         for ref in signals:
-            iname, var = scenario._split(ref, f"signals: {ref}")
+            iname, var = scenario.split_ref(ref, f"signals: {ref}")
             if scenario.instances[iname].model.expand(var) is None:
                 raise ScenarioError(scenario.path, f"signals: {ref}", "a variable of "
                                     f"{scenario.instances[iname].model.model_name}", var)
@@ -194,10 +211,10 @@ class Master:
             buf = (_CTYPE[t] * len(names))()
             view = np.frombuffer(buf, dtype=np.float64 if t == "Real" else np.int32)
         fname = _GET[t] if kind == "get" else _SET[t]
-        return (slave, slave.fn[fname], fname, vrs, len(names), buf, view, idx, direct)
+        return Batch(slave, slave.fn[fname], fname, vrs, len(names), buf, view, idx, direct)
 
-    def _compile(self, slaves, V, algorithm=None, calls=None):
-        """The per-step list of operations: ('get'|'set', batch, source slots) in order.
+    def compile(self, slaves, V, algorithm=None, calls=None):
+        """The per-step list of operations: ('get'|'set', :class:`Batch`, source slots) in order.
         calls: another feedthrough order than the run's (initialization mode's)."""
         sc = self.scenario
         algorithm = algorithm or sc.algorithm
@@ -282,7 +299,7 @@ def _open(master, stop_flag, engine):
 
 
 def run_master(master, out, *, progress, theory, log, callback, history=True, log_process=False,
-         session=None, start=None, engine="rifi"):
+               session=None, start=None, engine="rifi"):
     """One run (see :func:`run`).  session: FMU instances already made and initialised by
     :func:`open_session` (kept open: the caller closes them); start: a :class:`Branch`
     to go on from, its states restored into the session's instances."""
@@ -290,60 +307,30 @@ def run_master(master, out, *, progress, theory, log, callback, history=True, lo
     wall0 = _time.perf_counter()
     out = out if (log and out is not None) else None
     check_sizes(master, out, history)
-    logger = None
-    status, message, k_last, loop_time, t_end = "failed", "not started", -1, 0.0, sc.start_time
-    loop_cpu = 0.0
     H = np.full((sc.n_steps + 1, master.n_slots), np.nan) if history else None
-    events_done = []
-    bar = None
     stop_flag, old_handlers = defer_signals()
-    claim = None
-    own = session is None
+    watch = Watch(callback=callback, stop_flag=stop_flag)
+    end = LoopEnd("failed", -1, 0.0, "not started", sc.start_time)
+    loop_cpu, claim, own = 0.0, None, session is None
     try:
         # the output is claimed (checked, locked) before any FMU starts: a bad path is a
         # bad input, and a second run on the same file is refused here
         if out is not None:
             claim = out if isinstance(out, Claim) else claim_output(out, protect=[sc.path])
         session = session or _open(master, stop_flag, engine)
-        k0 = 0
-        if start is not None:
-            k0 = start.restore(session, H, events_done)
-        theory_data = theory(sc) if callable(theory) else theory
-        segments = None
-        if isinstance(theory_data, list):   # cosim.theory.predict.segments: one record per stretch
-            segments, theory_data = theory_data, theory_data[0]["prediction"]
-        if claim is not None and log_process:
-            from cosim.log.writer import ProcessLogger
-            logger = ProcessLogger(claim, sc, master.groups, master.n_slots,
-                                   compression=sc.log_compression)
-        elif claim is not None:
-            from cosim.log.mcap import McapLogger
-            logger = McapLogger(claim.target, sc, master.groups, compression=sc.log_compression,
-                                stream=claim.stream)
-        if logger is not None:
-            logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
-            logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
-            if segments is not None:
-                logger.metadata("theory_segments", {"json": json_dumps(segments)})
-            # what ran, at the start: a log cut short by SIGKILL still says it
-            logger.metadata("fmus", {n: json_dumps(fmu_record(i)) for n, i in sc.instances.items()})
-            logger.metadata("versions", {"json": json_dumps(versions())})
-            if sc.text:
-                logger.attach(sc.path.name, sc.text.encode())
-            if start is not None:
-                start.replay(logger)
+        k0 = start.restore(session, H, watch.events_done) if start is not None else 0
+        watch.logger = _open_log(master, claim, theory, start, log_process)
         if progress is not None:
-            bar = progress(total=sc.n_steps)
+            watch.bar = progress(total=sc.n_steps)
         cpu0 = _time.process_time()
-        status, k_last, loop_time, message, t_end = session.loop(
-            master, H, logger, callback, bar, events_done, stop_flag, k0, keep_states=not own)
-        if logger is not None:     # the steps' messages still batched belong to the loop's time
+        end = session.loop(master, H, watch, k0, keep_states=not own)
+        if watch.logger is not None:     # the steps' messages still batched belong to the loop's time
             t_flush = _time.perf_counter()
-            logger.flush()
-            loop_time += _time.perf_counter() - t_flush
+            watch.logger.flush()
+            end = replace(end, loop_time=end.loop_time + _time.perf_counter() - t_flush)
         loop_cpu = _time.process_time() - cpu0
     except BaseException as e:
-        if logger is None:              # nothing written: no FMU ran a step
+        if watch.logger is None:              # nothing written: no FMU ran a step
             if own and session is not None:
                 session.close()
             restore_signals(old_handlers)
@@ -354,41 +341,78 @@ def run_master(master, out, *, progress, theory, log, callback, history=True, lo
                                         else "") from None
             raise
         if isinstance(e, KeyboardInterrupt):
-            status, message = "interrupted", f"interrupted by {signal_text(stop_flag)}"
+            end = replace(end, status="interrupted", message=f"interrupted by {signal_text(stop_flag)}")
         elif isinstance(e, Exception):
-            status, message = "failed", f"{type(e).__name__}: {e}"
+            end = replace(end, status="failed", message=f"{type(e).__name__}: {e}")
         else:
             raise
     finally:
-        if bar is not None:
-            bar.close()
+        if watch.bar is not None:
+            watch.bar.close()
     close_errors = session.close() if own else []
     restore_signals(old_handlers)          # no FMU code runs after this point
-    if close_errors and status == "completed":
-        status, message = "failed", "; ".join(close_errors)
+    if close_errors and end.status == "completed":
+        end = replace(end, status="failed", message="; ".join(close_errors))
     partial = None
-    if logger is not None:
-        partial = finish_log(logger, claim, out, sc, status, message, t_end, k_last,
-                              events_done, stop_flag, wall0, loop_time, engine=engine)
-    n = k_last + 1
-    signals = {}
-    time_ = np.empty(0)
-    if H is not None:
-        time_ = sc.start_time + np.arange(n) * sc.step_size
-        for g, slots in master.groups.items():
-            a = H[:n, slots]
-            signals[g] = a if g in master.vector_groups else a[:, 0]
-    if partial is not None and status == "completed":
-        status, message = "failed", f"the log could not be finished: {partial[1]}"
-    return RunResult(status=status, message=message, t_end=t_end, time=time_, signals=signals,
-                     scenario=sc, out=claim.target if claim is not None and claim.committed
-                     else None,
-                     wall_time=_time.perf_counter() - wall0, loop_time=loop_time,
+    if watch.logger is not None:
+        record = RunRecord.of(
+            sc, end.status, end.message, end.t_end, end.last + 1,
+            signal=signal.Signals(stop_flag[0]).name if stop_flag else "",
+            wall_time=_time.perf_counter() - wall0, loop_time=end.loop_time, engine=engine,
+            engine_version=engine_version(engine), versions=versions(), events=watch.events_done)
+        partial = finish_log(watch.logger, claim, out, record)
+    if partial is not None and end.status == "completed":
+        end = replace(end, status="failed", message=f"the log could not be finished: {partial[1]}")
+    time_, signals = _history(master, H, end.last + 1)
+    return RunResult(status=end.status, message=end.message, t_end=end.t_end, time=time_,
+                     signals=signals, scenario=sc,
+                     out=claim.target if claim is not None and claim.committed else None,
+                     wall_time=_time.perf_counter() - wall0, loop_time=end.loop_time,
                      loop_cpu_time=loop_cpu,
                      guids={n: i.model.guid for n, i in sc.instances.items()},
-                     events=events_done,
-                     n_messages=logger.n_messages if logger is not None else 0,
-                     points=n, signal=stop_flag[0] if stop_flag else None,
+                     events=watch.events_done,
+                     n_messages=watch.logger.n_messages if watch.logger is not None else 0,
+                     points=end.last + 1, signal=stop_flag[0] if stop_flag else None,
                      partial=partial[0] if partial is not None else None)
 
 
+def _open_log(master, claim, theory, start, log_process):
+    """The run's log on its claimed output (None: no file), with the records known at the start:
+    the scenario, the theory (one record, or one per segment: cosim.theory.predict.segments), the
+    FMUs and versions (a log cut short by SIGKILL still says what ran), the scenario file, and a
+    branch's points before its start."""
+    if claim is None:
+        return None
+    sc = master.scenario
+    theory_data = theory(sc) if callable(theory) else theory
+    segments = None
+    if isinstance(theory_data, list):
+        segments, theory_data = theory_data, theory_data[0].prediction
+    if log_process:
+        from cosim.log.writer import ProcessLogger
+        logger = ProcessLogger(claim, sc, master.groups, master.n_slots, compression=sc.log_compression)
+    else:
+        from cosim.log.mcap import McapLogger
+        logger = McapLogger(claim.target, sc, master.groups, compression=sc.log_compression,
+                            stream=claim.stream)
+    logger.metadata("scenario", {"json": json_dumps(sc.resolved()), "file": str(sc.path)})
+    logger.metadata("theory", {"json": json_dumps(theory_data or {"available": False})})
+    if segments is not None:
+        logger.metadata("theory_segments", {"json": json_dumps(segments)})
+    logger.metadata("fmus", {n: json_dumps(fmu_record(i)) for n, i in sc.instances.items()})
+    logger.metadata("versions", {"json": json_dumps(versions())})
+    if sc.text:
+        logger.attach(sc.path.name, sc.text.encode())
+    if start is not None:
+        start.replay(logger)
+    return logger
+
+
+def _history(master, H, n):
+    """(time, signals) of the first n points of the history H (empty without one)."""
+    if H is None:
+        return np.empty(0), {}
+    sc = master.scenario
+    signals = {g: (H[:n, slots] if g in master.vector_groups else H[:n, slots][:, 0])
+               for g, slots in master.groups.items()}
+    return sc.start_time + np.arange(n) * sc.step_size, signals

@@ -5,12 +5,9 @@ FMU refusals turned into bad-input errors naming file and key."""
 from __future__ import annotations
 
 import os
-import signal
-import time as _time
 
 
 from cosim.errors import FMUParameterError, ScenarioError
-from cosim.log.records import engine_version, json_dumps, run_record, versions  # noqa: F401
 from cosim.sim.output import Claim
 
 #: The largest in-memory history a run may keep (bytes; RIFI_MEMORY_BUDGET overrides).  A
@@ -50,22 +47,15 @@ def fmu_record(inst):
             "version": m.version, "generation_tool": m.generation_tool}
 
 
-def finish_log(logger, claim, out, sc, status, message, t_end, k_last, events_done,
-                stop_flag, wall0, loop_time, engine="rifi"):
-    """Close the run's log: the end event, the `run` record, the summary, then the rename
-    onto the target.  Returns None, or (the .partial left, why) when that failed (a full
-    disk): the previous target file is then untouched."""
+def finish_log(logger, claim, out, record):
+    """Close the run's log: the end event, the `run` record (cosim.log.records.RunRecord), the
+    summary, then the rename onto the target.  Returns None, or (the .partial left, why) when
+    that failed (a full disk): the previous target file is then untouched."""
     try:
         try:
-            logger.event(int(round(t_end * 1e9)), f"run {status}: {message}",
-                         level="info" if status == "completed" else "error")
-            logger.metadata("run", run_record(
-                sc, status, message, t_end, k_last + 1,
-                signal=signal.Signals(stop_flag[0]).name if stop_flag else "",
-                wall_time=repr(round(_time.perf_counter() - wall0, 6)),
-                loop_time=repr(round(loop_time, 6)), engine=engine,
-                engine_version=engine_version(engine),
-                versions=json_dumps(versions()), events=json_dumps(events_done)))
+            logger.event(int(round(record.t_end * 1e9)), f"run {record.status}: {record.message}",
+                         level="info" if record.status == "completed" else "error")
+            logger.metadata("run", record.metadata())
         finally:
             logger.finish()
         if getattr(logger, "commits", False):    # the writer process renamed the file

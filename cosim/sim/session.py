@@ -30,9 +30,8 @@ def _init_slaves(master, slaves, logs, callbacks, stop_flag=()):
         s.instantiate()
         # fixed and tunable parameters and input start values before initialisation
         s.set_values(list(inst.parameters.items()) + list(inst.inputs.items()))
-        s.check("fmi2SetupExperiment", s.fn["fmi2SetupExperiment"](
-            s.c, 0, ctypes.c_double(0.0), ctypes.c_double(sc.start_time), 1,
-            ctypes.c_double(sc.stop_time)))
+        s.call("fmi2SetupExperiment", 0, ctypes.c_double(0.0), ctypes.c_double(sc.start_time),
+               1, ctypes.c_double(sc.stop_time))
         s.call("fmi2EnterInitializationMode")
 
 
@@ -45,17 +44,16 @@ def _exit_init(master, slaves, V):
     (OSP libcosim does).  A controller's tau is evaluated here from its inputs at t_0; the
     first communication point sets the same inputs again (same values, same sample).
     """
-    for kind, (slave, fn, fname, vrs, nv, buf, view, idx, direct), src in \
-            master._compile(slaves, V, "feedthrough", master.init_calls):
+    for kind, b, src in master.compile(slaves, V, "feedthrough", master.init_calls):
         if kind == "set":
-            view[:] = V[src]
-            if not direct:
-                V[idx] = view
-        st = fn(slave.c, vrs, nv, buf)
+            b.view[:] = V[src]
+            if not b.direct:
+                V[b.idx] = b.view
+        st = b.fn(b.slave.c, b.vrs, b.n, b.buf)
         if st > 1:
-            slave.check(fname + " (initialization mode)", st)
-        if kind == "get" and not direct:
-            V[idx] = view
+            b.slave.check(b.fname + " (initialization mode)", st)
+        if kind == "get" and not b.direct:
+            V[b.idx] = b.view
     for s in slaves.values():
         s.call("fmi2ExitInitializationMode")
         s.initialized = True
@@ -75,12 +73,10 @@ class Session:
     def close(self):
         return close_all(self.slaves)
 
-    def loop(self, master, H, logger, callback, bar, events_done, stop_flag, k0=0,
-             keep_states=False):
+    def loop(self, master, H, watch, k0=0, keep_states=False):
         """The stepping loop of ``master``'s scenario (this session's, or a branch's variant of
         it: same schedule, other events) over the points k0 .. N (cosim/sim/loop.py)."""
-        return run_loop(master, master.scenario, self.slaves, self.steps, self.V, H,
-                     logger, callback, bar, events_done, stop_flag, k0, keep_states=keep_states)
+        return run_loop(master, self, H, watch, k0, keep_states=keep_states)
 
 
 def open_session(master, stop_flag=()):
@@ -102,7 +98,7 @@ def open_session(master, stop_flag=()):
     except BaseException:
         close_all(slaves)
         raise
-    return Session(master, slaves, V, master._compile(slaves, V), logs, callbacks)
+    return Session(master, slaves, V, master.compile(slaves, V), logs, callbacks)
 
 
 def start_vector(master):

@@ -1,6 +1,7 @@
 """One FMU instance for the master: fmpy's FMU2Slave, extracted once per process, with
 checked status, the pythonfmu exit-time fix, logging callbacks, raw entry points for the
-loop, and the signals that end a run at a step boundary."""
+loop, and the signals that end a run at a step boundary.  What fmpy binds below its public
+API (the entry points, the pythonfmu fix, the callbacks) is cosim.fmu.fmi's."""
 
 from __future__ import annotations
 
@@ -11,12 +12,12 @@ import signal
 import threading
 from collections import defaultdict
 
-from fmpy import calloc, extract, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import extract
+from fmpy.fmi2 import FMU2Slave
 
 from cosim.fmu import cache as fmu_cache
 from cosim.errors import FMUError
+from cosim.fmu import fmi
 from cosim.fmu.info import file_key
 
 _EXTRACTED = {}       # file_key -> (extracted folder, owned: removed at exit)
@@ -28,9 +29,6 @@ _LOADED = []          # every FMU2Slave made: their libraries stay loaded (see S
 _FREE = defaultdict(list)   # (unzip dir, model identifier, guid, instance) -> idle FMU2Slave
 
 
-_CALLBACKS = []       # fmi2CallbackFunctions kept alive (see make_callbacks)
-
-
 def _unzip(path):
     """The FMU's extracted folder: once per process, from the per-user cache when it is on
     (cosim.fmu.cache: a later process skips the unzip)."""
@@ -38,6 +36,12 @@ def _unzip(path):
     if key not in _EXTRACTED:
         _EXTRACTED[key] = fmu_cache.extracted(key[0], key, extract)
     return _EXTRACTED[key][0]
+
+
+def load_counts():
+    """(FMU folders extracted, FMU2Slave objects made) by this process so far: constant
+    after a process's first run when it loads each FMU once."""
+    return len(_EXTRACTED), len(_LOADED)
 
 
 @atexit.register
@@ -49,7 +53,8 @@ def _cleanup_extracted():
 
 
 class Slave:
-    """One FMU instance: fmpy's FMU2Slave plus raw ctypes entry points with checked status."""
+    """One FMU instance: fmpy's FMU2Slave plus its entry points (fn: cosim.fmu.fmi.functions,
+    argtypes set) with checked status."""
 
     def __init__(self, inst, callbacks, log):
         m = inst.model
@@ -66,8 +71,8 @@ class Slave:
             self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=self._key[0],
                                  modelIdentifier=m.model_identifier, instanceName=inst.name)
             _LOADED.append(self.fmu)
-        self.fn = self.fmu._functions
-        self.pythonfmu = hasattr(self.fmu.dll, "finalizePythonInterpreter")   # see raw_entry
+        self.fn = fmi.functions(self.fmu)
+        self.pythonfmu = fmi.is_pythonfmu(self.fmu)   # see cosim.fmu.fmi.raw_entry
         self.callbacks = callbacks
         self.instantiated = False
         self.initialized = False
@@ -126,49 +131,22 @@ class Slave:
             except Exception as e:  # noqa: BLE001
                 errors.append(f"{self.name}: fmi2FreeInstance: {e}")
             self.instantiated = False
-        _drop_pythonfmu_state(self.fmu)
+        fmi.drop_pythonfmu_state(self.fmu)
         # The shared library stays loaded (no freeLibrary): glibc would not unload it anyway
         # (pythonfmu's binary defines STB_GNU_UNIQUE symbols, which make it NODELETE), so its
-        # static destructors run at process exit whatever we do; see _drop_pythonfmu_state.
+        # static destructors run at process exit whatever we do; see
+        # cosim.fmu.fmi.drop_pythonfmu_state.
         # A reloaded FMU reuses the handle.
         if self.fmu not in _FREE[self._key]:
             _FREE[self._key].append(self.fmu)
         return errors
 
 
-def _drop_pythonfmu_state(fmu):
-    """Release the global ``pyState`` of a pythonfmu 0.7.0 binary now, while the process runs.
-
-    Each libpythonfmu-export copy (one per FMU) holds a static ``std::shared_ptr<PyState>``
-    (made on the first fmi2Instantiate; each instance also holds a copy) and an ELF destructor
-    ``onLibraryUnload`` that calls ``finalizePythonInterpreter()``, i.e. ``pyState = nullptr``.
-    At process exit the C++ static destructor of that shared_ptr runs first (exit handlers,
-    __cxa_atexit): it frees the 128-byte control block + PyState but leaves the pointers in
-    place; then _dl_fini runs onLibraryUnload, which decrements the use count at offset 8 of
-    the freed block.  That write lands in malloc's free-list links of the chunk (the ``bk``
-    pointer when the chunk sits in a small/unsorted bin), and the next free that touches the
-    list -- libgfortran's close_units at its own fini -- aborts: "corrupted double-linked
-    list" (valgrind: invalid read in finalizePythonInterpreter of a block freed by
-    __run_exit_handlers, allocated by pythonfmu::createInstance).  Calling the exported
-    ``finalizePythonInterpreter()`` ourselves empties the shared_ptr while it is alive:
-    live instances keep their own reference, the next fmi2Instantiate makes a new PyState,
-    and at exit both the destructor and onLibraryUnload find it empty.  Idempotent; a no-op
-    for libraries that do not export the function (not pythonfmu).
-    """
-    try:
-        fn = fmu.dll.finalizePythonInterpreter
-    except AttributeError:
-        return
-    fn.argtypes = []
-    fn.restype = None
-    fn()
-
-
 @atexit.register
 def _drop_all_pythonfmu_states():
     # a net for slaves never closed: Python's atexit runs before the C exit handlers
     for fmu in _LOADED:
-        _drop_pythonfmu_state(fmu)
+        fmi.drop_pythonfmu_state(fmu)
 
 
 def make_callbacks(logs):
@@ -179,22 +157,8 @@ def make_callbacks(logs):
         logs.setdefault(name, []).append(text)
         del logs[name][:-50]
 
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
-    # libc's calloc / free themselves, not Python callbacks wrapping them: no interpreter
-    # round trip (and no GIL) for each allocation an FMU makes
-    cb.allocateMemory = ctypes.cast(calloc, fmi2CallbackAllocateMemoryTYPE)
-    cb.freeMemory = ctypes.cast(free, fmi2CallbackFreeMemoryTYPE)
-    try:
-        from fmpy.logging import addLoggerProxy   # formats the variadic message in C
-        addLoggerProxy(ctypes.byref(cb))
-    except Exception:  # noqa: BLE001 - without the proxy the raw format string is kept
-        pass
-    # kept for the life of the process: an FMU may still call its logger after
-    # fmi2FreeInstance (a pythonfmu instance can outlive it), and a freed ctypes callback
-    # would be a jump into freed memory
-    _CALLBACKS.append((cb, logger))
-    return cb, logger
+    # kept for the life of the process (cosim.fmu.fmi.logger_callbacks)
+    return fmi.logger_callbacks(logger), logger
 
 
 #: Signals that end a run at the next step boundary with a finished log (exit 128 + n).
@@ -239,17 +203,3 @@ def signal_text(stop_flag):
     if stop_flag and stop_flag[0] != signal.SIGINT:
         return signal.Signals(stop_flag[0]).name
     return "the user (Ctrl-C)"
-
-
-def raw_entry(fn, hold_gil=False):
-    """An FMI entry point for the loop, without argtypes (the loop passes ctypes objects, so
-    nothing needs converting; ~0.6 us less a call).  hold_gil: call it with the GIL held
-    (PYFUNCTYPE; ~0.4 us less a call), for a pythonfmu FMU, which takes the GIL back at
-    once.  Other FMUs are called with it released: one that logs from a worker thread
-    while its doStep waits would otherwise deadlock."""
-    addr = ctypes.cast(fn, ctypes.c_void_p).value
-    if hold_gil:
-        return ctypes.PYFUNCTYPE(ctypes.c_int)(addr)
-    raw = type(fn)(addr)
-    raw.restype = ctypes.c_int
-    return raw

@@ -91,8 +91,9 @@ def setup(sc=None) -> Setup:
     sc = Scenario.load(SCENARIO) if sc is None else sc
     plant = rig.plant(sc)
     sc = sc.with_values({f"{plant}.contact_model": "compliant"})
-    _, _, J, D, n = T._single(sc)
-    D_bar, b_r, k_r = T._arm_setup(sc)
+    arm = T.single_arm(sc)
+    J, D, n = arm.J, arm.D, arm.normal
+    D_bar, b_r, k_r = T.arm_setup(sc)
     e = max(d["loop"] for d in rig.loop_delays(sc).values())
     return Setup(sc, J, D, D_bar, b_r, k_r, tuple(n), T.joint_damping(sc), e, T.normal_mass(sc), sc.step_size)
 

@@ -67,7 +67,8 @@ def _predict(sc):
         from cosim.theory.predict import predict
         return predict(sc)
     except Exception as e:  # noqa: BLE001 - no theory for this point is data, not a failure
-        return {"available": False, "reason": f"{type(e).__name__}: {e}"}
+        from cosim.theory.record import Unavailable
+        return Unavailable(reason=f"{type(e).__name__}: {e}")
 
 
 def _flat(d, prefix=""):
@@ -133,7 +134,7 @@ def _bound_point(task, sc):
                      horizon=float(b.get("horizon", DEFAULT_HORIZON)), **opts)
     row = {}
     try:
-        th = bisect(lambda s: bool(_predict(sc.with_values({b["param"]: s})).get("stable")),
+        th = bisect(lambda s: bool(_predict(sc.with_values({b["param"]: s})).stable),
                     spec.lo, spec.hi, rtol=spec.rtol, atol=spec.atol, geometric=spec.geometric)
         row["theory.bound"] = th.bound
     except BoundError:
@@ -150,8 +151,8 @@ def _bound_point(task, sc):
 
 def _run_row(sc, res, task, pred):
     """The row of one finished run (run_point, run_group)."""
-    row = {"theory.spectral_radius": pred.get("spectral_radius"),
-           "theory.stable": pred.get("stable"),
+    row = {"theory.spectral_radius": pred.spectral_radius,
+           "theory.stable": pred.stable,
            "status": res.status, "message": res.message, "t_end": res.t_end}
     if res.status == "failed":
         row["error"] = res.message
@@ -167,10 +168,10 @@ def _run_row(sc, res, task, pred):
 def _stamp(row, t0):
     row["wall_time"] = time.perf_counter() - t0
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    slave = sys.modules.get("cosim.sim.slave")
+    slave = sys.modules.get("cosim.sim.slave")     # not imported here: no FMU ran, none counted
     # how many FMU folders this process has extracted and FMU2Slave objects it has made, so
     # far: constant after the first point if the FMUs are loaded once per worker
-    row["_fmu"] = ([len(slave._EXTRACTED), len(slave._LOADED)] if slave else [0, 0])
+    row["_fmu"] = list(slave.load_counts()) if slave else [0, 0]
     return row
 
 
@@ -215,7 +216,7 @@ def run_point(task: dict) -> dict:
         pred = _predict(sc)
         if task.get("bound"):
             row.update(_bound_point(task, sc), **{"theory.spectral_radius":
-                       pred.get("spectral_radius"), "theory.stable": pred.get("stable")})
+                       pred.spectral_radius, "theory.stable": pred.stable})
         else:
             from cosim.sim.master import run
             out = task.get("mcap")
@@ -298,8 +299,46 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
     out_dir.mkdir(parents=True, exist_ok=True)
     points = spec.points()
     keys = [point_key(p) for p in points]
-    index = {k: i for i, k in enumerate(keys)}
     names = spec.swept
+    rows = _resumed_rows(out_dir, keys, resume)
+    todo = [i for i in range(len(points)) if i not in rows]
+    fn, groups, tasks = _tasks(spec, points, todo, out_dir / "mcap", executor)
+    workers = {}
+    bar = _bar(len(points), len(rows), progress)
+    interrupted = None
+    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)} \
+        if _main_thread() else {}
+    t0 = time.perf_counter()
+    last_save = -math.inf                 # the first finished point is saved at once
+    try:
+        for j, outcome in executor.imap_unordered(fn, tasks):
+            if isinstance(outcome, KeyboardInterrupt):
+                continue
+            _record(outcome, groups[j], points, keys, rows, workers, bar)
+            if time.perf_counter() - last_save > save_every:
+                write_table(list(rows.values()), names, out_dir)
+                last_save = time.perf_counter()
+    except KeyboardInterrupt as e:
+        interrupted = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
+        if hasattr(executor, "interrupt_workers"):
+            executor.interrupt_workers()      # running points end at their next step
+    finally:
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+        if bar is not None:
+            bar.close()
+    rows = [rows[i] for i in sorted(rows)]
+    meta = _meta(spec, executor, names, len(points), len(todo), rows, workers, interrupted, t0)
+    if rows:
+        write_table(rows, names, out_dir)
+    (out_dir / META).write_text(json.dumps(meta, indent=1, default=str))
+    return SweepResult(rows, out_dir, interrupted, meta)
+
+
+def _resumed_rows(out_dir, keys, resume):
+    """{point index: row} of the rows of DIR's table that stand (points of this sweep, not
+    lost or interrupted); raises OutputError when DIR holds a table and resume is False."""
+    index = {k: i for i, k in enumerate(keys)}
     rows = {}
     if (out_dir / TABLE).exists():
         if not resume:
@@ -312,8 +351,13 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
         if len(old) > len(rows):
             print(f"rifi sweep: resume: {len(old) - len(rows)} row(s) of {out_dir / TABLE} are "
                   "not points of this sweep or were lost: dropped / rerun", file=sys.stderr)
-    todo = [i for i in range(len(points)) if i not in rows]
-    mcap_dir = out_dir / "mcap"
+    return rows
+
+
+def _tasks(spec, points, todo, mcap_dir, executor):
+    """(worker function, the point indices of each task, the tasks) for the points todo:
+    one run_point task a point, or with spec.at one run_group task a worker (its prefix
+    runs once)."""
     common = {"scenario": str(spec.scenario), "fixed": spec.fixed,
               "metrics": list(spec.metrics) if spec.metrics is not None else None}
 
@@ -331,62 +375,46 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
         tasks = [{**common, "at": spec.at,
                   "points": [{"index": i, "values": points[i], "mcap": mcap(i)} for i in grp]}
                  for grp in groups]
-    workers = {}
-    bar = _bar(len(points), len(rows), progress)
-    interrupted = None
-    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)} \
-        if _main_thread() else {}
-    t0 = time.perf_counter()
-    last_save = -math.inf                 # the first finished point is saved at once
-    try:
-        for j, outcome in executor.imap_unordered(fn, tasks):
-            if isinstance(outcome, KeyboardInterrupt):
-                continue
-            if isinstance(outcome, BaseException):        # the worker died, or was killed
-                lost = {"status": "lost", "error": f"{type(outcome).__name__}: {outcome}"}
-                outcome = [(i, dict(lost)) for i in groups[j]]
-            for i, row in (outcome if isinstance(outcome, list) else [(groups[j][0], outcome)]):
-                if row.get("status") == "interrupted":   # a worker got the signal first
-                    continue
-                fmu = row.pop("_fmu", None)
-                w = workers.setdefault(row.get("worker", "?"), {"points": 0})
-                w["points"] += 1
-                if fmu:
-                    w["fmu_extractions"], w["fmu_slaves"] = fmu
-                rows[i] = {"point": i, **{k: _cell(v) for k, v in points[i].items()}, **row,
-                           "key": keys[i]}
-                if bar is not None:
-                    bar.update(1)
-            if bar is not None:
-                bar.set_postfix(failed=sum(r.get("status") in FAILED for r in rows.values()),
-                                refresh=False)
-            if time.perf_counter() - last_save > save_every:
-                write_table(list(rows.values()), names, out_dir)
-                last_save = time.perf_counter()
-    except KeyboardInterrupt as e:
-        interrupted = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
-        if hasattr(executor, "interrupt_workers"):
-            executor.interrupt_workers()      # running points end at their next step
-    finally:
-        for s, h in old_handlers.items():
-            signal.signal(s, h)
+    return fn, groups, tasks
+
+
+def _record(outcome, group, points, keys, rows, workers, bar):
+    """Enter the rows of one finished task into rows ({point index: row}) and count them
+    per worker.  outcome: run_point's row, run_group's [(index, row)], or the exception of
+    a worker that died (every point of the task's group is then 'lost')."""
+    if isinstance(outcome, BaseException):        # the worker died, or was killed
+        lost = {"status": "lost", "error": f"{type(outcome).__name__}: {outcome}"}
+        outcome = [(i, dict(lost)) for i in group]
+    for i, row in (outcome if isinstance(outcome, list) else [(group[0], outcome)]):
+        if row.get("status") == "interrupted":   # a worker got the signal first
+            continue
+        fmu = row.pop("_fmu", None)
+        w = workers.setdefault(row.get("worker", "?"), {"points": 0})
+        w["points"] += 1
+        if fmu:
+            w["fmu_extractions"], w["fmu_slaves"] = fmu
+        rows[i] = {"point": i, **{k: _cell(v) for k, v in points[i].items()}, **row,
+                   "key": keys[i]}
         if bar is not None:
-            bar.close()
-    rows = [rows[i] for i in sorted(rows)]
-    meta = {"sweep": str(spec.path), "scenario": str(spec.scenario),
+            bar.update(1)
+    if bar is not None:
+        bar.set_postfix(failed=sum(r.get("status") in FAILED for r in rows.values()),
+                        refresh=False)
+
+
+def _meta(spec, executor, names, n_points, n_todo, rows, workers, interrupted, t0):
+    """sweep.json's record of the sweep: what was swept, how many points ran now and in
+    all, the executor, the time since t0, the points and FMU loads of each worker."""
+    return {"sweep": str(spec.path), "scenario": str(spec.scenario),
             "description": spec.description, "swept": names, "fixed": spec.fixed,
-            "seed": spec.seed if spec.random else None, "n_points": len(points),
-            "n_done": len(rows), "n_run_now": len(rows) - (len(points) - len(todo)),
+            "seed": spec.seed if spec.random else None, "n_points": n_points,
+            "n_done": len(rows), "n_run_now": len(rows) - (n_points - n_todo),
             "n_failed": sum(r.get("status") in FAILED for r in rows),
             "executor": {"kind": executor.kind, "description": executor.describe(),
                          "workers": executor.n_workers,
                          "startup_time": round(executor.startup_time, 3)},
             "wall_time": round(time.perf_counter() - t0, 3), "workers": workers,
             "interrupted": interrupted, "bound": spec.bound, "at": spec.at}
-    if rows:
-        write_table(rows, names, out_dir)
-    (out_dir / META).write_text(json.dumps(meta, indent=1, default=str))
-    return SweepResult(rows, out_dir, interrupted, meta)
 
 
 def _main_thread():

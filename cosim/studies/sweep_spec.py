@@ -227,21 +227,56 @@ def load_sweep(path) -> SweepSpec:
     The scenario is loaded and every swept name is checked against it (a misspelt name is a
     bad file); a value the scenario refuses is a failed point, recorded, not a bad file."""
     path = Path(path)
+    raw = _read(path)
+    scenario = _scenario(path, raw)
+    fixed, grid, rnd, seed, n = _axes(path, raw)
+    metrics = _metrics(path, raw.get("metrics"))
+    keep = raw.get("keep_mcap", False)
+    if not isinstance(keep, bool):
+        raise SweepError(path, "keep_mcap", "true or false", keep)
+    plot = raw.get("plot")
+    if plot is not None and not isinstance(plot, str):
+        raise SweepError(path, "plot", "a column name (e.g. 'stability.ratio')", plot)
+    bound = _bound(path, raw["bound"]) if "bound" in raw else None
+    at = _at(path, raw.get("at"), bound)
+    if bound is not None and (bound["param"] in grid or bound["param"] in rnd):
+        raise SweepError(path, "bound.param", "a name that is not swept", bound["param"])
+    spec = SweepSpec(path=path, scenario=scenario, description=str(raw.get("description", "")),
+                     fixed=fixed, grid=grid, random=rnd, seed=seed or 0, n=n or 0,
+                     metrics=metrics, keep_mcap=keep, plot=plot, bound=bound, at=at)
+    n_points = math.prod(len(v) for v in grid.values()) * (n or 1)
+    if n_points > MAX_POINTS:
+        raise SweepError(path, "grid", f"at most {MAX_POINTS} points", n_points)
+    _check_names(spec)
+    return spec
+
+
+def _read(path):
+    """The sweep file's TOML as a dict."""
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as e:
         raise SweepError(path, "<file>", "a readable TOML file", e.strerror or str(e)) from None
     except UnicodeDecodeError:
         raise SweepError(path, "<file>", "UTF-8 text (TOML)") from None
     except tomllib.TOMLDecodeError as e:
         raise SweepError(path, "<file>", "valid TOML", str(e)) from None
+
+
+def _scenario(path, raw):
+    """The scenario's resolved path, after refusing an unknown top-level key."""
     for k in raw:
         if k not in TOP_KEYS:
             raise SweepError(path, k, f"one of the keys {list(TOP_KEYS)}", k, _close(k, TOP_KEYS))
     if not isinstance(raw.get("scenario"), str):
         raise SweepError(path, "scenario", "the scenario's path (a string, relative to the "
                          "sweep file)", raw.get("scenario"))
-    scenario = (path.parent / raw["scenario"]).resolve()
+    return (path.parent / raw["scenario"]).resolve()
+
+
+def _axes(path, raw):
+    """[set], [grid] and [random]: (fixed values, grid axes, random axes, seed, n), each
+    name set, swept on the grid or drawn at most once."""
     for k, t in (("set", dict), ("grid", dict), ("random", dict)):
         if not isinstance(raw.get(k, {}), t):
             raise SweepError(path, k, "a table", raw[k])
@@ -268,42 +303,34 @@ def load_sweep(path) -> SweepSpec:
     for k in list(grid) + list(rnd):
         if k in fixed:
             raise SweepError(path, f"set.{k}", "a name not also swept", k)
-    metrics = raw.get("metrics")
-    if metrics is not None:
-        if not (isinstance(metrics, list) and all(isinstance(m, str) for m in metrics)):
-            raise SweepError(path, "metrics", f"a list of names among {list(METRIC_PARTS)}", metrics)
-        for m in metrics:
-            if m.split(".")[0] not in METRIC_PARTS:
-                raise SweepError(path, "metrics", f"names among {list(METRIC_PARTS)} (or "
-                                 "PART.FIELD)", m, _close(m.split(".")[0], METRIC_PARTS))
-        metrics = tuple(metrics)
-    keep = raw.get("keep_mcap", False)
-    if not isinstance(keep, bool):
-        raise SweepError(path, "keep_mcap", "true or false", keep)
-    plot = raw.get("plot")
-    if plot is not None and not isinstance(plot, str):
-        raise SweepError(path, "plot", "a column name (e.g. 'stability.ratio')", plot)
-    bound = _bound(path, raw["bound"]) if "bound" in raw else None
-    at = raw.get("at")
-    if at is not None:
-        if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) \
-                or at <= 0:
-            raise SweepError(path, "at", "a time > 0 (s) at which an event sets the swept "
-                             "values", at)
-        if bound is not None:
-            raise SweepError(path, "at", "no `at` with `bound` (a bisection's probes differ "
-                             "from t = 0)", at)
-        at = float(at)
-    if bound is not None and (bound["param"] in grid or bound["param"] in rnd):
-        raise SweepError(path, "bound.param", "a name that is not swept", bound["param"])
-    spec = SweepSpec(path=path, scenario=scenario, description=str(raw.get("description", "")),
-                     fixed=fixed, grid=grid, random=rnd, seed=seed or 0, n=n or 0,
-                     metrics=metrics, keep_mcap=keep, plot=plot, bound=bound, at=at)
-    n_points = math.prod(len(v) for v in grid.values()) * (n or 1)
-    if n_points > MAX_POINTS:
-        raise SweepError(path, "grid", f"at most {MAX_POINTS} points", n_points)
-    _check_names(spec)
-    return spec
+    return fixed, grid, rnd, seed, n
+
+
+def _metrics(path, metrics):
+    """The metrics key: a tuple of parts of METRIC_PARTS (or PART.FIELD), None for all."""
+    if metrics is None:
+        return None
+    if not (isinstance(metrics, list) and all(isinstance(m, str) for m in metrics)):
+        raise SweepError(path, "metrics", f"a list of names among {list(METRIC_PARTS)}", metrics)
+    for m in metrics:
+        if m.split(".")[0] not in METRIC_PARTS:
+            raise SweepError(path, "metrics", f"names among {list(METRIC_PARTS)} (or "
+                             "PART.FIELD)", m, _close(m.split(".")[0], METRIC_PARTS))
+    return tuple(metrics)
+
+
+def _at(path, at, bound):
+    """The at key: the time (s) at which an event sets the swept values, or None."""
+    if at is None:
+        return None
+    if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) \
+            or at <= 0:
+        raise SweepError(path, "at", "a time > 0 (s) at which an event sets the swept "
+                         "values", at)
+    if bound is not None:
+        raise SweepError(path, "at", "no `at` with `bound` (a bisection's probes differ "
+                         "from t = 0)", at)
+    return float(at)
 
 
 def _check_names(spec):

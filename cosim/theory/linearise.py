@@ -111,6 +111,27 @@ class LoopBase:
         self.setpoint = [np.asarray(sc.value(f"{a}.setpoint"), dtype=float) for a in self.arms]
         self.lines = {}
         self._groups = None
+        self.y = None       # the plant's outputs at t_k (None: read them at the next sample)
+        self.out = None     # [(tau, diagnostics)] per arm of the last sample (the FMUs' lists)
+
+    # --- one macro step, as the master does it ---------------------------------------------------
+    def step(self):
+        """One macro step x_{k+1} = F(x_k) as the master makes it (feedthrough order):
+        :meth:`sample` at t_k, then :meth:`advance` over [t_k, t_{k+1})."""
+        self.sample()
+        self.advance()
+
+    def sample(self):
+        """The propagation at t_k: the plant's outputs (``self.y``), through the sensor-path
+        delay lines, into every controller, by the FMUs' own call (ArmController.evaluate_flat:
+        eq. 19 or 24 with the estimate of eq. 8).  Returns ``self.out``, [(tau, diagnostics)]
+        per arm as the ArmController FMU outputs them."""
+        raise NotImplementedError
+
+    def advance(self):
+        """Commit every controller's sample and integrate the plant over [t_k, t_{k+1}) with
+        the torques from the torque-path delay lines held (the FMUs' doStep)."""
+        raise NotImplementedError
 
     # --- the scenario ---------------------------------------------------------------------------
     def apply_events(self):
@@ -190,6 +211,7 @@ class LoopBase:
         return d
 
     def write(self, d):
+        self.y = None                      # the plant's state changes: its outputs too
         ps = self.plant.get_state()
         for key in d:
             if key in PLANT_STATES:
@@ -279,11 +301,23 @@ class Loop(LoopBase):
         self.xi0, self.setpoint0 = self.xi[0], self.setpoint[0]
 
     # --- one macro step, as the master does it ------------------------------------------------
-    def step(self):
-        y = self.plant.outputs()
-        s = self.lines["sensor"][0].advance(np.r_[y.q, y.wrench])[self.e_sensor]       # y_{k - e_s}
-        tau, _ = self.ctrl.step(s[:6], s[6:], xi=self.xi0, setpoint=self.setpoint0)  # eq. 24
-        self.plant.step(self.lines["torque"][0].advance(tau)[self.e_torque], self.h)  # tau_{k - e_t} held
+    def sample(self):
+        y = self.y = self.plant.outputs() if self.y is None else self.y
+        if self.e_sensor:
+            s = self.lines["sensor"][0].advance(np.r_[y.q, y.wrench])[self.e_sensor]   # y_{k - e_s}
+            q, w = s[:6].tolist(), s[6:].tolist()
+        else:        # no line: the FMU's own lists (the benchmark times this path as the models)
+            q, w = y.q.tolist(), y.wrench.tolist()
+        self.out = [self.ctrl.evaluate_flat(q, w, None, None, self.setpoint0.tolist(),
+                                            self.xi0.tolist())]                          # eq. 24
+        return self.out
+
+    def advance(self):
+        self.ctrl.commit()
+        tau = self.out[0][0]
+        if self.e_torque:
+            tau = self.lines["torque"][0].advance(tau)[self.e_torque]                  # tau_{k - e_t}
+        self.y = self.plant.step(tau, self.h)                                           # held
         self.k += 1
 
 

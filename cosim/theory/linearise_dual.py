@@ -30,6 +30,9 @@ from cosim.theory.linearise import NEWTON, RAD, History, LoopBase, adapter_value
 
 __all__ = ["DualLoop"]
 
+#: slices of DualArmObject.outputs_flat: arm 1's encoders and wrench reading, arm 2's
+_Q1, _W1, _Q2, _W2 = slice(0, 6), slice(12, 18), slice(18, 24), slice(30, 36)
+
 
 class DualLoop(LoopBase):
     """The closed dual-arm loop in-process (see the module docstring)."""
@@ -57,6 +60,7 @@ class DualLoop(LoopBase):
         # line i holds y_i back to the longest delay that reads it: own sensor path, or the
         # peer's (arm j = 1 - i reads y_i at e_s,i + e_p,j)
         depth = [self.e_sensor[i] + self.e_peer[1 - i] for i in range(2)]     # e_p >= 0
+        self.delayed = any(depth)
         y, tau0 = self._outputs(), self.plant.tau_held
         sens = np.r_[np.full(6, RAD), np.full(6, NEWTON)]
         for i, a in enumerate(self.arms):
@@ -64,8 +68,9 @@ class DualLoop(LoopBase):
             self.lines[f"{a}.torque"] = (History(self.e_torque[i], tau0[6 * i:6 * i + 6]), np.full(6, NEWTON))
 
     def _outputs(self):
-        o = self.plant.outputs()
-        return np.r_[o.q1, o.wrench1], np.r_[o.q2, o.wrench2]
+        """(q_i, wrench_i) of both arms as 12-vectors, from the plant's flat outputs (``self.y``)."""
+        y = self.y = self.plant.outputs_flat() if self.y is None else self.y
+        return np.array(y[_Q1] + y[_W1]), np.array(y[_Q2] + y[_W2])
 
     # --- the configuration chart ------------------------------------------------------------
     def q_to_x(self, q):
@@ -75,19 +80,34 @@ class DualLoop(LoopBase):
         return self._pin.integrate(self._model, self.q_ref, np.asarray(x, dtype=float))
 
     # --- one macro step, as the master does it ------------------------------------------------
-    def step(self):
-        from controllers.impedance import PeerData
-        y = self._outputs()
-        seq = [self.lines[f"{a}.sensor"][0].advance(y[i]) for i, a in enumerate(self.arms)]
+    def sample(self):
+        if self.delayed:
+            y = self._outputs()
+            seq = [self.lines[f"{a}.sensor"][0].advance(y[i]) for i, a in enumerate(self.arms)]
+            own = [seq[i][self.e_sensor[i]].tolist() for i in range(2)]          # y_i(t_{k - e_s,i})
+            # the peer's share outputs, y_j(t_{k - e_s,j - e_p,i})
+            peer = [seq[1 - i][self.e_sensor[1 - i] + self.e_peer[i]].tolist() for i in range(2)]
+        else:        # no line: the FMUs' own lists (the benchmark times this path as the models)
+            y = self.y = self.plant.outputs_flat() if self.y is None else self.y
+            own = [y[_Q1] + y[_W1], y[_Q2] + y[_W2]]
+            peer = own[::-1]
+        # share_ee_pose of the peer's FMU: the nominal kinematics of its q input, computed (as
+        # the master reads it) before the law of the arm that receives it
+        self.out = []
+        for i in range(2):
+            pose = self.ctrls[1 - i].ee_pose(peer[i][:6]).tolist()
+            self.out.append(self.ctrls[i].evaluate_flat(
+                own[i][:6], own[i][6:], peer[i][6:], pose,
+                self.setpoint[i].tolist(), self.xi[i].tolist()))                # eq. 19
+        return self.out
+
+    def advance(self):
         taus = []
         for i, a in enumerate(self.arms):
-            j = 1 - i
-            own = seq[i][self.e_sensor[i]]                                    # y_i(t_{k - e_s,i})
-            peer = seq[j][self.e_sensor[j] + self.e_peer[i]]                  # the peer's share outputs
-            ctrl_j = self.ctrls[j]
-            pd = PeerData(wrench=peer[6:], ee_pose=ctrl_j.ee_pose(peer[:6]))
-            tau, _ = self.ctrls[i].step(own[:6], own[6:], peer=pd, xi=self.xi[i],
-                                        setpoint=self.setpoint[i])            # eq. 19
-            taus.append(self.lines[f"{a}.torque"][0].advance(tau)[self.e_torque[i]])
-        self.plant.step(taus[0], taus[1], self.h)
+            self.ctrls[i].commit()
+            tau = self.out[i][0]
+            taus.append(self.lines[f"{a}.torque"][0].advance(tau)[self.e_torque[i]]
+                        if self.e_torque[i] else tau)
+        self.plant.advance(taus[0], taus[1], self.h)
+        self.y = None
         self.k += 1

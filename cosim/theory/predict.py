@@ -24,12 +24,16 @@ two).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from cosim import rig
-from cosim.theory.text import bound_lines, eig_text
+from cosim.theory.record import (ArmSetup, Bound, CompliantPrediction, ConfigurationBound, ContactBound,
+                                 DiagonalBound, ExactBound, Prediction, RigidPrediction, Segment,
+                                 Unavailable)
 
-__all__ = ["predict", "segments", "compliant_record", "numerical_reason", "plant_substeps", "format_text", "puma", "normal_mass", "joint_damping",
+__all__ = ["predict", "rigid_record", "single_arm", "SingleArm", "arm_setup", "segments", "compliant_record", "numerical_reason", "plant_substeps", "puma", "normal_mass", "joint_damping",
            "compliant_prediction", "exact_bound", "free_space_radius", "point_contact_prediction",
            "configuration_bounds", "POINT_LIMIT_STIFFNESS"]
 
@@ -81,83 +85,100 @@ def _arm_jacobian(sc, arm, plant):
     return robot, q, robot.jacobian(q)
 
 
-def predict(sc, numerical=True):
-    """Eigenvalues and bounds for the scenario (dict, JSON-ready).  numerical False: where only
-    the exact linearisation covers the scenario (numerical_reason), a record that says so
-    instead of computing it (seconds to half a minute: `rifi run` does not wait for it)."""
-    from controllers import stability as st
-    arms = rig.arms(sc)
-    plant = rig.plant(sc)
-    delays = rig.loop_delays(sc)
-    rec = {"available": True, "rigid_theory": True, "model": "rigid", "algorithm": sc.algorithm,
-           "delays": delays, "arms": {}}
+def predict(sc, numerical=True) -> Prediction | Unavailable:
+    """Eigenvalues and bounds for the scenario (cosim.theory.record; ``as_dict()`` is its JSON).
+    numerical False: where only the exact linearisation covers the scenario (numerical_reason),
+    a record that says so instead of computing it (seconds to half a minute: `rifi run` does not
+    wait for it)."""
+    arms, plant = rig.arms(sc), rig.plant(sc)
     if not arms or plant is None:
-        return {"available": False, "reason": "no ArmController / plant instance"}
-    pm = sc.instances[plant].model.model_name
+        return Unavailable(reason="no ArmController / plant instance")
     reason = numerical_reason(sc)
     if reason is not None and not numerical:
-        return {"available": False, "model": "numerical", "why_numerical": reason,
-                "reason": f"only the exact linearisation covers this scenario ({reason}); it takes "
-                          f"seconds to half a minute, so `rifi run` leaves it to `rifi theory {sc.path}`"}
+        return Unavailable(model="numerical", why_numerical=reason,
+                           reason=f"only the exact linearisation covers this scenario ({reason}); it takes "
+                                  f"seconds to half a minute, so `rifi run` leaves it to `rifi theory {sc.path}`")
     if reason is not None:
         from cosim.theory.numerical import numerical_record
         return numerical_record(sc, reason)
+    pm = sc.instances[plant].model.model_name
     if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "compliant":
         return compliant_record(sc)
-    data = {}
+    return rigid_record(sc)
+
+
+def rigid_record(sc) -> RigidPrediction:
+    """Theorem 1 (one arm, eq. 28) or Theorem 2 (two arms on the rod, eq. 37) at the scenario's
+    initial configuration, with the loop's extra delay e and the peer's delay p."""
+    from controllers import stability as st
+    arms, plant = rig.arms(sc), rig.plant(sc)
+    delays = rig.loop_delays(sc)
+    data, setups = {}, {}
     for arm in arms:
         D_bar = _vec(sc, f"{arm}.D_bar")
         robot, q, J = _arm_jacobian(sc, arm, plant)
         form, M, imp = _impedance(sc, arm, J, D_bar)
         data[arm] = (robot, q, J, D_bar, M)
-        rec["arms"][arm] = {"impedance_form": form, **imp, "q": q.tolist(),
-                            "D_bar": D_bar.tolist()}
+        setups[arm] = ArmSetup(impedance_form=form, **imp, q=q.tolist(), D_bar=D_bar.tolist())
     e = max(d["loop"] for d in delays.values())
     dual = sc.instances[plant].model.model_name == "DualArmObjectPlant" and len(arms) == 2
-    if dual:
-        (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = data[arms[0]], data[arms[1]]
-        obj = _vec(sc, f"{plant}.object_pose0")[:3]
-        p1 = obj - r1.fkine(q1)[:3, 3]            # end effector -> object frame (eq. 16)
-        p2 = obj - r2.fkine(q2)[:3, 3]
-        G = st.theorem2_loop_gain(J1, J2, D1, D2, M1, M2, p1, p2)     # I - A11 (eq. 37)
-        rec["theorem"] = 2
-        rec["A11_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
-    else:
-        arm = arms[0]
-        robot, q, J, D_bar, M = data[arm]
-        G = st.theorem1_loop_gain(J, D_bar, M)                       # I - Phi_cl (eq. 28)
-        rec["theorem"] = 1
-        rec["Phi_eigenvalues"] = _cplx(np.linalg.eigvals(np.eye(6) - G))
-    g = np.linalg.eigvals(G)
     # the peer's wrench later than the own (a Jacobi master, a delay on the link): eq. 31
     # with both delays (controllers/peer_delay.py); p = 0 is Theorem 2 as it stands
     peer = max(d["peer"] for d in delays.values()) if dual else 0
-    rec["extra_delay"] = e
-    rec["peer_delay"] = peer
-    rec["loop_gain_eigenvalues"] = _cplx(g)
-    rec["spectral_radius_e0"] = float(np.abs(1.0 - g).max())
+    ray = (float(sc.value(f"{arms[0]}.m_trans")), float(sc.value(f"{arms[0]}.m_rot")))
+    if dual:
+        obj = _vec(sc, f"{plant}.object_pose0")[:3]
+        th = _theorem2(data[arms[0]], data[arms[1]], obj, e, peer, ray)
+    else:
+        th = _theorem1(data[arms[0]], e, ray)
+    g = th.pop("g")
+    diag = DiagonalBound.along(ray, th.pop("scale"))
+    return RigidPrediction(
+        **th, algorithm=sc.algorithm, delays=delays, arms=setups, extra_delay=e, peer_delay=peer,
+        loop_gain_eigenvalues=_cplx(g), spectral_radius_e0=float(np.abs(1.0 - g).max()),
+        stable=th["spectral_radius"] < 1.0, kappa_bound_e0=st.kappa_bound(0), diagonal_bound=diag,
+        bound=Bound.of(setups[arms[0]].impedance_form, th["kappa_bound"], diag),
+        note="; ".join(_rigid_notes(sc, plant, delays, dual, peer)) or None)
+
+
+def _theorem1(arm, e, ray) -> dict:
+    """Theorem 1's loop gain G = I - Phi_cl (eq. 28), its radius with e, kappa* and the scale."""
+    from controllers import stability as st
+    _robot, _q, J, D_bar, M = arm
+    G = st.theorem1_loop_gain(J, D_bar, M)
+    Phi = _cplx(np.linalg.eigvals(np.eye(6) - G))
+    g = np.linalg.eigvals(G)
+    return {"theorem": 1, "Phi_eigenvalues": Phi, "g": g,
+            "spectral_radius": max(st.delay_loop_radius(x, e) for x in g),   # z^e (z-1) + g = 0
+            "kappa_bound": st.kappa_bound(e), "scale": st.diagonal_bound(J, D_bar, ray, e)}
+
+
+def _theorem2(arm1, arm2, obj, e, peer, ray) -> dict:
+    """Theorem 2's loop gain G = I - A11 (eq. 37), its radius with e (and the peer's p), kappa*
+    and the scale."""
+    from controllers import peer_delay as pd
+    from controllers import stability as st
+    (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = arm1, arm2
+    p1 = obj - r1.fkine(q1)[:3, 3]            # end effector -> object frame (eq. 16)
+    p2 = obj - r2.fkine(q2)[:3, 3]
+    G = st.theorem2_loop_gain(J1, J2, D1, D2, M1, M2, p1, p2)
+    A11 = _cplx(np.linalg.eigvals(np.eye(6) - G))
+    g = np.linalg.eigvals(G)
     if peer:
-        from controllers import peer_delay as pd
-        rec["spectral_radius"] = pd.theorem2_delayed_radius(J1, J2, D1, D2, M1, M2, p1, p2, e, peer)
-        rec["kappa_bound"] = pd.peer_delay_kappa_bound(e, peer)
-    else:
-        rec["spectral_radius"] = max(st.delay_loop_radius(x, e) for x in g)   # z^e (z-1) + g = 0
-        rec["kappa_bound"] = st.kappa_bound(e)
-    rec["stable"] = rec["spectral_radius"] < 1.0
-    rec["kappa_bound_e0"] = st.kappa_bound(0)
-    arm = arms[0]
-    ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
-    if dual and peer:
-        s = pd.peer_delay_diagonal_bound(J1, J2, D1, D2, ray, p1, p2, e, peer)
-    elif dual:
-        s = st.diagonal_bound(J1, D1, ray, e, J2=J2, D_bar2=D2, p1=p1, p2=p2)
-    else:
-        s = st.diagonal_bound(data[arm][2], data[arm][3], ray, e)
-    rec["diagonal_bound"] = {"ray": list(ray), "scale": s, "m_trans": s * ray[0], "m_rot": s * ray[1]}
-    form = rec["arms"][arms[0]]["impedance_form"]
-    rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
-                    {"form": form, "scale": s, "ray": list(ray)} if form == "diagonal" else {"form": form})
+        return {"theorem": 2, "A11_eigenvalues": A11, "g": g,
+                "spectral_radius": pd.theorem2_delayed_radius(J1, J2, D1, D2, M1, M2, p1, p2, e, peer),
+                "kappa_bound": pd.peer_delay_kappa_bound(e, peer),
+                "scale": pd.peer_delay_diagonal_bound(J1, J2, D1, D2, ray, p1, p2, e, peer)}
+    return {"theorem": 2, "A11_eigenvalues": A11, "g": g,
+            "spectral_radius": max(st.delay_loop_radius(x, e) for x in g),
+            "kappa_bound": st.kappa_bound(e),
+            "scale": st.diagonal_bound(J1, D1, ray, e, J2=J2, D_bar2=D2, p1=p1, p2=p2)}
+
+
+def _rigid_notes(sc, plant, delays, dual, peer) -> list:
+    """What the closed forms leave out of this scenario."""
     notes = []
+    pm = sc.instances[plant].model.model_name
     if dual and len({d["peer"] for d in delays.values()}) > 1:
         notes.append("the arms' peer delays differ; the bound shown is for the larger one, "
                      f"{peer} sample(s), on both")
@@ -167,9 +188,7 @@ def predict(sc, numerical=True):
     if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "point":
         notes.append("point contact: Theorem 1 assumes the 6-D weld; the normal-only limit is "
                      "point_contact_prediction")
-    if notes:
-        rec["note"] = "; ".join(notes)
-    return rec
+    return notes
 
 
 def plant_substeps(sc) -> int:
@@ -179,7 +198,7 @@ def plant_substeps(sc) -> int:
 
     from cosim.theory.linearise import adapter_values
     plant = SurfaceContact(params_from_values(adapter_values(sc, rig.plant(sc), VARIABLES)))
-    return int(plant._division(sc.step_size)[1])
+    return int(plant.division(sc.step_size)[1])
 
 
 def numerical_reason(sc):
@@ -210,47 +229,44 @@ def numerical_reason(sc):
     return None
 
 
-def compliant_record(sc) -> dict:
+def compliant_record(sc) -> CompliantPrediction:
     """predict() for a single arm with rigid joints on the compliant surface (module docstring),
     where numerical_reason(sc) is None (predict() sends the other cases to the linearisation)."""
     from controllers import stability as st
     arm, plant = rig.arms(sc)[0], rig.plant(sc)
     delays = rig.loop_delays(sc)
-    robot, q0, J, D, n = _single(sc)
-    D_bar, b_r, k_r = _arm_setup(sc)
+    a1 = single_arm(sc)
+    q0, J, D, n = a1.q0, a1.J, a1.D, a1.normal
+    D_bar, b_r, k_r = arm_setup(sc)
     form, M, imp = _impedance(sc, arm, J, D_bar)
     k = float(sc.value(f"{plant}.contact_stiffness"))
     c = float(sc.value(f"{plant}.contact_damping"))
     e = delays[arm]["loop"]
     ray = (float(sc.value(f"{arm}.m_trans")), float(sc.value(f"{arm}.m_rot")))
-    rec = {"available": True, "rigid_theory": False, "theorem": 1, "algorithm": sc.algorithm,
-           "delays": delays, "extra_delay": e, "contact": {"stiffness": k, "damping": c},
-           "arms": {arm: {"impedance_form": form, **imp, "q": q0.tolist(), "D_bar": D_bar.tolist()}},
-           "kappa_bound_rigid": st.kappa_bound(e)}
     nsub = plant_substeps(sc)
     kw = dict(normal=tuple(n), extra_delay=e, joint_damping=joint_damping(sc), substeps=nsub)
     Phi = st.contact_loop_matrix(J, D, D_bar, M, b_r * M, k_r * M, k, c, sc.step_size, **kw)
     ev = np.linalg.eigvals(Phi)
-    rec["model"], rec["substeps"] = "compliant-linearised", nsub
-    rec["spectral_radius"] = float(np.abs(ev).max())
-    rec["stable"] = rec["spectral_radius"] < 1.0
-    rec["eigenvalues"] = _cplx(sorted(ev, key=lambda z: -abs(z))[:6])
-    kb = st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, b_r, k_r, **kw)
-    rec["kappa_bound"] = float(kb)
+    radius = float(np.abs(ev).max())
+    kb = float(st.compliant_kappa_bound(J, D, D_bar, k, c, sc.step_size, b_r, k_r, **kw))
     s = st.compliant_diagonal_bound(J, D, D_bar, ray, k, c, sc.step_size, b_r, k_r, **kw)
-    rec["diagonal_bound"] = {"ray": list(ray), "scale": float(s), "m_trans": s * ray[0], "m_rot": s * ray[1]}
-    rec["bound"] = ({"form": "kappa", "kappa": rec["kappa_bound"]} if form == "kappa" else
-                    {"form": form, "scale": float(s), "ray": list(ray)} if form == "diagonal" else {"form": form})
-    if delays[arm]["torque"] or e:
-        rec["note"] = "extra delay taken on the torque path (the estimator uses its own tau_{k-1})"
-    return rec
+    diag = DiagonalBound.along(ray, float(s))
+    return CompliantPrediction(
+        theorem=1, algorithm=sc.algorithm, delays=delays, extra_delay=e,
+        contact={"stiffness": k, "damping": c},
+        arms={arm: ArmSetup(impedance_form=form, **imp, q=q0.tolist(), D_bar=D_bar.tolist())},
+        kappa_bound_rigid=st.kappa_bound(e), substeps=nsub, spectral_radius=radius, stable=radius < 1.0,
+        eigenvalues=_cplx(sorted(ev, key=lambda z: -abs(z))[:6]), kappa_bound=kb,
+        diagonal_bound=diag, bound=Bound.of(form, kb, diag),
+        note=("extra delay taken on the torque path (the estimator uses its own tau_{k-1})"
+              if delays[arm]["torque"] or e else None))
 
 
 def segments(sc, predict_fn=None):
     """The prediction for each stretch of the run between events that change a parameter
     (the theory depends on parameters: kappa, M, D_bar, ...; inputs such as xi do not move
-    it).  A list of {"t0", "t1", "changed": ["arm1.kappa", ...], "prediction": {...}}: the
-    first from the scenario's start values (and events at t0), each later one from the
+    it).  A list of :class:`~cosim.theory.record.Segment` (t0, t1, changed: ["arm1.kappa", ...],
+    prediction): the first from the scenario's start values (and events at t0), each later one from the
     parameter values set so far."""
     predict_fn = predict_fn or predict
     starts, changes, values = [sc.start_time], [[]], [{}]
@@ -267,27 +283,39 @@ def segments(sc, predict_fn=None):
         changes[-1] += list(params)
         values[-1].update(params)
     ends = starts[1:] + [sc.stop_time]
-    return [{"t0": t0, "t1": t1, "changed": ch,
-             "prediction": predict_fn(sc.with_values(v) if v else sc)}
+    return [Segment(t0, t1, ch, predict_fn(sc.with_values(v) if v else sc))
             for t0, t1, ch, v in zip(starts, ends, changes, values)]
 
 
 # --------------------------------------------------------------------------- single arm beyond Theorem 1
 
 
-def _single(sc):
-    """(robot, q0, J, D, unit normal) of a single-arm scenario at the plant's q0."""
+@dataclass(frozen=True)
+class SingleArm:
+    """The single arm of a surface scenario at the plant's q0: its Puma560, q0 (rad), the
+    Jacobian J, the joint inertia D (kg m^2) and the surface's unit normal."""
+
+    robot: object
+    q0: np.ndarray
+    J: np.ndarray
+    D: np.ndarray
+    normal: np.ndarray
+
+
+def single_arm(sc) -> SingleArm:
+    """The :class:`SingleArm` of a single-arm scenario."""
     plant = rig.plant(sc)
     robot = puma(sc, plant)
     q0 = _vec(sc, f"{plant}.q0")
     n = _vec(sc, f"{plant}.surface_normal")
-    return robot, q0, robot.jacobian(q0), robot.inertia(q0), n / np.linalg.norm(n)
+    return SingleArm(robot, q0, robot.jacobian(q0), robot.inertia(q0), n / np.linalg.norm(n))
 
 
 def normal_mass(sc) -> float:
     """Effective mass of the tool along the surface normal at q0, 1 / (n^T J_v D^-1 J_v^T n) (kg):
     turns a damping ratio zeta into the contact damping c = 2 zeta sqrt(k m_n)."""
-    _, _, J, D, n = _single(sc)
+    a1 = single_arm(sc)
+    J, D, n = a1.J, a1.D, a1.normal
     Jv = J[:3]
     return float(1.0 / (n @ Jv @ np.linalg.solve(D, Jv.T) @ n))
 
@@ -305,7 +333,8 @@ def _friction_slope():
     return f.visc + f.mid / COULOMB_V0  # d/dqd of viscous + tanh-smoothed Coulomb, at qd = 0
 
 
-def _arm_setup(sc):
+def arm_setup(sc):
+    """(D_bar, b_ratio, k_ratio) of the single arm's controller."""
     arm = rig.arms(sc)[0]
     return (_vec(sc, f"{arm}.D_bar"), float(sc.value(f"{arm}.b_ratio")), float(sc.value(f"{arm}.k_ratio")))
 
@@ -315,8 +344,9 @@ def free_space_radius(sc, friction: bool, kappa: float = 2.0) -> float:
     M = kappa J^-T D_bar J^-1, with or without the plant's joint friction: whether the free-space
     law with this D_bar is stable at all (stability.contact_loop_matrix)."""
     from controllers import stability as st
-    _, _, J, D, n = _single(sc)
-    D_bar, b_r, k_r = _arm_setup(sc)
+    a1 = single_arm(sc)
+    J, D, n = a1.J, a1.D, a1.normal
+    D_bar, b_r, k_r = arm_setup(sc)
     M = kappa * st.cartesian_inertia(J, D_bar)
     Fv = _friction_slope() if friction else None
     return float(st.spectral_radius(st.contact_loop_matrix(J, D, D_bar, M, b_r * M, k_r * M, 0.0, 0.0,
@@ -332,19 +362,19 @@ def free_space_radius(sc, friction: bool, kappa: float = 2.0) -> float:
 EXACT_MAX_STIFFNESS = 1e9
 
 
-def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
+def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> ContactBound:
     """Least kappa (form "kappa") or scale s along ray (form "diagonal") that keeps the linearised
     single-arm contact loop stable (stability.compliant_kappa_bound / compliant_diagonal_bound) at the
     plant's q0, stiffness k and damping c (default: the scenario's), with the plant's friction.
-    {"bound": float or None (no value stabilises the loop), "stiffness", "damping", "note",
-    "bound_zoh", "substeps", "exact"}: "bound" with the plant's own sub-steps and sensor timing (the
-    improved model), "bound_zoh" the plant discretised exactly with the sensor read at t_k (the
-    model that came first), "exact" the bound of the exact linearisation (cosim.theory.linearise; kappa
-    form up to EXACT_MAX_STIFFNESS only, else None)."""
+    A :class:`~cosim.theory.record.ContactBound`: "bound" with the plant's own sub-steps and sensor
+    timing (the improved model), "bound_zoh" the plant discretised exactly with the sensor read at
+    t_k (the model that came first), "exact" the bound of the exact linearisation
+    (cosim.theory.linearise; kappa form up to EXACT_MAX_STIFFNESS only, else None)."""
     from controllers import stability as st
     plant = rig.plant(sc)
-    _, _, J, D, n = _single(sc)
-    D_bar, b_r, k_r = _arm_setup(sc)
+    a1 = single_arm(sc)
+    J, D, n = a1.J, a1.D, a1.normal
+    D_bar, b_r, k_r = arm_setup(sc)
     k = float(sc.value(f"{plant}.contact_stiffness")) if k is None else float(k)
     c = float(sc.value(f"{plant}.contact_damping")) if c is None else float(c)
     at = sc.with_values({f"{plant}.contact_model": "compliant", f"{plant}.contact_stiffness": k,
@@ -362,15 +392,15 @@ def compliant_prediction(sc, form="kappa", ray=None, k=None, c=None) -> dict:
     exact = None
     if form == "kappa" and out["bound"] is not None and k <= EXACT_MAX_STIFFNESS:
         exact = exact_bound(at, out["bound"])
-    return {"bound": out["bound"], "bound_zoh": out["bound_zoh"], "substeps": nsub, "exact": exact,
-            "stiffness": k, "damping": c,
-            "note": "" if out["bound"] is not None else "no value stabilises the linearised loop"}
+    return ContactBound(bound=out["bound"], bound_zoh=out["bound_zoh"], substeps=nsub, exact=exact,
+                        stiffness=k, damping=c,
+                        note="" if out["bound"] is not None else "no value stabilises the linearised loop")
 
 
 _EXACT_CACHE = {}
 
 
-def exact_bound(sc, guess):
+def exact_bound(sc, guess) -> ExactBound:
     """The exact linearisation's kappa bound (cosim.theory.linearise.radius_bound) near guess, single or
     dual arm (cached per plant and delays: the figures of one set-up, which differ in the arms'
     impedance only, share it)."""
@@ -382,13 +412,13 @@ def exact_bound(sc, guess):
            str(rig.loop_delays(sc)))
     if key not in _EXACT_CACHE:
         r = radius_bound(sc, 0.97 * guess, 1.03 * guess, rtol=2e-3)
-        _EXACT_CACHE[key] = {"bound": r["bound"], "bracket": r["bracket"], "fd_step": r["fd_step"],
-                             "fd_agreement": r["fd_agreement"], "radius_lo": r["radius_lo"],
-                             "radius_hi": r["radius_hi"], "probes": len(r["probes"])}
-    return dict(_EXACT_CACHE[key])
+        _EXACT_CACHE[key] = ExactBound(bound=r["bound"], bracket=r["bracket"], fd_step=r["fd_step"],
+                                       fd_agreement=r["fd_agreement"], radius_lo=r["radius_lo"],
+                                       radius_hi=r["radius_hi"], probes=len(r["probes"]))
+    return _EXACT_CACHE[key]
 
 
-def point_contact_prediction(sc, form="kappa", ray=None, zeta=0.5) -> dict:
+def point_contact_prediction(sc, form="kappa", ray=None, zeta=0.5) -> ContactBound:
     """The rigid point contact (normal force only, no moment, no friction along the surface): the
     linearised contact loop at POINT_LIMIT_STIFFNESS with damping ratio zeta on the normal mass."""
     k = POINT_LIMIT_STIFFNESS
@@ -396,69 +426,20 @@ def point_contact_prediction(sc, form="kappa", ray=None, zeta=0.5) -> dict:
     return compliant_prediction(sc, form, ray, k=k, c=c)
 
 
-def configuration_bounds(sc, values, ray) -> dict:
+def configuration_bounds(sc, values, ray) -> ConfigurationBound:
     """Theorem 1's bounds (predict) of a single-arm scenario with ``values`` set (e.g. another
-    plant.q0, rad, or another tool) and M along ray = (m1, m2):
-    {"q0_deg", "in_limits", "cond_J", "sigma_min", "kappa_bound", "diagonal_bound": [m1, m2], "scale"}."""
+    plant.q0, rad, or another tool) and M along ray = (m1, m2)."""
     arm = rig.arms(sc)[0]
     sc = sc.with_values({**values, f"{arm}.m_trans": float(ray[0]), f"{arm}.m_rot": float(ray[1])})
-    robot, q, J, _, _ = _single(sc)
+    a1 = single_arm(sc)
+    robot, q, J = a1.robot, a1.q0, a1.J
     rec = predict(sc)
     sv = np.linalg.svd(J, compute_uv=False)
-    d = rec["diagonal_bound"]
-    return {"q0_deg": np.degrees(q).tolist(), "in_limits": bool(robot.in_limits(q)),
-            "cond_J": float(sv[0] / sv[-1]), "sigma_min": float(sv[-1]), "kappa_bound": rec["kappa_bound"],
-            "diagonal_bound": [float(d["m_trans"]), float(d["m_rot"])], "scale": float(d["scale"])}
+    d = rec.diagonal_bound
+    return ConfigurationBound(q0_deg=np.degrees(q).tolist(), in_limits=bool(robot.in_limits(q)),
+                              cond_J=float(sv[0] / sv[-1]), sigma_min=float(sv[-1]), kappa_bound=rec.kappa_bound,
+                              diagonal_bound=[float(d.m_trans), float(d.m_rot)], scale=float(d.scale))
 
 
 def _cplx(z):
     return [[float(np.real(x)), float(np.imag(x))] for x in z]
-
-
-def format_text(rec):
-    """Human-readable summary of predict()."""
-    if not rec.get("available"):
-        return f"theory not available: {rec.get('reason')}"
-    if rec.get("model") == "numerical":
-        from cosim.theory.numerical import format_numerical
-        return format_numerical(rec)
-    if rec.get("model", "rigid") != "rigid":
-        return _format_compliant(rec)
-    peer = rec.get("peer_delay", 0)
-    lines = [f"Theorem {rec['theorem']} (rigid), algorithm {rec['algorithm']}, "
-             f"extra loop delay e = {rec['extra_delay']} sample(s)"
-             + (f", the peer's wrench p = {peer} sample(s) later (controllers/peer_delay.py)"
-                if peer else "")]
-    for arm, a in rec["arms"].items():
-        imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
-        lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
-    key = "Phi_eigenvalues" if rec["theorem"] == 1 else "A11_eigenvalues"
-    lines.append(f"  eig({'Phi_cl' if rec['theorem'] == 1 else 'A11'}) = {eig_text(rec[key])}")
-    ep = f"e = {rec['extra_delay']}" + (f", p = {peer}" if peer else "")
-    lines.append(f"  spectral radius with {ep}: {rec['spectral_radius']:.4f}"
-                 f" -> {'stable' if rec['stable'] else 'UNSTABLE'}")
-    lines.append(f"  kappa* = {rec['kappa_bound']:.4f} ({ep}; "
-                 f"{rec['kappa_bound_e0']:.3f} for e = 0)")
-    d = rec["diagonal_bound"]
-    lines.append(f"  diagonal bound along ({d['ray'][0]:g}, {d['ray'][1]:g}): "
-                 f"(m1, m2) = ({d['m_trans']:.3g}, {d['m_rot']:.3g})")
-    if "note" in rec:
-        lines.append(f"  note: {rec['note']}")
-    lines.append("  model: rigid")
-    return "\n".join(lines)
-
-
-def _format_compliant(rec):
-    c = rec["contact"]
-    how = f"the plant's {rec['substeps']} sub-steps"
-    lines = [f"Theorem 1 set-up, compliant contact k = {c['stiffness']:g} N/m, c = {c['damping']:g} N s/m "
-             f"(model {rec['model']}: {how}), algorithm {rec['algorithm']}, extra loop delay e = "
-             f"{rec['extra_delay']} sample(s)"]
-    for arm, a in rec["arms"].items():
-        imp = ", ".join(f"{k} = {v:g}" for k, v in a.items() if k in ("kappa", "m_trans", "m_rot"))
-        lines.append(f"  {arm}: M {a['impedance_form']} ({imp}); delays {rec['delays'][arm]}")
-    lines.append(f"  largest eigenvalues of the sampled loop: {eig_text(rec['eigenvalues'])}")
-    lines.append(f"  spectral radius: {rec['spectral_radius']:.4f} -> {'stable' if rec['stable'] else 'UNSTABLE'}")
-    return "\n".join(lines + bound_lines(rec, "rigid Theorem 1"))
-
-

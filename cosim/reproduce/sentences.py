@@ -1,0 +1,196 @@
+"""How report.md words its results: the numbers (:func:`fmt`) and, for each finding of
+cosim.reproduce.findings, the sentence its outcome chooses (:data:`SENTENCES`)."""
+from __future__ import annotations
+
+import math
+
+__all__ = ["fmt", "pct", "quoted", "sentence", "SENTENCES"]
+
+
+def fmt(x, digits: int = 4) -> str:
+    """A number as the report prints it (the tests compare against this)."""
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    x = float(x)
+    if math.isinf(x):
+        return "inf"
+    if math.isnan(x):
+        return "nan"
+    return f"{x:.{digits}g}"
+
+
+def quoted(v):
+    """A quoted number of the paper, or a pair of them, as the report prints it."""
+    if isinstance(v, (list, tuple)):
+        return f"({fmt(v[0], 3)}, {fmt(v[1], 3)})"
+    return fmt(v, 3)
+
+
+def pct(x):
+    """A fraction as a percentage (3 digits), n/a for None."""
+    return "n/a" if x is None else fmt(100 * x, 3)
+
+
+def _s_agree(f):
+    i, o = f["inputs"], f["outcome"]
+    a, b = i["what"]
+    head = f"{f.get('row', f['name'])}: {a} {fmt(i['a'])}, {b} {fmt(i['b'])}"
+    if o is None:
+        return f"{head}: no comparison ({a} or {b} missing)."
+    apart = f"{pct(abs(i['rel']))} % apart"
+    return (f"{head} ({apart}): they **agree** within {fmt(100 * f['threshold'])} %." if o else
+            f"{head} ({apart}): they **differ** by more than {fmt(100 * f['threshold'])} %.")
+
+
+def _conf_list(i, skip_first):
+    cs = i["configurations"][1:] if skip_first else i["configurations"][:1]
+    return ", ".join(f"{c['label']}: ({fmt(c['m'][0], 3)}, {fmt(c['m'][1], 3)})" for c in cs)
+
+
+def _s_chosen(f):
+    i = f["inputs"]
+    return (f"At the chosen configuration Theorem 1's diagonal bound is {_conf_list(i, False)}, "
+            + ("within" if f["outcome"] else "**not** within")
+            + f" {fmt(100 * f['threshold'])} % of the paper's theory {quoted(i['paper'])} (quoted).")
+
+
+def _s_others(f):
+    i = f["inputs"]
+    return (f"At the other configurations it is {_conf_list(i, True)}: "
+            + ("every one also within " + fmt(100 * f["threshold"]) + " % of the paper's, so the match does not "
+               "depend on the choice." if f["outcome"] else
+               "not all within " + fmt(100 * f["threshold"]) + " % of the paper's: the match with the paper's "
+               "theory is a consequence of the chosen configuration, not a prediction."))
+
+
+def _s_free(f):
+    i = f["inputs"]
+    w = "with" if i["friction"] else "without"
+    return (f"Linearised free-space single arm (no contact, kappa = {fmt(i['kappa'])}) {w} the plant's joint "
+            f"friction: spectral radius {fmt(i['radius'])}, " + ("**stable**." if f["outcome"] else "**unstable**."))
+
+
+def _s_default(f):
+    i = f["inputs"]
+    if f["outcome"] is None:
+        return (f"At the plant's default contact (k = {fmt(i['k'])} N/m, c = {fmt(i['c'])} N s/m) no kappa "
+                "stabilises the linearised loop.")
+    return (f"At the plant's default contact (k = {fmt(i['k'])} N/m, c = {fmt(i['c'])} N s/m) the linearised loop "
+            f"needs kappa > {fmt(i['bound'], 3)}: "
+            + ("every kappa of Figs. 7-9 is above it." if f["outcome"] else
+               "not every kappa of Figs. 7-9 (" + ", ".join(fmt(k) for k in i["kappas"]) + ") is above it, "
+               "which is why the figures use the ball tip below, not this default."))
+
+
+def _s_predicted(f):
+    i, o = f["inputs"], f["outcome"]
+    head = f"Fig. {i['figure']} ({i['label']}): "
+    if o is None:
+        return head + f"simulated {fmt(i['stable'])} stable, predicted {fmt(i['predicted'])}: not compared."
+    word = "stable" if i["stable"] else "not stable"
+    return head + (f"{word}, as the {i['source']} predicts." if o else
+                   f"{word}, **against** the {i['source']}'s prediction.")
+
+
+def _s_decreasing(f):
+    i, o = f["inputs"], f["outcome"]
+    ov = ", ".join(f"{lab}: {pct(x)} %" for lab, x in zip(i["labels"], i["overshoot"]))
+    if o is None:
+        return f"{i['group']}: overshoot {ov}; not every run has one, so the trend is not decided."
+    return f"{i['group']}: overshoot {ov}: " + ("it falls as M grows, as the paper reports." if o else
+                                                "it does **not** fall monotonically as M grows.")
+
+
+def _s_quiet(f):
+    i = f["inputs"]
+    return (f"Before the step (zero force commanded) the largest force in the {i['n']} completed step runs is "
+            f"{fmt(i['peak'], 3)} N ({i['key']}): "
+            + ("no start-up transient above " + fmt(f["threshold"]) + " N." if f["outcome"] else
+               "a start-up transient above " + fmt(f["threshold"]) + " N (the estimator's first samples, "
+               "arm*.tde_start, and the plant starting at tau = g(q0))."))
+
+
+def _s_claims(f):
+    i = f["inputs"]
+    return (f"{i['key']} ({i['label']}): " + ("meets all three claims of section V-C." if f["outcome"] else
+                                              "does **not** meet the claim(s) on " + ", ".join(i["failed"]) + "."))
+
+
+def _sweep_head(i):
+    return f"{'single' if i['theorem'] == 1 else 'dual'} arm, {i['series']}"
+
+
+def _s_monotone(f):
+    i, o = f["inputs"], f["outcome"]
+    bs = ", ".join(fmt(x, 3) for x in i["bounds"])
+    if o is None:
+        return f"{_sweep_head(i)}: simulated kappa* {bs} over k = {fmt(i['k'][0], 3)} .. {fmt(i['k'][-1], 3)} N/m: " \
+               "too few bounds found to say whether it is monotone in k."
+    return (f"{_sweep_head(i)}: simulated kappa* {bs} over k = {fmt(i['k'][0], 3)} .. {fmt(i['k'][-1], 3)} N/m "
+            f"(rigid: {fmt(i['rigid'], 3)}): " + ("monotone in k." if o else "**not** monotone in k."))
+
+
+def _s_crosses(f):
+    i = f["inputs"]
+    return (f"{_sweep_head(i)}: kappa* = {fmt(f['threshold'], 3)} (paper experiment, quoted) "
+            + (f"is crossed at k = {fmt(i['k_star'], 3)} N/m (log-linear interpolation)." if f["outcome"] else
+               f"is not crossed between {fmt(i['k'][0], 3)} and {fmt(i['k'][-1], 3)} N/m."))
+
+
+def _s_below(f):
+    i = f["inputs"]
+    return (f"{_sweep_head(i)}: " + (f"stable probes exist below the bound ({', '.join(i['rows'])}): the stable set "
+                                     "in kappa is not an interval there." if f["outcome"] else
+                                     "no probe below a bound was stable."))
+
+
+def _s_explains(f):
+    i, o = f["inputs"], f["outcome"]
+    head = (f"{_sweep_head(i)}: at k* = {fmt(i['k_star'], 3)} N/m the diagonal bound is s = {fmt(i['s'], 3)}, "
+            f"{fmt(i['r_sim'], 3)} times the rigid theory's {fmt(i['rigid'], 3)}; the paper's experiment is "
+            f"{fmt(i['r_exp'], 3)} times its theory (quoted numbers). Rerun: `{i['command']}`. ")
+    if o is None:
+        return head + "No ratio can be formed."
+    return head + ("One (k, c) reproduces both experimental bounds." if o else
+                   "One (k, c) does **not** reproduce both experimental bounds.")
+
+
+def _s_drifts(f):
+    i = f["inputs"]
+    return (f"Clamped rod, compliant grasp: {i['n']} of {i['of']} probes stop before the step"
+            + (f" (at t = {', '.join(fmt(t, 3) for t in i['t_end'])} s): the arms drift apart from the start (the "
+               "net force, Theorem 2's unreachable part, is held by nothing); the sweep holds the rod free."
+               if f["outcome"] else ": none drifts before the step.") + f" Rerun: `{i['command']}`.")
+
+
+def _s_reproduces(f):
+    i, o = f["inputs"], f["outcome"]
+    errs = ", ".join(f"{k} {pct(v)} %" for k, v in i["errors"].items())
+    head = f"The {i['setup']} arm's found plant set on the FMUs: {errs} from the paper's experiment. "
+    if o is None:
+        return head + "A bound is missing: the data cannot decide."
+    return head + ("It reproduces both experimental bounds." if o else
+                   f"It does **not** reproduce both: it misses the {i['worse']} bound most.")
+
+
+def _s_common(f):
+    i = f["inputs"]
+    head = (f"In the stored search, the best joint stiffness gives both set-ups at best {pct(i['best'])} % "
+            "(the worse of the two objectives). ")
+    return head + ("One joint stiffness explains both set-ups." if f["outcome"] else
+                   "No joint stiffness in the searched range explains both set-ups.")
+
+
+SENTENCES = {"agree": _s_agree, "reproduces": _s_reproduces, "common_joints": _s_common,
+             "chosen_matches": _s_chosen, "others_match": _s_others,
+             "free_space_stable": _s_free, "default_contact": _s_default, "as_predicted": _s_predicted,
+             "decreasing": _s_decreasing, "pre_step_quiet": _s_quiet, "claims_met": _s_claims,
+             "monotone": _s_monotone, "crosses": _s_crosses, "stable_below": _s_below,
+             "explains_diagonal": _s_explains, "drifts": _s_drifts}
+
+
+def sentence(f) -> str:
+    """The report's sentence for one finding, chosen by its outcome, with its rule."""
+    return f"{SENTENCES[f['check']](f)} [`{f['name']}`: {f['rule']}]"
