@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SYSDEPS := $(VENV)/.sysdeps
 
-.PHONY: run test build clean bench
+.PHONY: run test build clean bench faults
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,11 @@ run: build
 
 test: build
 	$(BIN)/python -m pytest
+
+# the fault suite's slow cases (signals at every moment, full disks, orphans); `make test`
+# runs the fast ones
+faults: build
+	$(BIN)/python -m pytest -m slow tests
 
 bench: build
 	$(BIN)/python benchmarks/bench_cosim.py

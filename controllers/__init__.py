@@ -1,6 +1,7 @@
 """The paper's control law as plain Python (no FMI): TDE (eq. 8), internal force
 (eqs. 14-17), impedance law (eqs. 11, 18, 19, 24), trajectories (section V-C).
-The stability theory (Theorems 1 and 2) is in controllers.stability.
+The stability theory is in controllers.rigid_theory (Theorems 1 and 2) and controllers.stability
+(the compliant contact loop, with the rigid names re-exported).
 
 The names below are imported on first use (PEP 562): ``import controllers.stability`` (the
 theory, in every `rifi run`) then does not import the law, pinocchio and the plant with it

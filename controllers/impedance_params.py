@@ -35,9 +35,10 @@ SECTION_V_D_BAR = PAPER_D_BAR * np.array([0.5, 1.0, 1.0, 1.0, 1.0, 1.0])
 TUNABLE = frozenset({"impedance_form", "kappa", "m_trans", "m_rot", "M_full", "b_ratio",
                      "k_ratio", "B_full", "K_full", "tau_max", "motion_duration"})
 
-_MODES = ("single", "dual")
-_FORMS = ("kappa", "diagonal", "full")
-_TDE_STARTS = ("static", "tau_initial")
+# The accepted values of the string parameters (the FMU declares them: fmus/arm_controller.py).
+MODES = _MODES = ("single", "dual")
+IMPEDANCE_FORMS = _FORMS = ("kappa", "diagonal", "full")
+TDE_STARTS = _TDE_STARTS = ("static", "tau_initial")
 
 
 def _array(name, value, shape):

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.errors import ControllerError
 from controllers.internal_force import object_jacobian_T
-from controllers.stability import (ControllerError, least_stable_scale,
-                                   diagonal_impedance, theorem1_loop_gain)
+from controllers.rigid_theory import diagonal_impedance, theorem1_loop_gain
+from controllers.stability import least_stable_scale
 
 __all__ = ["theorem2_delayed_matrix", "theorem2_delayed_radius", "peer_delay_kappa_bound",
            "peer_delay_diagonal_bound"]

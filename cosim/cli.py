@@ -7,6 +7,8 @@
 Exit status: 0 completed, 1 diverged / failed, 2 bad input (nothing written), 128 + n when
 a signal n ended the run (130 SIGINT, 143 SIGTERM, 129 SIGHUP; the log is finished).  A
 traceback is shown only with --debug: any other error is one line naming what went wrong.
+A signal at any moment is one line too (cosim.signals: main installs its handler first;
+docs/cli.md, Signals).
 
 More subcommands plug in without editing this file: a module of cosim/ listed in
 EXTENSIONS that defines ``configure(parser)`` (add its arguments) and ``main(args) -> int``
@@ -15,16 +17,15 @@ becomes ``rifi NAME``; while the module does not exist the name is listed as not
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import importlib.util
-import json
+# only these before main() has installed its signal handlers (cosim.signals.StopSignals):
+# every other import is inside the functions, so that a signal at start-up is main's
+# (docs/cli.md, Signals)
+import signal
 import sys
-from pathlib import Path
 
-from cosim.errors import BoundError, FMUError, OutputError, ScenarioError
-from cosim.options import add_set
-from cosim.options import load_scenario
+from cosim.signals import StopSignals, ignore_in_spawned_worker, say
+
+ignore_in_spawned_worker()  # rifi is the main module its spawned workers import: see there
 
 __all__ = ["main", "EXTENSIONS"]
 
@@ -35,6 +36,7 @@ EXTENSIONS = {
     "review": "cosim.review.command",
     "sweep": "cosim.studies.sweep",
     "export-ssp": "cosim.export.ssp",
+    "info": "cosim.info",
     "urdf": "cosim.export.urdf",
     "explain-bounds": "cosim.studies.explain_command",
 }
@@ -43,6 +45,8 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def _cmd_build(args):
+    import importlib
+    from pathlib import Path
     root = Path(__file__).resolve().parent.parent
     sys.path.insert(0, str(root))
     try:
@@ -53,9 +57,17 @@ def _cmd_build(args):
     if args.python and not Path(args.python).exists():
         print(f"rifi build: --python {args.python}: no such file", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        build_fmus.build_all(args.dest or build_fmus.DIST, force=args.force, python=args.python)
+    from cosim.output import FMU, FOLDER, LOCK, MANIFEST, check_dir, output_error
+    from fmus import MODELS
+    dest = check_dir(args.dest or build_fmus.DIST,       # cosim.output's rule: OutputError, exit 2
+                     {**{f"{m}.fmu": FMU for m in MODELS}, "manifest.json": MANIFEST,
+                      ".build.lock": LOCK, ".native": FOLDER})
+    try:                  # build_fmus writes each FMU and the manifest beside it, then renames
+        build_fmus.build_all(dest, force=args.force, python=args.python)
     except Exception as e:  # noqa: BLE001 - BuildError and friends: report, exit 1
+        err = output_error(e, dest)               # a full disk, a file system turned read-only
+        if err is not None:
+            raise err from None
         print(f"rifi build: {type(e).__name__}: {e}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
@@ -113,6 +125,8 @@ def _add_engine(p, what):
 
 
 def _cmd_run(args):
+    from pathlib import Path
+    from cosim.options import load_scenario
     from cosim.sim.master import Master
     from cosim.sim.output import check_target
     sc = _engine(load_scenario(args.scenario, args.set), args, "run")
@@ -125,9 +139,22 @@ def _cmd_run(args):
     # the theory record is computed before any FMU is loaded: the project's controllers/
     # and plant/ are then the modules in sys.modules, not an FMU's bundled copies
     theory = _theory_fn()(sc) if out is not None else None
+    if STOP is not None:       # from here a signal is the run's (its log finished), never an
+        STOP.interrupted()     # exception in the middle of finishing it (one the theory's
+        STOP.hold()            # code swallowed is raised again here: nothing written)
     # no history: memory stays flat in run length, the MCAP file is the record
     res = master.run(out, progress=_progress_factory(args.quiet), theory=theory,
                      history=False, log_process=True, engine=args.engine)
+    late = STOP.take_pending() if STOP is not None else []
+    if res.signal is not None or late:   # one line on stderr: which signal, what is written
+        name = signal.Signals(res.signal or late[0]).name
+        say(f"rifi run: interrupted by {name} at t = {res.t_end:.6g} s; {_written(res)}"
+             if res.status == "interrupted" else
+             f"rifi run: {name} came as the run ended ({res.status} at t = {res.t_end:.6g} s); "
+             f"{_written(res)}")
+    elif res.partial is not None:
+        say(f"rifi run: {res.status}: {res.message}; the log is not finished, kept as "
+             f"{res.partial}")
     if not args.quiet:
         rt = res.realtime_factor
         by = " (OSP libcosim)" if args.engine == "libcosim" else ""
@@ -136,14 +163,23 @@ def _cmd_run(args):
               + (f" ({rt:.1f}x real time)" if rt is not None else "")
               + f", total {res.wall_time:.3f} s"
               + (f", {res.n_messages} messages -> {res.out}" if res.out else ""))
-    if res.partial is not None:
-        print(f"rifi run: the log is not finished, kept as {res.partial}", file=sys.stderr)
-    if res.signal is not None:
-        return 128 + res.signal
+    if res.signal is not None or late:
+        return 128 + (res.signal or late[0])
     return EXIT_OK if res.ok else EXIT_FAILED
 
 
+def _written(res):
+    """What a run left: its finished log, the .partial it could not finish, or no log."""
+    if res.out is not None:
+        return f"the log is finished: {res.out} (status {res.status})"
+    if res.partial is not None:
+        return f"the log could not be finished, kept as {res.partial}"
+    return "no log written"
+
+
 def _cmd_theory(args):
+    import json
+    from cosim.options import load_scenario
     sc = _engine(load_scenario(args.scenario, args.set), args, "theory")
     from cosim.sim.master import schedule
     schedule(sc)                               # refuse an algebraic loop here too
@@ -175,6 +211,10 @@ def _parser(command=None):
     """The parser; with ``command`` given, only that extension module is imported (the others
     get a placeholder sub-parser): `rifi run` must not pay for importing review, sweep and
     the rest (they would add to every run's start-up). Without it (`rifi --help`, a typo) every one is imported."""
+    import argparse
+    import importlib
+    import importlib.util
+    from cosim.options import add_set
     p = argparse.ArgumentParser(prog="rifi", description="FMI co-simulation of robust "
                                 "internal-force impedance control of two PUMA 560 arms")
     p.add_argument("--debug", action="store_true",
@@ -215,6 +255,8 @@ def _parser(command=None):
                         and callable(getattr(mod, "main", None))):
                     mod, why = None, f"{module} lacks configure(parser) / main(args)"
             except ImportError as e:       # a broken extension must not break `rifi run`
+                if STOP is not None:        # (an import a signal stopped is not broken)
+                    STOP.interrupted()
                 mod, why = None, f"{module}: {e}"
         if mod is not None:
             e = sub.add_parser(name, help=getattr(mod, "HELP", None)
@@ -231,37 +273,127 @@ def _parser(command=None):
 
 
 def _missing(name, why):
+    if STOP is not None:        # the import was stopped by a signal, not broken
+        STOP.interrupted()
     print(f"rifi {name}: {why}", file=sys.stderr)
     return EXIT_BAD_INPUT
 
 
+#: the signal handler of the command running in this process (main), or None
+STOP = None
+
+#: what a command interrupted before it finished has written (the run says more itself)
+_WROTE = {"run": "before the first step, nothing written", "theory": "nothing written",
+          "bound": "nothing written", "sweep": "before any point ran, nothing written"}
+
+
+def _signal_name(e, stop):
+    """The signal behind a KeyboardInterrupt: its message ('SIGTERM'), else the handler's
+    first one, else SIGINT (Python's own Ctrl-C)."""
+    if str(e) in signal.Signals.__members__:
+        return str(e)
+    return stop.first.name if stop is not None and stop.first is not None else "SIGINT"
+
+
 def main(argv=None):
     """Entry point; returns the exit status (see the module docstring)."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    command = _command_of(argv)
-    known = command in EXTENSIONS or command in ("build", "run", "theory")
-    parser = _parser(command if known else None)
-    args = parser.parse_args(argv)
+    global STOP
+    stop, previous = StopSignals().install(), STOP    # the very first thing
+    STOP = stop
+    command, started, console = None, False, argv is None
+    if console:
+        import atexit                   # registered first, so run last: see its docstring
+        atexit.register(stop.end_by_late_signal)
+    try:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        command = _command_of(argv)
+        known = command in EXTENSIONS or command in ("build", "run", "theory")
+        parser = _parser(command if known else None)
+        args = parser.parse_args(argv)
+        command, started = args.command, True
+        stop.command = command
+        stop.status = _dispatch(args)
+        if stop.raised and stop.status <= 128:   # its KeyboardInterrupt was swallowed by a
+            say(f"rifi {command}: {stop.first.name} came as it ended, its work done "   # library
+                 f"(exit status {stop.status} before it)")
+            stop.status = 128 + stop.first
+        _flush_stdout()                 # here, not at exit: a reader gone is a BrokenPipeError
+        return stop.status              # caught below, not "Exception ignored" at exit
+    except KeyboardInterrupt as e:      # start-up (imports, parsing), or before any output
+        name = _signal_name(e, stop)
+        what = _WROTE.get(command, "before it finished") if started else \
+            "at start-up, nothing written"
+        say(f"rifi{' ' + command if command else ''}: interrupted by {name} {what}")
+        stop.status = 128 + signal.Signals[name]
+        return stop.status
+    except BrokenPipeError:             # `rifi review X | head -1`: the reader left; quiet,
+        _quiet_stdout()                 # with SIGPIPE's status, as Unix tools end
+        stop.status = 128 + signal.SIGPIPE
+        return stop.status
+    finally:
+        if console:         # the process ends with this status: a signal from here on (atexit,
+            stop.hold()     # FMU clean-up) is only recorded, never a traceback
+        else:
+            stop.uninstall()
+            STOP = previous
+
+
+def _flush_stdout():
+    try:
+        sys.stdout.flush()
+    except ValueError:                  # closed: nothing to flush
+        pass
+
+
+def _quiet_stdout():
+    """stdout onto /dev/null: the interpreter's flush at exit must not report the broken pipe."""
+    import os
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError):
+        pass
+
+
+def _dispatch(args):
+    """The command's function, its errors as one line and the exit status."""
+    from cosim.errors import BoundError, FMUError, OutputError, ScenarioError
     try:
         return int(args.func(args))
-    except (ScenarioError, OutputError, BoundError) as e:   # bad input, nothing written
+    except KeyboardInterrupt:
+        raise
+    except BrokenPipeError:
+        if _stdout_broken():
+            raise
+        if STOP is not None:
+            STOP.interrupted()
+        print(f"rifi {args.command}: BrokenPipeError (--debug shows the traceback)", file=sys.stderr)
+        return EXIT_FAILED
+    except (ScenarioError, OutputError, BoundError, FMUError) as e:   # bad input, nothing
+        if STOP is not None:                   # written; FMUError: an FMU that cannot start
+            STOP.interrupted()
         print(f"rifi {args.command}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except FMUError as e:                      # instantiate: an FMU that cannot start
-        print(f"rifi {args.command}: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt as e:             # before any step: nothing written
-        import signal
-        name = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
-        print(f"rifi {args.command}: interrupted by {name} before the first step, "
-              "nothing written", file=sys.stderr)
-        return 128 + signal.Signals[name]
     except Exception as e:  # noqa: BLE001 - one line, no traceback, unless --debug
+        if STOP is not None:
+            STOP.interrupted()
         if getattr(args, "debug", False):
             raise
         print(f"rifi {args.command}: {type(e).__name__}: {e} (--debug shows the traceback)",
               file=sys.stderr)
         return EXIT_FAILED
+
+
+def _stdout_broken():
+    """Whether stdout is a pipe whose reader has gone (poll: POLLERR on the write end)."""
+    import select
+    try:
+        p = select.poll()
+        p.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in p.poll(0))
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Exception classes of the co-simulation package (one module, builtin bases)."""
 
 __all__ = ["ReviewError", "ScenarioError", "AlgebraicLoopError", "FMUError", "BoundError", "OutputError",
-           "FMUParameterError"]
+           "DiskFullError", "FMUParameterError"]
 
 
 class ScenarioError(ValueError):
@@ -15,10 +15,34 @@ class ScenarioError(ValueError):
         self.hint = hint
         msg = f"{self.file}: {key}: expected {expected}"
         if got is not None:
-            msg += f", got {got!r}"
+            msg += f", got {shown(got)}"
         if hint:
-            msg += f" (did you mean {hint!r}?)"
-        super().__init__(msg)
+            msg += f" (did you mean {shown(hint)}?)"
+        super().__init__(one_line(msg))
+
+
+#: the longest value an error message quotes in full (characters of its repr)
+SHOWN_CHARS = 200
+
+
+def shown(value) -> str:
+    """repr(value) for a message: cut after SHOWN_CHARS characters (with the length), an
+    integer too long for Python to print by its size in bits."""
+    try:
+        text = repr(value)
+    except ValueError:              # an int of more than sys.get_int_max_str_digits() digits
+        return f"an integer of {value.bit_length()} bits"
+    if len(text) > SHOWN_CHARS:
+        text = f"{text[:SHOWN_CHARS - 40]}... ({len(text)} characters)"
+    return text
+
+
+def one_line(text: str) -> str:
+    """text with every character that is not printable (newlines, NUL, escapes) written as
+    its escape sequence: a message is one line whatever a file's keys hold."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class AlgebraicLoopError(ScenarioError):
@@ -64,8 +88,8 @@ class FMUParameterError(ScenarioError, FMUError):
         self.log, self.raw_log = error.log, error.raw_log
         reason = " | ".join(_strip(m, error.instance, error.function) for m in error.log) \
             or f"status {error.status}"
-        ValueError.__init__(self, f"{self.file}: {key}: refused by the FMU at "
-                                  f"{error.function}: {reason}")
+        ValueError.__init__(self, one_line(f"{self.file}: {key}: refused by the FMU at "
+                                           f"{error.function}: {reason}"))
 
 
 def _strip(message, instance, function):
@@ -87,6 +111,16 @@ class OutputError(ValueError):
         self.path = str(path)
         self.expected = expected
         super().__init__(f"{self.path}: expected {expected}")
+
+
+class DiskFullError(OutputError):
+    """No space left (ENOSPC, EDQUOT) on the device of an output path: nothing there replaced."""
+
+    def __init__(self, path):
+        self.path = str(path)
+        self.expected = "room on its device"
+        ValueError.__init__(self, f"no space left on the device of {self.path} (nothing "
+                                  "replaced: a previous file there is kept)")
 
 
 class ReviewError(ValueError):

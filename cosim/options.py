@@ -1,18 +1,18 @@
 """Command-line options shared by the commands: --set overrides and loading a scenario with
-them (warnings on stderr)."""
+them (warnings on stderr), with the exact check of the plants' sub-steps."""
 
 from __future__ import annotations
 
 import sys
 
-from cosim.errors import ScenarioError
+from cosim.errors import ScenarioError, one_line
 
 __all__ = ["parse_sets", "load_scenario", "add_set"]
 
 
 def parse_sets(items):
     """['arm1.kappa=0.9', 'arm1.xi=[20,0,0,0,0,0]'] -> {'arm1.kappa': 0.9, ...}."""
-    from cosim.scenario import parse_value
+    from cosim.scenario_file import parse_value
     out = {}
     for it in items or ():
         key, eq, text = it.partition("=")
@@ -23,13 +23,16 @@ def parse_sets(items):
 
 
 def load_scenario(path, sets=()):
-    """Scenario.load(path).with_values(--set items); raises ScenarioError."""
+    """Scenario.load(path).with_values(--set items), the plants' default sub-steps checked
+    (cosim.scenario_limits.check_default_substeps); raises ScenarioError."""
     from cosim.scenario import Scenario
+    from cosim.scenario_limits import check_default_substeps
     sc = Scenario.load(path)
     values = parse_sets(sets)
     sc = sc.with_values(values) if values else sc
+    check_default_substeps(sc)
     for w in sc.warnings:
-        print(f"rifi: warning: {sc.path}: {w}", file=sys.stderr)
+        print(one_line(f"rifi: warning: {sc.path}: {w}"), file=sys.stderr)
     return sc
 
 

@@ -16,7 +16,7 @@ from cosim.errors import BoundError, ScenarioError
 
 __all__ = ["PLANTS", "plant", "arms", "is_dual", "main_arm", "flexible", "ArmSpec", "arm_specs",
            "default_arm_specs", "plant_instance", "loop_delays", "force_error", "step_time",
-           "contact_flag"]
+           "contact_flag", "sources"]
 
 PLANTS = ("DualArmObjectPlant", "SurfaceContactPlant")
 
@@ -39,6 +39,16 @@ def arms(sc):
     """The ArmController instances, ordered by arm_index."""
     return sorted((n for n, i in sc.instances.items() if i.model.model_name == "ArmController"),
                   key=lambda n: int(sc.value(f"{n}.arm_index")))
+
+
+def sources(sc) -> dict:
+    """The SignalSource instances and what each feeds: {source: ["arm1.xi[1]", ...]}."""
+    names = {n for n, i in sc.instances.items() if i.model.model_name == "SignalSource"}
+    out = {n: [] for n in sorted(names)}
+    for si, _sv, di, dv in sc.connections:
+        if si in names:
+            out[si].append(f"{di}.{dv}")
+    return out
 
 
 def is_dual(sc) -> bool:

@@ -10,7 +10,6 @@ cosim.scenario_check's.  See docs/scenarios.md and :func:`Scenario.load`.
 from __future__ import annotations
 
 import copy
-import tomllib
 from pathlib import Path
 
 from cosim.errors import ScenarioError
@@ -19,6 +18,8 @@ from cosim.fmu.info import closest as _closest
 from cosim.fmu.info import start_value as _start
 from cosim.scenario_check import (ALGORITHMS, LOG_COMPRESSIONS, LOG_KEYS,  # noqa: F401 - re-exported
                                   Event, Instance, ScenarioCheck, Stop, default_fmu_dir)
+from cosim.scenario_file import parse_value, read_toml
+from cosim.scenario_limits import check_substeps
 
 __all__ = ["Scenario", "Instance", "ModelInfo", "Event", "Stop", "model_info",
            "parse_value", "default_fmu_dir", "ALGORITHMS"]
@@ -35,14 +36,6 @@ DEFAULT_STOPS = {"SurfaceContactPlant": ("wrench[1:3]",),
 
 #: the project's scenario files (scenarios/ beside cosim/)
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
-
-
-def parse_value(text):
-    """A --set value: any TOML value ('0.9', '[20,0,0,0,0,0]', 'true', '"weld"'); else a bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
 
 
 def default_stops(instances):
@@ -76,6 +69,7 @@ class Scenario:
         self.connections: list[tuple] = connections  # (source inst, output, dest inst, input)
         self.sources: dict = sources                  # (instance, input) -> 'INSTANCE.OUTPUT'
         check.sample_periods(self.step_size)
+        check_substeps(check, self.step_size)       # the plants' sub-steps of one step
         events, warnings = check.events(raw, timing, self.sources)
         self.events: list[Event] = events             # ordered by communication point
         self.warnings: list[str] = warnings           # valid but probably not meant (CLI prints)
@@ -91,23 +85,10 @@ class Scenario:
     # -- construction ------------------------------------------------------------------
     @classmethod
     def load(cls, path):
-        """Read and validate a TOML scenario file."""
+        """Read and validate a TOML scenario file (a regular file of at most 4 MiB, UTF-8,
+        nested at most 32 levels deep: cosim.scenario_file.read_toml)."""
         path = Path(path)
-        try:
-            data = path.read_bytes()
-        except OSError as e:
-            raise ScenarioError(path, "<file>", "a readable TOML file", e.strerror or str(e)) \
-                from None
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as e:
-            line = data[:e.start].count(b"\n") + 1
-            raise ScenarioError(path, "<file>", "UTF-8 text (TOML)",
-                                f"byte 0x{data[e.start]:02x} on line {line}") from None
-        try:
-            raw = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ScenarioError(path, "<file>", "valid TOML", str(e)) from None
+        raw, text = read_toml(path, "TOML scenario file")
         return cls(raw, path, text)
 
     def with_values(self, values):

@@ -17,7 +17,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.errors import ScenarioError
-from cosim.fmu.info import ModelInfo, closest, model_info
+from cosim.fmu.info import INTEGER_MAX, INTEGER_MIN, FMUFileError, ModelInfo, closest, model_info
+from cosim.scenario_limits import MAX_STEPS, MAX_TIME, MIN_STEP_SIZE
+from cosim.scenario_limits import finite as _finite
 
 __all__ = ["ScenarioCheck", "Timing", "Instance", "Event", "Stop", "LogSpec",
            "default_fmu_dir", "ALGORITHMS", "LOG_COMPRESSIONS", "LOG_KEYS"]
@@ -31,7 +33,6 @@ EVENT_KEYS = {"t", "set", "message"}
 STOP_KEYS = {"signal", "abs_max", "norm_max"}
 LOG_KEYS = {"mcap", "topics", "signals", "compression"}
 LOG_COMPRESSIONS = ("lz4", "zstd", "none")
-
 
 def default_fmu_dir():
     """fmus/dist/ of the project (overridden by the RIFI_FMU_DIR environment variable)."""
@@ -123,18 +124,21 @@ class ScenarioCheck:
                                f"one of the keys {sorted(allowed)}", "unknown key",
                                closest(k, allowed))
 
-    def number(self, table, key, where, required=True, default=None, positive=False):
-        """table[key] as a finite float (> 0 with positive); default when absent and not
-        required."""
+    def number(self, table, key, where, required=True, default=None, positive=False,
+               at_most=None):
+        """table[key] as a finite float (> 0 with positive; a time <= at_most); default when
+        absent and not required."""
         if key not in table:
             if required:
                 raise self.err(f"{where}{key}", "a number (required)", "missing")
             return default
         v = table[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
             raise self.err(f"{where}{key}", "a finite number", v)
         if positive and v <= 0:
             raise self.err(f"{where}{key}", "a number > 0", v)
+        if at_most is not None and v > at_most:    # MAX_TIME: times only
+            raise self.err(f"{where}{key}", f"a time <= {at_most:g} s (MAX_TIME)", v)
         return float(v)
 
     def fmu_dir(self, raw):
@@ -144,7 +148,10 @@ class ScenarioCheck:
             return default_fmu_dir()
         if not isinstance(d, str):
             raise self.err("fmu_dir", "a string (folder path)", d)
-        return (self.path.parent / d).resolve()
+        try:
+            return (self.path.parent / d).resolve()
+        except (OSError, ValueError) as e:    # a NUL byte, a name too long
+            raise self.err("fmu_dir", "a folder path", f"{d} ({e})") from None
 
     def model_for(self, raw, inst, key):
         """The ModelInfo of instance inst's FMU (a model name in fmu_dir or a path)."""
@@ -152,16 +159,32 @@ class ScenarioCheck:
         ref = spec.get("fmu")
         if not isinstance(ref, str) or not ref:
             raise self.err(key, "a string: model name in fmu_dir or a path to an .fmu", ref)
-        if ref.endswith(".fmu") or "/" in ref:
-            p = (self.path.parent / ref).resolve()
-        else:
-            p = self.fmu_dir(raw) / f"{ref}.fmu"
-        if not p.is_file():
-            raise self.err(key, "an existing FMU file (run `rifi build`?)", str(p))
         try:
-            return model_info(p)
-        except Exception as e:  # unreadable zip or modelDescription
-            raise self.err(key, "a readable FMI 2.0 co-simulation FMU", f"{p}: {e}") from None
+            if ref.endswith(".fmu") or "/" in ref:
+                p = (self.path.parent / ref).resolve()
+            else:
+                p = self.fmu_dir(raw) / f"{ref}.fmu"
+            p.is_file()                     # raises on a name the OS refuses
+        except (OSError, ValueError) as e:    # a NUL byte, a name too long, no permission
+            raise self.err(key, "a string: model name in fmu_dir or a path to an .fmu",
+                           f"{ref} ({e})") from None
+        if not p.is_file():
+            what = "a directory" if p.is_dir() else "not a regular file" if p.exists() else None
+            raise self.err(key, "an existing FMU file (run `rifi build`?)",
+                           f"{p}: {what}" if what else str(p))
+        try:
+            info = model_info(p)
+        except FMUFileError as e:
+            raise self.err(key, "an FMI 2.0 co-simulation FMU", f"{p}: {e}") from None
+        except OSError as e:
+            raise self.err(key, "a readable FMU file", f"{p}: {e.strerror or e}") from None
+        except Exception as e:  # noqa: BLE001 - whatever else a broken file raises
+            raise self.err(key, "an FMI 2.0 co-simulation FMU",
+                           f"{p}: {type(e).__name__}: {e}") from None
+        bad = info.binary_error()
+        if bad:
+            raise self.err(key, "an FMU this platform can run", f"{p}: {bad}")
+        return info
 
     def typed(self, var, value, key):
         """Check one scalar value against the FMI type of the variable."""
@@ -180,9 +203,15 @@ class ScenarioCheck:
             exp = "a string (String)"
         if not ok:
             raise self.err(key, f"{exp} for {var.name}", value)
-        if t == "Real" and not math.isfinite(value):
+        if t == "Real" and not _finite(value):
             raise self.err(key, f"a finite number for {var.name}", value)
-        if t in ("Real", "Integer"):
+        if t in ("Integer", "Enumeration") and not INTEGER_MIN <= value <= INTEGER_MAX:
+            raise self.err(key, f"an integer from {INTEGER_MIN} to {INTEGER_MAX} for "
+                           f"{var.name} (an FMI Integer has 32 bits)", value)
+        if t == "String" and var.choices and value not in var.choices:
+            raise self.err(key, f"one of {', '.join(map(repr, var.choices))} for {var.name} "
+                           "(the values the FMU accepts)", value, closest(value, var.choices))
+        if t in ("Real", "Integer", "Enumeration"):
             # the FMU's own min / max (modelDescription.xml), checked here so that a bad
             # value is named by file and key before any FMU starts
             bad = var.range_error(value)
@@ -244,14 +273,23 @@ class ScenarioCheck:
         description = raw.get("description", "")
         if not isinstance(description, str):
             raise self.err("description", "a string", description)
-        step_size = self.number(raw, "step_size", "", positive=True)
-        start_time = self.number(raw, "start_time", "", required=False, default=0.0)
+        step_size = self.number(raw, "step_size", "", positive=True, at_most=MAX_TIME)
+        if step_size < MIN_STEP_SIZE:
+            raise self.err("step_size", f"a step >= {MIN_STEP_SIZE:g} s (the log's times are "
+                           "integer nanoseconds)", step_size)
+        start_time = self.number(raw, "start_time", "", required=False, default=0.0,
+                                 at_most=MAX_TIME)
         if start_time < 0:    # MCAP log times are unsigned nanoseconds
             raise self.err("start_time", "a time >= 0 (MCAP log times are unsigned)", start_time)
-        stop_time = self.number(raw, "stop_time", "")
+        stop_time = self.number(raw, "stop_time", "", at_most=MAX_TIME)
         if stop_time <= start_time:
             raise self.err("stop_time", f"a time > start_time = {start_time}", stop_time)
         n = (stop_time - start_time) / step_size
+        if n > MAX_STEPS + 0.5:
+            raise self.err("stop_time", f"at most {MAX_STEPS:.0e} steps of step_size = "
+                           f"{step_size:g} s from start_time = {start_time:g} s (the limit of "
+                           f"one run), that is a stop_time <= {start_time + MAX_STEPS * step_size:.6g}"
+                           " s", stop_time)
         n_steps = int(round(n))
         if abs(n - n_steps) > 1e-9 * max(1.0, n):
             raise self.err("stop_time", "start_time + an integer number of step_size", stop_time)
@@ -281,14 +319,42 @@ class ScenarioCheck:
                     raise self.err(f"{where}.{table}", "a table of VARIABLE = VALUE", vals)
                 for ref, value in vals.items():
                     key = f"{where}.{table}.{ref}"
+                    if ref == "table_file" and model.model_name == "SignalSource":
+                        ref, value = "table", self.table_file(value, key, vals)
                     for sname, v in self.scalars(model, ref, value, key):
                         var = model.vars[sname]
                         if var.causality not in caus:
                             raise self.err(key, f"a variable of causality {caus[0]} "
                                            f"({sname} is {var.causality})", ref)
                         getattr(inst, table)[sname] = v
+            if model.model_name == "SignalSource" and inst.parameters.get("table"):
+                self.signal_table(inst.parameters["table"], f"{where}.parameters.table")
             out[name] = inst
         return out
+
+    def signal_table(self, text, key):
+        """A SignalSource's table checked as its FMU will parse it (fmus/signal_source.py)."""
+        from fmus.errors import FmuError
+        from fmus.signal_source import parse_table
+        try:
+            parse_table(text)
+        except FmuError as e:
+            raise self.err(key, f"a table the SignalSource reads ({e})",
+                           text if len(text) < 60 else text[:57] + "...") from None
+
+    def table_file(self, value, key, vals) -> str:
+        """A SignalSource's ``table_file``: the CSV file (relative to the scenario, fmpy's
+        input-file layout: a time column, one column per output) read into its ``table``."""
+        from cosim.scenario_file import read_text
+        if "table" in vals:
+            raise self.err(key, "table or table_file, not both", value)
+        if not isinstance(value, str) or not value.strip():
+            raise self.err(key, "the path of a CSV file (a string)", value)
+        path = Path(value) if Path(value).is_absolute() else Path(self.path).parent / value
+        try:
+            return read_text(path, "CSV file")
+        except ScenarioError as e:
+            raise self.err(key, f"a readable CSV file ({e})", value) from None
 
     def connections(self, raw):
         """[[connections]]: ([(source instance, output, destination instance, input)], the
@@ -368,7 +434,7 @@ class ScenarioCheck:
         if not isinstance(e, dict):
             raise self.err(where, "a table with t and set", e)
         self.check_keys(e, EVENT_KEYS, where)
-        t = self.number(e, "t", f"{where}.")
+        t = self.number(e, "t", f"{where}.", at_most=MAX_TIME)
         if t < timing.start_time:
             raise self.err(f"{where}.t", f"a time >= start_time = {timing.start_time}", t)
         # the first communication point at or after t
@@ -444,6 +510,9 @@ class ScenarioCheck:
                 raise self.err("log.topics", f"an array of topic names among {TOPIC_NAMES}",
                                topics)
         signals = []
+        if not isinstance(log.get("signals", []), list):
+            raise self.err("log.signals", "an array of strings INSTANCE.VARIABLE",
+                           log["signals"])
         for i, sig in enumerate(log.get("signals", [])):
             key = f"log.signals[{i}]"
             if not isinstance(sig, str):

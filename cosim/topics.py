@@ -9,9 +9,11 @@ __all__ = ["TOPIC_NAMES", "topic_known"]
 
 TOPIC_NAMES = ["/armN/joints", "/armN/wrench", "/armN/tracking", "/object/pose",
                "/object/setpoint", "/object/internal_wrench", "/object/tracking",
-               "/surface/contact", "/tf", "/scene", "/events"]
+               "/surface/contact", "/signals/NAME", "/tf", "/scene", "/events"]
 
 
 def topic_known(name):
-    """True for a topic of TOPIC_NAMES (armN matches /arm1, /arm2, ...)."""
+    """True for a topic of TOPIC_NAMES (armN matches /arm1, /arm2, ...; NAME a SignalSource
+    instance)."""
+    name = re.sub(r"^/signals/[A-Za-z_][A-Za-z0-9_]*$", "/signals/NAME", name)
     return re.sub(r"^/arm\d+/", "/armN/", name) in TOPIC_NAMES

@@ -21,4 +21,5 @@ MODELS = {
     "SurfaceContactPlant": ("fmus.surface_contact_plant", "rifi_surface_contact_plant", ("plant",)),
     "DualArmObjectPlant": ("fmus.dual_arm_object_plant", "rifi_dual_arm_object_plant", ("plant",)),
     "CommsDelay": ("fmus.comms_delay", "rifi_comms_delay", ()),
+    "SignalSource": ("fmus.signal_source", "rifi_signal_source", ()),
 }

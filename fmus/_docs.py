@@ -3,7 +3,8 @@
 The page is for a user of the FMU: what it is (the XML's description, which is the adapter's
 class docstring, and a short overview here), the calling order the FMUs implement, every
 variable grouped by causality (fixed parameters, tunable parameters, inputs, outputs) with its
-unit, start value, range ("> 0" for rifi's ExclusiveMinimum annotation) and description (the
+unit, start value, range ("> 0" for rifi's ExclusiveMinimum annotation, the accepted strings
+of a variable's AllowedValues annotation) and description (the
 descriptions carry the paper's equation numbers), how a host shows the FMU's error messages,
 and how to load it from a host that is not Python.  Only the built XML is read for the
 variables: the page cannot disagree with the FMU it ships in.
@@ -189,8 +190,9 @@ def variable_rows(md_xml: bytes) -> list[dict]:
 
     Each row: name, type, causality, variability, description (without the element label),
     labels, units (one per element, "" where the XML has none), unit (the page's text),
-    starts, min, max, exclusive (the minimum is exclusive), size, vr, dependencies (names
-    of the variables an output depends on at the same instant), elementwise.
+    starts, min, max, exclusive (the minimum is exclusive), choices (the accepted strings,
+    empty when any is), size, vr, dependencies (names of the variables an output depends on
+    at the same instant), elementwise.
     """
     root = ET.fromstring(md_xml)
     svs = list(root.find("ModelVariables"))
@@ -198,6 +200,8 @@ def variable_rows(md_xml: bytes) -> list[dict]:
     tool = root.find("VendorAnnotations/Tool[@name='rifi']/ExclusiveMinimum")
     if tool is not None:
         exclusive = set(tool.get("variables", "").split())
+    choices = {sv.get("name"): el.get("values", "").split() for sv in svs
+               for el in sv.findall("Annotations/Tool[@name='rifi']/AllowedValues")}
     deps_of = {}
     for u in root.find("ModelStructure/Outputs") or ():
         deps_of[int(u.get("index")) - 1] = [int(d) - 1 for d in (u.get("dependencies") or "").split()]
@@ -211,7 +215,8 @@ def variable_rows(md_xml: bytes) -> list[dict]:
             rows.append({"name": base, "type": typ.tag, "causality": sv.get("causality"),
                          "variability": sv.get("variability"), "units": [], "starts": [],
                          "min": typ.get("min"), "max": typ.get("max"),
-                         "exclusive": base in exclusive, "size": 0,
+                         "exclusive": base in exclusive, "choices": choices.get(base, []),
+                         "size": 0,
                          "vr": int(sv.get("valueReference")), "dep_index": []})
             descs[base] = []
         row = rows[where[base]]
@@ -289,6 +294,9 @@ def _unit_text(row: dict) -> None:
 
 
 def _range(row: dict) -> str:
+    if row["choices"]:
+        quoted = [html.escape(f"'{c}'") for c in row["choices"]]
+        return " or ".join([", ".join(quoted[:-1]), quoted[-1]] if len(quoted) > 1 else quoted)
     lo, hi = row["min"], row["max"]
     fmt = (lambda s: number(s)) if row["type"] == "Real" else str
     if lo is None and hi is None:

@@ -59,6 +59,9 @@ class Var:
     depends: tuple | None = None   # outputs: names of the inputs it depends on (direct feedthrough)
     elementwise: bool = False  # outputs: element i depends on element i of each input in depends
     group: str = ""            # outputs: lazy group refreshed by TableSlave._refresh(group)
+    choices: tuple = ()        # String parameters: the only values the library accepts, written
+                               # as the variable's rifi annotation <AllowedValues values="...">
+                               # (rifi refuses any other before an FMU starts)
 
     def scalars(self):
         """(scalar name, element index or None, start, unit, label) of each scalar."""

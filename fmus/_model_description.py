@@ -74,11 +74,15 @@ def _add_unit_definitions(root: Element, cls, lay) -> None:
 def _add_vendor_annotations(root: Element, cls) -> None:
     """VendorAnnotations/Tool "rifi" before ModelVariables: the class's VENDOR_ANNOTATION and
     ExclusiveMinimum, the variables whose minimum is exclusive (read back by
-    cosim/scenario.py, which checks ranges before FMUs start); nothing when both are empty."""
+    cosim/fmu/info.py, which checks ranges before FMUs start); nothing when both are empty.
+    FMI 2.0's Tool element holds one element: FmuError for two."""
     annotation = dict(cls.VENDOR_ANNOTATION or {})
     exclusive = [r.name for r in cls.VARIABLES if r.min_exclusive]
     if exclusive:
         annotation["ExclusiveMinimum"] = {"variables": " ".join(exclusive)}
+    if len(annotation) > 1:
+        raise FmuError(f"{cls.__name__}: the rifi Tool annotation can hold one element (FMI "
+                       f"2.0 schema), got {sorted(annotation)}")
     if annotation:
         va = Element("VendorAnnotations")
         tool = SubElement(va, "Tool", {"name": "rifi"})
@@ -87,11 +91,38 @@ def _add_vendor_annotations(root: Element, cls) -> None:
         root.insert(list(root).index(root.find("ModelVariables")), va)
 
 
+def _variable_annotations(cls) -> dict:
+    """{variable name: (tag, attributes)} of the rifi annotation of single variables, written
+    as the ScalarVariable's <Annotations><Tool name="rifi"><TAG .../></Tool></Annotations>:
+    AllowedValues (``values``: the accepted strings, space-separated) of a String row with
+    ``choices``, and the class's VARIABLE_ANNOTATIONS (e.g. a plant's Substeps).  Read back
+    by cosim/fmu/info.py, which checks them before FMUs start."""
+    out = {}
+    for r in cls.VARIABLES:
+        if not r.choices:
+            continue
+        if r.type != "String" or r.size or any(not isinstance(c, str) or not c
+                                               or c.split() != [c] for c in r.choices):
+            raise FmuError(f"{cls.__name__}: choices of {r.name} must be strings without "
+                           f"spaces of a scalar String variable, got {r.choices!r}")
+        if r.start not in r.choices:
+            raise FmuError(f"{cls.__name__}: the start {r.start!r} of {r.name} is not one of "
+                           f"its choices {r.choices!r}")
+        out[r.name] = ("AllowedValues", {"values": " ".join(r.choices)})
+    for name, (tag, attrib) in (getattr(cls, "VARIABLE_ANNOTATIONS", None) or {}).items():
+        if name in out or not any(r.name == name and not r.size for r in cls.VARIABLES):
+            raise FmuError(f"{cls.__name__}: VARIABLE_ANNOTATIONS of {name}: not a scalar "
+                           "variable of the table, or one annotated already")
+        out[name] = (tag, dict(attrib))
+    return out
+
+
 def _complete_variables(root: Element, cls, lay) -> None:
     """Each ScalarVariable from its table row: unit, the shortest exact start of Real
     parameters and inputs, min/max, initial ("exact" for parameters, "calculated" for
     outputs, which lose their start); FmuError when ModelVariables is not in table order."""
     svs = root.find("ModelVariables").findall("ScalarVariable")
+    annotated = _variable_annotations(cls)
     for vr, sv in enumerate(svs):
         row = lay.rows[vr]
         if sv.get("name") != lay.names[vr] or int(sv.get("valueReference")) != vr:
@@ -113,6 +144,10 @@ def _complete_variables(root: Element, cls, lay) -> None:
         elif row.causality == "output":
             sv.set("initial", "calculated")
             typ.attrib.pop("start", None)
+        if lay.names[vr] in annotated:               # after the type element (FMI 2.0 order)
+            tag, attrib = annotated[lay.names[vr]]
+            tool = SubElement(SubElement(sv, "Annotations"), "Tool", {"name": "rifi"})
+            SubElement(tool, tag, attrib)
 
 
 def _output_dependencies(lay) -> dict:

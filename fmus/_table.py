@@ -46,6 +46,7 @@ from fmus.errors import FmuError
 __all__ = [
     "Var", "TableSlave", "layout_of", "UNITS",
     "sensor_rows", "sensor_kwargs", "sensor_stiffness_rows", "sensor_stiffness_kwargs",
+    "substeps_annotation", "INTEGER_MAX",
     "WRENCH_UNITS", "WRENCH_LABELS", "POSE_UNITS", "POSE_LABELS", "TWIST_UNITS", "TWIST_LABELS",
     "JOINT_LABELS", "LINK_POSES_UNITS", "LINK_POSES_LABELS", "M6_UNITS", "M6_LABELS",
 ]
@@ -64,6 +65,10 @@ LINK_POSES_LABELS = tuple(f"{f} {c}" for f in _FRAMES for c in POSE_LABELS)
 M6_UNITS = tuple("kg" if (r < 3 and c < 3) else "kg.m2" if (r >= 3 and c >= 3) else "kg.m"
                  for r in range(6) for c in range(6))
 M6_LABELS = tuple(f"row {r + 1} column {c + 1}" for r in range(6) for c in range(6))
+
+#: the largest FMI Integer (fmi2Integer is a 32-bit int): the declared max of the integer
+#: parameters that have no smaller physical limit (seeds, encoder counts)
+INTEGER_MAX = 2 ** 31 - 1
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
@@ -230,6 +235,9 @@ class TableSlave(Fmi2Slave):
     default_experiment = DefaultExperiment(start_time=0.0, step_size=0.005)
     #: extra XML placed under <VendorAnnotations><Tool name="rifi"> (see CommsDelay)
     VENDOR_ANNOTATION: ClassVar[dict | None] = None
+    #: {scalar variable: (tag, attributes)}: the XML under that ScalarVariable's
+    #: <Annotations><Tool name="rifi"> (see the plants' Substeps)
+    VARIABLE_ANNOTATIONS: ClassVar[dict | None] = None
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -601,9 +609,20 @@ def sensor_rows(defaults, prefix: str = "", which: str = "") -> tuple:
         Var(f"{p}ft_cutoff_hz", "Real", "parameter", "fixed", "Hz", f"first-order low-pass cut-off "
             f"of the {w}force/torque sensor (0: no filter)", d.ft_cutoff_hz, min=0.0),
         Var(f"{p}encoder_counts_per_rev", "Integer", "parameter", "fixed", "counts/rev",
-            f"{w}joint encoder resolution (0: no quantisation)", d.encoder_counts_per_rev, min=0),
-        Var(f"{p}seed", "Integer", "parameter", "fixed", "", f"{w}sensor noise seed", d.seed, min=0),
+            f"{w}joint encoder resolution (0: no quantisation)", d.encoder_counts_per_rev, min=0,
+            max=INTEGER_MAX),
+        Var(f"{p}seed", "Integer", "parameter", "fixed", "", f"{w}sensor noise seed", d.seed, min=0,
+            max=INTEGER_MAX),
     )
+
+
+def substeps_annotation(max_substeps: int, default_at_most: float) -> dict:
+    """A plant's VARIABLE_ANNOTATIONS: <Substeps max=N defaultAtMost=H/> on its parameter
+    substep: one doStep(h) takes ceil(h / substep) sub-steps, at least h / H with the default
+    substep = 0, and fails above N; rifi refuses a step size that needs more before the FMU
+    starts."""
+    return {"substep": ("Substeps", {"max": str(int(max_substeps)),
+                                     "defaultAtMost": repr(float(default_at_most))})}
 
 
 def sensor_kwargs(value, prefix: str = "") -> dict:

@@ -27,6 +27,7 @@ import numpy as np
 
 from controllers.impedance import ArmController as _Law
 from controllers.impedance import ControllerParams
+from controllers.impedance_params import IMPEDANCE_FORMS, MODES, TDE_STARTS
 from fmus._table import (JOINT_LABELS, M6_LABELS, M6_UNITS, POSE_LABELS, POSE_UNITS,
                          WRENCH_LABELS, WRENCH_UNITS, TableSlave, Var)
 from fmus.errors import FmuError
@@ -44,7 +45,7 @@ _R = "Real"
 VARIABLES = (
     # fixed parameters: they fix the structure (kinematics, sampling, TDE)
     Var("mode", "String", "parameter", "fixed", "", "'single' (eq. 24, one arm on a surface) or "
-        "'dual' (eq. 19, two arms holding an object)", _D.mode),
+        "'dual' (eq. 19, two arms holding an object)", _D.mode, choices=MODES),
     Var("arm_index", "Integer", "parameter", "fixed", "", "this arm's place 1 or 2 in eqs. 15-17",
         _D.arm_index, min=1, max=2),
     Var("sample_period", _R, "parameter", "fixed", "s", "controller sample period h = lambda, the "
@@ -66,13 +67,13 @@ VARIABLES = (
         labels=JOINT_LABELS),
     Var("tde_start", "String", "parameter", "fixed", "", "first time-delay estimate H_hat_0: "
         "'static' = g(q0) + J^T f0 from the nominal gravity model and the measured wrench, "
-        "'tau_initial' = zero (the bare start of eq. 8)", _D.tde_start),
+        "'tau_initial' = zero (the bare start of eq. 8)", _D.tde_start, choices=TDE_STARTS),
     Var("motion_duration", _R, "parameter", "fixed", "s", "duration of the quintic/slerp motion "
         "after a set-point change", _D.motion_duration, min=0.0),
     # tunable parameters: the impedance (eqs. 13, 18) may change during a run
     Var("impedance_form", "String", "parameter", "tunable", "", "target inertia M of eq. 13: "
         "'kappa' (M = kappa J^-T D_bar J^-1), 'diagonal' (m_trans, m_rot) or 'full' (M_full)",
-        _D.impedance_form),
+        _D.impedance_form, choices=IMPEDANCE_FORMS),
     Var("kappa", _R, "parameter", "tunable", "1", "kappa of M = kappa J^-T D_bar J^-1 (eq. 13)",
         _D.kappa, min=0.0, min_exclusive=True),
     Var("m_trans", _R, "parameter", "tunable", "kg", "translational target inertia (eq. 13, "

@@ -17,13 +17,15 @@ import numpy as np
 from fmus._table import (JOINT_LABELS, LINK_POSES_LABELS, LINK_POSES_UNITS, POSE_LABELS,
                          POSE_UNITS, TWIST_LABELS, TWIST_UNITS, WRENCH_LABELS, WRENCH_UNITS,
                          TableSlave, Var, sensor_kwargs, sensor_rows, sensor_stiffness_kwargs,
-                         sensor_stiffness_rows)
+                         sensor_stiffness_rows, substeps_annotation)
 from fmus.errors import FmuError
-from plant.dual_arm_object import DualArmObject, DualArmObjectParams
+from plant._common import DEFAULT_SUBSTEP_MAX, MAX_SUBSTEPS
+from plant.dual_arm_object import (GRASP_MODELS, OBJECT_CONSTRAINTS, DualArmObject,
+                                  DualArmObjectParams)
 from plant.layout import grasp_frames
 from plant.puma560 import se3_to_pose
 from plant.sensors import SensorParams
-from plant.flexible_joints import JOINT_DAMPING, JOINT_STIFFNESS
+from plant.flexible_joints import JOINT_DAMPING, JOINT_MODELS, JOINT_STIFFNESS
 
 __all__ = ["DualArmObjectPlant", "params_from_values"]
 
@@ -48,7 +50,7 @@ def _arm_outputs(i):
 
 VARIABLES = (
     Var("grasp_model", "String", "parameter", "fixed", "", "'rigid' (closed kinematic chains) or "
-        "'compliant' (six-axis spring-damper at each sensor)", _D.grasp_model),
+        "'compliant' (six-axis spring-damper at each sensor)", _D.grasp_model, choices=GRASP_MODELS),
     Var("grasp_stiffness", _R, "parameter", "fixed", "N/m", "translational grasp stiffness "
         "(compliant)", _D.grasp_stiffness, min=0.0, min_exclusive=True),
     Var("grasp_rot_stiffness", _R, "parameter", "fixed", "N.m/rad", "rotational grasp stiffness "
@@ -56,7 +58,8 @@ VARIABLES = (
     Var("grasp_damping", _R, "parameter", "fixed", "N.s/m", "translational grasp damping "
         "(compliant; < 0: damping ratio 0.2 on half the object mass)", -1.0),
     Var("object_constraint", "String", "parameter", "fixed", "", "'free' (the arms carry the rod) "
-        "or 'clamped' (the rod is held by the world)", _D.object_constraint),
+        "or 'clamped' (the rod is held by the world)", _D.object_constraint,
+        choices=OBJECT_CONSTRAINTS),
     Var("object_weight", _R, "parameter", "fixed", "N", "object weight", _D.object_weight, min=0.0, min_exclusive=True),
     Var("object_length", _R, "parameter", "fixed", "m", "rod length between the grasps",
         _D.object_length, min=0.0, min_exclusive=True),
@@ -112,7 +115,7 @@ VARIABLES = (
     # appended after the outputs, so that the value references of the rows above are unchanged
     Var("joint_model", "String", "parameter", "fixed", "", "'rigid' (stiff joints, link-side "
         "encoders) or 'flexible' (motor inertia G^2 Jm, spring and damper to the link, "
-        "motor-side encoders), both arms", _D.joint_model),
+        "motor-side encoders), both arms", _D.joint_model, choices=JOINT_MODELS),
     Var("joint_stiffness", _R, "parameter", "fixed", "N.m/rad", "joint (gear) stiffness, joint "
         "side, both arms (flexible; the defaults are estimates)",
         list(_JK), 6, min=0.0, min_exclusive=True, labels=JOINT_LABELS),
@@ -154,6 +157,8 @@ class DualArmObjectPlant(TableSlave):
     """Two PUMA 560 arms holding a rod, rigid or compliant grasps (section V, Fig. 6)."""
 
     VARIABLES = VARIABLES
+    #: the cap on the sub-steps of one doStep, read by rifi before the FMU starts (fmus/_table.py)
+    VARIABLE_ANNOTATIONS = substeps_annotation(MAX_SUBSTEPS, DEFAULT_SUBSTEP_MAX)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

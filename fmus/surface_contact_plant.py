@@ -18,11 +18,13 @@ import numpy as np
 from fmus._table import (JOINT_LABELS, LINK_POSES_LABELS, LINK_POSES_UNITS, POSE_LABELS,
                          POSE_UNITS, WRENCH_LABELS, WRENCH_UNITS, TableSlave, Var,
                          sensor_kwargs, sensor_rows, sensor_stiffness_kwargs,
-                         sensor_stiffness_rows)
+                         sensor_stiffness_rows, substeps_annotation)
 from fmus.errors import FmuError
 from plant.puma560 import se3_to_pose
 from plant.sensors import SensorParams
-from plant.surface_contact import SurfaceContact, SurfaceContactParams
+from plant._common import DEFAULT_SUBSTEP_MAX, MAX_SUBSTEPS
+from plant.flexible_joints import JOINT_MODELS
+from plant.surface_contact import CONTACT_MODELS, SurfaceContact, SurfaceContactParams
 
 __all__ = ["SurfaceContactPlant", "params_from_values"]
 
@@ -33,7 +35,8 @@ _XYZ = ("x", "y", "z")
 
 VARIABLES = (
     Var("contact_model", "String", "parameter", "fixed", "", "'weld' (6-D rigid), 'point' "
-        "(bilateral along the normal) or 'compliant' (unilateral spring-damper)", _D.contact_model),
+        "(bilateral along the normal) or 'compliant' (unilateral spring-damper)", _D.contact_model,
+        choices=CONTACT_MODELS),
     Var("contact_stiffness", _R, "parameter", "fixed", "N/m", "normal contact stiffness "
         "(compliant)", _D.contact_stiffness, min=0.0, min_exclusive=True),
     Var("contact_damping", _R, "parameter", "fixed", "N.s/m", "normal contact damping (compliant)",
@@ -78,7 +81,7 @@ VARIABLES = (
     # appended after the outputs, so that the value references of the rows above are unchanged
     Var("joint_model", "String", "parameter", "fixed", "", "'rigid' (stiff joints, link-side "
         "encoders) or 'flexible' (motor inertia G^2 Jm, spring and damper to the link, "
-        "motor-side encoders)", _D.joint_model),
+        "motor-side encoders)", _D.joint_model, choices=JOINT_MODELS),
     Var("joint_stiffness", _R, "parameter", "fixed", "N.m/rad", "joint (gear) stiffness, joint "
         "side (flexible; the defaults are estimates)",
         list(_D.joint_stiffness), 6, min=0.0, min_exclusive=True, labels=JOINT_LABELS),
@@ -107,6 +110,8 @@ class SurfaceContactPlant(TableSlave):
     """PUMA 560 with a ball-tipped rod against a rigid or compliant plane (section V, Fig. 5)."""
 
     VARIABLES = VARIABLES
+    #: the cap on the sub-steps of one doStep, read by rifi before the FMU starts (fmus/_table.py)
+    VARIABLE_ANNOTATIONS = substeps_annotation(MAX_SUBSTEPS, DEFAULT_SUBSTEP_MAX)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

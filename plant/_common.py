@@ -16,6 +16,17 @@ from .puma560 import COULOMB_V0, VISCOUS, COUL_DOWN, COUL_UP
 # 0.1 ms reference: 2.5 ms gives 5e-5 rad joint error (1 % of the motion) and 4e-4 N wrench error.
 RIGID_SUBSTEP_MAX = 2.5e-3  # s
 COMPLIANT_SUBSTEP_MAX = 1e-3  # s
+#: The largest default sub-step of either scene (the rigid models' cap; the compliant one and
+#: every limit below it are smaller): a macro step dt needs at least dt / DEFAULT_SUBSTEP_MAX
+#: sub-steps with the default (substep = 0) choice. The FMU adapters declare it to rifi.
+DEFAULT_SUBSTEP_MAX = max(RIGID_SUBSTEP_MAX, COMPLIANT_SUBSTEP_MAX)
+#: The most sub-steps one macro step may take (a cap on the work of one doStep). A sub-step
+#: costs 8-18 us (weld, compliant, dual; measured on a 2-core x86-64), so 1e5 of them are 1-2 s
+#: of one fmi2DoStep, which no signal interrupts (a host, rifi's master too, handles Ctrl-C and
+#: SIGTERM between steps). The shipped scenarios take 2-5 (a 5 ms step, 1-2.5 ms sub-steps);
+#: 1e5 still allows a 1 s step at a 10 us sub-step. A step that needs more is refused with the
+#: numbers, before any sub-step runs (rifi refuses such a scenario before an FMU starts).
+MAX_SUBSTEPS = 100_000
 OMEGA_H = 0.2  # omega * h of the stiffest spring mode; semi-implicit Euler is stable below 2
 PROX = dict(accuracy=1e-14, mu=0.0, max_iter=1)  # full-rank constraints: one exact KKT solve
 
@@ -91,8 +102,13 @@ def friction_substep(D_diag):
 
 
 def n_substeps(dt, h):
-    """Number of equal sub-steps of length <= h covering dt."""
-    return max(1, int(math.ceil(dt / h - 1e-9)))
+    """Number of equal sub-steps of length <= h covering dt; PlantError above MAX_SUBSTEPS."""
+    ratio = dt / h
+    if not ratio - 1e-9 <= MAX_SUBSTEPS:           # also inf and nan: never converted to int
+        raise PlantError(f"a step of dt = {dt!r} s needs {ratio:.4g} sub-steps of substep = "
+                         f"{h!r} s, more than MAX_SUBSTEPS = {MAX_SUBSTEPS} (the cap on the "
+                         "work of one step): use a smaller step size or a larger substep")
+    return max(1, int(math.ceil(ratio - 1e-9)))
 
 
 def baumgarte_gains(h, baumgarte=None):

@@ -166,7 +166,7 @@ def _rigid_spec(theorem):
 def test_rigid_kappa_bound_matches_theorem(theorem):
     """Bisection on the FMUs (weld / rigid grasp of a clamped rod) finds kappa* of Theorems 1
     and 2 (stability.kappa_bound = 0.5, eqs. 28 and 37) within 2 %."""
-    from controllers.stability import kappa_bound
+    from controllers.rigid_theory import kappa_bound
     from cosim.studies.bound import find_bound
     res = find_bound(_rigid_spec(theorem))
     assert res.converged and res.stable_side == "above"

@@ -13,7 +13,7 @@ from fmpy.validation import validate_fmu
 
 import build_fmus
 
-MODELS = ("ArmController", "SurfaceContactPlant", "DualArmObjectPlant", "CommsDelay")
+MODELS = ("ArmController", "SurfaceContactPlant", "DualArmObjectPlant", "CommsDelay", "SignalSource")
 
 # Snapshot of every variable, in value-reference order: name[size] + type, causality,
 # variability initials (R/I/B/S, p/i/o, f/t/c/d). Value references follow this order, so a
@@ -51,6 +51,10 @@ arm2_link_poses[49] Roc, joint_model Spf, joint_stiffness[6] Rpf, joint_damping[
 sensor_stiffness Rpf, sensor_rot_stiffness Rpf, sensor_damping Rpf, sensor_rot_damping Rpf
 """,
     "CommsDelay": "delay_samples Ipf, u[26] Ric, y[26] Rod",
+    "SignalSource": """
+shape Spf, offset[7] Rpf, amplitude[7] Rpf, t_start Rpf, duration Rpf, frequency Rpf,
+phase Rpf, table Spf, y[7] Rod
+""",
 }
 _TYPE = {"R": "Real", "I": "Integer", "B": "Boolean", "S": "String"}
 _CAUS = {"p": "parameter", "i": "input", "o": "output"}
@@ -104,6 +108,12 @@ def test_every_variable_has_description_and_every_real_a_defined_unit(dist, mode
             # the same number on forces (N) and torques (N.m): no unit is right for it
             assert v.unit is None, v.name
             assert "N for the forces, N.m for the torques" in v.description, v.name
+        elif v.type == "Real" and model == "SignalSource" and v.name.partition("[")[0] in \
+                ("offset", "amplitude", "y"):
+            # a signal has the unit of the input it feeds, which the FMU cannot know
+            assert v.unit is None and "the unit of the input it feeds" in (
+                md.modelVariables[0].description + v.description
+                + " ".join(x.description for x in md.modelVariables if x.name == "offset[1]")), v.name
         elif v.type == "Real":
             assert v.unit in units, v.name
         if v.causality in ("parameter", "input"):

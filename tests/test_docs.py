@@ -186,3 +186,21 @@ def test_citation_cff():
     import tomllib
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert str(cff["version"]) == version
+
+
+def test_the_scenario_reference_names_every_key_the_loader_accepts():
+    """docs/scenarios.md's reference has a row for every key of every table the loader accepts
+    (cosim/scenario_check.py): a key added to the loader without documentation fails here."""
+    from cosim import scenario_check as C
+    text = (ROOT / "docs" / "scenarios.md").read_text()
+    ref = text[text.index("## Reference"):text.index("## Time-varying inputs")]
+    sections = {"Top level": C.TOP_KEYS, "`[instances.NAME]`": C.INSTANCE_KEYS,
+                "`[[connections]]`": C.CONNECTION_KEYS, "`[[events]]`": C.EVENT_KEYS,
+                "`[[stop]]`": C.STOP_KEYS, "`[log]`": C.LOG_KEYS}
+    for title, keys in sections.items():
+        start = ref.index(f"**{title}**")
+        end = ref.find("\n**", start + 1)
+        block = ref[start:end if end > 0 else None]
+        missing = [k for k in sorted(keys) if f"| `{k}` |" not in block]
+        assert not missing, f"docs/scenarios.md, {title}: no row for {missing}"
+    assert "table_file" in ref           # the SignalSource's CSV key, read by the loader

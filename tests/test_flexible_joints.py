@@ -138,7 +138,7 @@ def test_fmu_run_single_arm_step_flexible(tmp_path, capsys):
     with open(out, "rb") as f:
         meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     assert meta["run"]["status"] == "completed"
-    for bad, says in (('plant.joint_model="elastic"', "joint_model must be one of"),
+    for bad, says in (('plant.joint_model="elastic"', "expected one of 'rigid', 'flexible'"),
                       ("plant.joint_stiffness=[1e4, 1e4, 1e4, 1e4, 1e4, 0.0]", "joint_stiffness[6]")):
         capsys.readouterr()
         assert main(["run", scen, "-o", str(tmp_path / "bad.mcap"), "--quiet", "--set", bad]) == 2

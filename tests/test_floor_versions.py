@@ -100,8 +100,10 @@ def test_a_scenario_runs_and_reviews_on_the_floor_versions(floor_venv, tmp_path)
     out = tmp_path / "x.mcap"
     run = _run([rifi, "run", SCENARIO, "-o", out], 600, cwd=ROOT)
     assert "completed" in run.stdout + run.stderr
-    review = _run([rifi, "review", out, "--plot", tmp_path / "x.png"], 600, cwd=tmp_path)
-    assert "completed" in review.stdout and (tmp_path / "x.png").stat().st_size > 0
+    # --plot with --json: the JSON on stdout (--plot alone prints only the file it wrote)
+    review = _run([rifi, "review", out, "--json", "--plot", tmp_path / "x.png"], 600, cwd=tmp_path)
+    assert json.loads(review.stdout)["runs"][0]["summary"]["status"] == "completed"
+    assert (tmp_path / "x.png").stat().st_size > 0
 
     names = [n for n, _e, _v in floors()]
     back = _run([py, "-c", _READ_BACK, out, json.dumps(names)], 600, cwd=tmp_path)

@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from controllers.internal_force import object_jacobian_T
-from controllers.stability import (
+from controllers.rigid_theory import (
     cartesian_inertia,
     diagonal_bound,
     diagonal_impedance,

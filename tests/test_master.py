@@ -104,7 +104,7 @@ def _diverges(r):
 def test_jacobi_moves_the_rigid_bound_from_half_to_one(algorithm, kappa, stable):
     """Rigid limit (weld): kappa* = 0.5 with feedthrough ordering, 1.0 with Jacobi (one extra
     sample: z (z - 1) + 1/kappa = 0), as controllers.stability.kappa_bound predicts."""
-    from controllers.stability import kappa_bound
+    from controllers.rigid_theory import kappa_bound
     e = 1 if algorithm == "jacobi" else 0
     assert (kappa > kappa_bound(e)) == stable
     r = run(single(stop_time=1.0, algorithm=algorithm, **{"arm1.kappa": kappa}))

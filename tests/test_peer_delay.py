@@ -9,8 +9,8 @@ import pytest
 
 from controllers.peer_delay import (peer_delay_diagonal_bound, peer_delay_kappa_bound,
                                     theorem2_delayed_matrix, theorem2_delayed_radius)
-from controllers.stability import (delay_loop_radius, diagonal_bound, diagonal_impedance,
-                                   kappa_bound, theorem2_loop_gain)
+from controllers.rigid_theory import (delay_loop_radius, diagonal_bound, diagonal_impedance,
+                                      kappa_bound, theorem2_loop_gain)
 from plant import layout
 from plant.puma560 import PAPER_D_BAR, Puma560
 

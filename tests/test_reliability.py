@@ -305,7 +305,7 @@ def test_11_history_is_optional_and_bounded(tmp_path, monkeypatch):
         master.run(sc)
     assert master.run(sc, history=False).ok
     # a run whose log cannot fit on the disk is refused before it starts
-    refused(rifi("run", SINGLE, "--set", "stop_time=1e12", "-o", tmp_path / "big.mcap"),
+    refused(rifi("run", SINGLE, "--set", "stop_time=1e9", "-o", tmp_path / "big.mcap"),
             "stop_time", "GB are free")
 
 

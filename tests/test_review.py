@@ -154,7 +154,8 @@ def test_missing_topic_for_metrics_is_refused(runs):
     rc, out, err = _cli(path)
     assert rc == 2 and str(path) in err and "/arm1/wrench" in err and "Traceback" not in err
     m = review.load(path).metrics()
-    assert m["not_computable"]["stability"] == "topic /arm1/wrench is not in the log"
+    assert m["not_computable"]["stability"] == ("topic /arm1/wrench is not in the log (the "
+                                                "scenario's log.topics leaves it out)")
 
 
 def test_bad_files_exit_2(runs, tmp_path):

@@ -14,7 +14,7 @@ import pytest
 
 from controllers.impedance import ArmController, ControllerParams, PeerData
 from controllers.internal_force import desired_internal_wrenches, object_jacobian_T
-from controllers.stability import spectral_radius, theorem1_matrix, theorem2_matrices
+from controllers.rigid_theory import spectral_radius, theorem1_matrix, theorem2_matrices
 from controllers.trajectory import quat_to_matrix
 from plant.dual_arm_object import DualArmObject, DualArmObjectParams
 from plant.layout import BALL_TIP_TOOL, BASE1, BASE2, GRASP1, GRASP2, GRASP_TOOL

@@ -25,15 +25,13 @@ every loop, i.e. it runs the scenario's ``algorithm = "jacobi"`` variant.
 
 from __future__ import annotations
 
+import contextlib
 import math
-import os
-import sys
-import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-__all__ = ["export_ssp", "osp_scenario", "scenario_path", "HELP", "configure", "main"]
+__all__ = ["export_ssp", "check_outputs", "osp_scenario", "scenario_path", "HELP", "configure", "main"]
 
 HELP = "write the scenario as an SSP 1.0 archive (FMUs, SystemStructure.ssd, .ssv values)"
 
@@ -156,12 +154,25 @@ def _ssd(sc, sources) -> bytes:
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
+def check_outputs(sc, out) -> Path:
+    """The archive's path and its events file checked by cosim.output's rule (an SSP archive
+    or a new file, never the scenario; an OSP scenario file of rifi or a new file), or
+    OutputError; nothing is written."""
+    from cosim.output import OSP_SCENARIO, SSP, check_file
+    out = check_file(out, SSP, protect=[sc.path, *(i.fmu for i in sc.instances.values())])
+    check_file(scenario_path(out), OSP_SCENARIO, protect=[sc.path])
+    return out
+
+
 def export_ssp(sc, out) -> Path:
     """Write ``sc`` as an SSP archive at ``out`` (atomically), and its timed events as the
-    OSP scenario file :func:`scenario_path` beside it (when it has any after t_0);
-    return the archive's path."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    OSP scenario file :func:`scenario_path` beside it (when it has any after t_0); both are
+    checked first (:func:`check_outputs`) and renamed into place only once both are written.
+    Return the archive's path."""
+    import json
+
+    from cosim.output import OSP_SCENARIO, SSP, atomic
+    out = check_outputs(sc, out)
     sources, fmus = {}, {}
     for iname, inst in sc.instances.items():
         arc = f"resources/{Path(inst.fmu).name}"
@@ -169,9 +180,10 @@ def export_ssp(sc, out) -> Path:
             arc = f"resources/{iname}_{Path(inst.fmu).name}"      # same name, another file
             fmus[arc] = Path(inst.fmu)
         sources[iname] = arc
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    os.close(fd)
-    try:
+    doc = osp_scenario(sc)
+    events = scenario_path(out)
+    with contextlib.ExitStack() as both:     # the events file renamed first, then the archive
+        tmp = both.enter_context(atomic(out, SSP, protect=[sc.path]))
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", _ssd(sc, sources))
             for arc, path in fmus.items():
@@ -180,19 +192,11 @@ def export_ssp(sc, out) -> Path:
                 at_start = _start_events(sc, inst)
                 if inst.parameters or inst.inputs or at_start:
                     z.writestr(f"resources/{iname}.ssv", _ssv(inst, at_start))
-        os.replace(tmp, out)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    doc = osp_scenario(sc)
-    events = scenario_path(out)
-    if doc["events"]:
-        import json
-        tmp = events.with_name(f".{events.name}.tmp")
-        tmp.write_text(json.dumps(doc, indent=1) + "\n")
-        os.replace(tmp, events)
-    elif events.exists():
-        events.unlink()           # a stale file of an earlier export would be wrong
+        if doc["events"]:
+            tmp_events = both.enter_context(atomic(events, OSP_SCENARIO, protect=[sc.path]))
+            tmp_events.write_text(json.dumps(doc, indent=1) + "\n")
+    if not doc["events"] and events.exists():
+        events.unlink()           # a stale file of an earlier export (ours: checked) would be wrong
     return out
 
 
@@ -208,10 +212,7 @@ def main(args) -> int:
     sc = load_scenario(args.scenario, args.set)
     from cosim.schedule import schedule
     schedule(sc)                       # an algebraic loop is refused here too
-    if Path(args.output).suffix.lower() != ".ssp":
-        print(f"rifi export-ssp: -o {args.output}: expected a file name ending in .ssp",
-              file=sys.stderr)
-        return 2
+    check_outputs(sc, args.output)      # OutputError (exit 2) before anything is written
     out = export_ssp(sc, args.output)
     n = len(sc.connections)
     print(f"{out}: {len(sc.instances)} components, {n} scalar connections, "

@@ -20,7 +20,6 @@ each joint's <dynamics damping>.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from cosim.rig import ArmSpec, arm_specs, default_arm_specs
 
@@ -129,14 +128,11 @@ def main(args) -> int:
     except ScenarioError as e:
         print(f"rifi urdf: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    out = Path(args.output)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        for name, text in texts.items():
-            (out / name).write_text(text)
-    except OSError as e:
-        print(f"rifi urdf: -o {out}: cannot write there ({e.strerror or e})", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    from cosim.output import URDF, atomic_all, check_dir
+    out = check_dir(args.output, dict.fromkeys(texts, URDF))   # OutputError: exit 2
+    with atomic_all([(out / name, URDF) for name in texts]) as tmps:   # all or none
+        for tmp, text in zip(tmps, texts.values()):
+            tmp.write_text(text)
     for name in texts:
         print(out / name)
     return EXIT_OK

@@ -1,6 +1,7 @@
 """What rifi reads from an FMU file's modelDescription.xml (variables, ranges, vectors, direct
-feedthrough, rifi's vendor annotations), cached per file version in the process and on disk
-(cosim.fmu.cache)."""
+feedthrough, rifi's vendor annotations: exclusive minima, the accepted strings, the cap on a
+plant's sub-steps) and which platforms its zip has a binary for, cached per file version in
+the process and on disk (cosim.fmu.cache)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,21 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-__all__ = ["VarInfo", "ModelInfo", "model_info", "file_key", "start_value", "closest"]
+__all__ = ["VarInfo", "ModelInfo", "model_info", "file_key", "start_value", "closest",
+           "INTEGER_MIN", "INTEGER_MAX", "FMUFileError"]
+
+#: the range of an FMI 2.0 Integer (fmi2Integer is a C int, 32 bits on every FMI platform)
+INTEGER_MIN, INTEGER_MAX = -2 ** 31, 2 ** 31 - 1
+
+
+#: the largest modelDescription.xml read (bytes): rifi's are 0.1-0.4 MB; a zip whose entry
+#: unpacks to more is refused before it is unpacked
+MAX_DESCRIPTION_BYTES = 64 * 2 ** 20
+
+
+class FMUFileError(ValueError):
+    """An FMU file rifi cannot use (not a zip, no modelDescription.xml, not FMI 2.0
+    co-simulation, unreadable): the message says what is wrong, without the path."""
 
 _INDEXED = re.compile(r"^(?P<base>.+)\[(?P<i>\d+)\]$")
 _REF = re.compile(r"^(?P<base>[^\[\]]+)(\[(?P<a>\d+)(:(?P<b>\d+))?\])?$")
@@ -30,9 +45,14 @@ class VarInfo:
     min: float | None = None     # modelDescription min / max (inclusive) ...
     max: float | None = None
     min_exclusive: bool = False  # ... min exclusive: rifi's <ExclusiveMinimum> annotation
+    choices: tuple = ()          # String: the accepted values (rifi's <AllowedValues>); () any
 
     def range_error(self, value):
-        """None if value is inside [min, max], else what was expected ("a number >= 0")."""
+        """None if value is inside [min, max] (an Integer also in the FMI Integer's 32-bit
+        range), else what was expected ("a number >= 0")."""
+        if self.type in ("Integer", "Enumeration") and not INTEGER_MIN <= value <= INTEGER_MAX:
+            return (f"an integer from {INTEGER_MIN} to {INTEGER_MAX} (the FMI Integer's "
+                    "32-bit range)")
         if self.min is not None and (value <= self.min if self.min_exclusive
                                      else value < self.min):
             return f"a number {'>' if self.min_exclusive else '>='} {self.min:g}"
@@ -46,22 +66,37 @@ class ModelInfo:
 
     def __init__(self, path):
         self.path = Path(path)
-        md = read_model_description(str(self.path), validate=False)
+        names, tool, annotated = _inspect_zip(self.path)
+        try:
+            md = read_model_description(str(self.path), validate=False)
+        except Exception as e:   # noqa: BLE001 - fmpy raises many kinds on a bad description
+            raise FMUFileError(f"modelDescription.xml is not an FMI 2.0 model description "
+                               f"({type(e).__name__}: {e})") from None
+        if md.fmiVersion != "2.0":
+            raise FMUFileError(f"FMI version {md.fmiVersion} (rifi runs FMI 2.0)")
         if md.coSimulation is None:
-            raise ValueError(f"{self.path}: not a co-simulation FMU")
+            raise FMUFileError("a model-exchange FMU (rifi runs co-simulation FMUs)")
         self.guid = md.guid
         self.version = md.version
         self.model_name = md.modelName
         self.model_identifier = md.coSimulation.modelIdentifier
         self.generation_tool = md.generationTool
+        # binaries/<platform>/<modelIdentifier>.<ext>: the libraries a host loads
+        ident = self.model_identifier
+        self.binaries = tuple(sorted(
+            n for n in names if n.startswith("binaries/") and n.count("/") == 2
+            and n.rsplit("/", 1)[1].partition(".")[0] == ident
+            and n.rsplit("/", 1)[1].partition(".")[2]))
         self.vars = {}
-        exclusive = _annotation(self.path, "ExclusiveMinimum")
+        exclusive = _annotation(tool, "ExclusiveMinimum")
         exclusive = set((exclusive or {}).get("variables", "").split())
+        choices = {n: tuple(a.get("values", "").split()) for n, (tag, a) in annotated.items()
+                   if tag == "AllowedValues"}
         for v in md.modelVariables:
             base = v.name.split("[")[0]
             self.vars[v.name] = VarInfo(v.name, v.valueReference, v.type, v.causality,
                                         v.variability, v.start, _float(v.min), _float(v.max),
-                                        base in exclusive)
+                                        base in exclusive, choices.get(base, ()))
         # vectors: base name -> element names ordered by index name[1]..name[n]
         groups = {}
         for name in self.vars:
@@ -82,9 +117,28 @@ class ModelInfo:
         for n, v in self.vars.items():
             if v.causality == "output" and n not in self.feedthrough:
                 self.feedthrough[n] = list(inputs)
-        ft = _annotation(self.path, "DirectFeedthrough")
+        ft = _annotation(tool, "DirectFeedthrough")
         self.feedthrough_when = ((ft["parameter"], ft["whenEqual"])
                                  if ft and ft.get("parameter") and "whenEqual" in ft else None)
+        # <Substeps max="N" defaultAtMost="H"/> on a plant's parameter substep: a doStep(h)
+        # takes ceil(h / substep) sub-steps (at least h / H with substep = 0), at most N
+        self.substeps = None
+        for n, (tag, a) in annotated.items():
+            try:
+                if tag == "Substeps" and n in self.vars:
+                    self.substeps = (n, int(a["max"]), float(a["defaultAtMost"]))
+            except (KeyError, ValueError):
+                pass
+
+    def binary_error(self):
+        """None when the zip has this platform's binary (binaries/linux64/ID.so), else what
+        is wrong: fmpy's 'Cannot find shared library' at instantiation, said beforehand."""
+        from fmpy import platform, sharedLibraryExtension
+        want = f"binaries/{platform}/{self.model_identifier}{sharedLibraryExtension}"
+        if want in self.binaries:
+            return None
+        return (f"no {want} in the FMU (its binaries: "
+                f"{', '.join(self.binaries) or 'none'})")
 
     def has_feedthrough(self, values):
         """False when the rifi vendor annotation says this instance has no direct feedthrough.
@@ -136,21 +190,48 @@ def closest(word, candidates):
     return match[0] if match else None
 
 
-def _annotation(path, tag):
-    """The attributes of <VendorAnnotations><Tool name="rifi"><TAG .../> (a dict), or None."""
+def _inspect_zip(path):
+    """(the zip's member names, the <VendorAnnotations><Tool name="rifi"> element or None,
+    {variable name: (tag, attributes)} of the rifi annotations of single ScalarVariables:
+    <Annotations><Tool name="rifi"><TAG .../>); FMUFileError when the file is not a zip
+    holding a readable modelDescription.xml."""
     import xml.etree.ElementTree as ET
     import zipfile
     try:
         with zipfile.ZipFile(path) as z:
-            root = ET.fromstring(z.read("modelDescription.xml"))
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
-        return None
+            names = set(z.namelist())
+            if "modelDescription.xml" not in names:
+                raise FMUFileError("a zip without modelDescription.xml (not an FMU)")
+            size = z.getinfo("modelDescription.xml").file_size
+            if size > MAX_DESCRIPTION_BYTES:
+                raise FMUFileError(f"a modelDescription.xml of {size} bytes (more than "
+                                   f"{MAX_DESCRIPTION_BYTES}: not one rifi reads)")
+            text = z.read("modelDescription.xml")
+    except zipfile.BadZipFile:
+        raise FMUFileError("not a zip file (an FMU is a zip archive)") from None
+    except OSError as e:
+        raise FMUFileError(f"unreadable: {e.strerror or e}") from None
+    except (RuntimeError, NotImplementedError, EOFError, zipfile.LargeZipFile) as e:
+        raise FMUFileError(f"an unreadable zip: {e}") from None
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise FMUFileError(f"modelDescription.xml is not XML ({e})") from None
+    annotated = {}
+    for sv in root.findall("ModelVariables/ScalarVariable"):
+        for tool in sv.findall("Annotations/Tool"):
+            if tool.get("name") == "rifi" and len(tool):
+                annotated[sv.get("name")] = (tool[0].tag, dict(tool[0].attrib))
     for tool in root.findall("VendorAnnotations/Tool"):
         if tool.get("name") == "rifi":
-            el = tool.find(tag)
-            if el is not None:
-                return dict(el.attrib)
-    return None
+            return names, tool, annotated
+    return names, None, annotated
+
+
+def _annotation(tool, tag):
+    """The attributes of <TAG .../> under rifi's Tool element (a dict), or None."""
+    el = tool.find(tag) if tool is not None else None
+    return dict(el.attrib) if el is not None else None
 
 
 def _float(text):

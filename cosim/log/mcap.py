@@ -29,6 +29,7 @@ from mcap.writer import CompressionType, Writer
 from cosim.log import foxglove
 # the fast path (None from .of() on other mcap internals); tests patch it by this name
 from cosim.log.chunk_appender import ChunkAppender as _ChunkAppender
+from cosim.log.records import seal
 from cosim.topics import TOPIC_NAMES, topic_known  # noqa: F401 - re-exported
 
 try:  # optional accelerator: 10x faster float formatting than '%.17g'
@@ -161,6 +162,9 @@ def layout(scenario):
             Field("wrench", "vec", f"{plant}.wrench", 6, "wrench the tip exerts on the surface, world"),
             Field("tip_position", "vec", f"{plant}.tip_position", 3, "tip position, world (m)"),
             Field("in_contact", "bool", f"{plant}.in_contact", 1, "tip touches the surface")])
+    for src in sorted(_model_instances(scenario, "SignalSource")):
+        add(f"/signals/{src}", "rifi.Signal", [
+            Field("y", "vec", f"{src}.y", 7, "the source's output y[1..7], in the unit of what it feeds")])
     if scenario.log_topics is not None:
         wanted = set(scenario.log_topics)
         topics = [t for t in topics if t.name in wanted]
@@ -224,8 +228,10 @@ class McapLogger:
         self.scenario = scenario
         self._own = stream is None
         self._stream = open(self.path, "wb") if stream is None else stream
+        # chunk CRCs and the summary CRC are the writer's default; the data section's CRC
+        # (in DataEnd: every byte before it, metadata and attachments included) is asked for
         self.writer = Writer(self._stream, compression=_COMPRESSION[compression],
-                             chunk_size=self.CHUNK_SIZE)
+                             chunk_size=self.CHUNK_SIZE, enable_data_crcs=True)
         self.writer.start(profile="", library="rifi cosim")
         self.n_messages = 0
         self._finished = False
@@ -312,10 +318,12 @@ class McapLogger:
 
     # -- records -------------------------------------------------------------------------
     def metadata(self, name, data):
-        """A metadata record; values are converted to str (JSON for non-strings)."""
+        """A metadata record; values are converted to str (JSON for non-strings) and the
+        record is sealed with its checksum (cosim.log.records.seal: MCAP has none for
+        metadata; `rifi review` checks it)."""
         self.flush()
-        self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v)
-                                        for k, v in data.items()})
+        self.writer.add_metadata(name, seal(name, {k: v if isinstance(v, str) else json.dumps(v)
+                                                   for k, v in data.items()}))
 
     def attach(self, name, data, media_type="application/toml"):
         now = _time.time_ns()

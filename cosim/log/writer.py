@@ -11,7 +11,11 @@ The writer also finishes the file when the simulator dies: on end-of-file of the
 no ``finish`` (the parent was killed, even by SIGKILL) it writes the steps it has, an event
 and a ``run`` record with status ``lost`` ("lost the simulator at t = ..."), the summary,
 and renames the file into place.  It ignores SIGINT, SIGTERM and SIGHUP: those are for the
-simulator, which ends the run and then tells the writer to finish.
+simulator, which ends the run and then tells the writer to finish.  It never outlives the
+simulator either: the kernel tells it when the simulator dies (Linux's parent-death signal;
+elsewhere a watchdog thread polls the parent), and it finishes the file as on end-of-file,
+even if another process still holds the pipe open.  A writer that fails (a full disk) sends
+its reason, read by the simulator before anything else: "the disk is full: X.partial".
 
 os.fork, not multiprocessing: it starts in ~1 ms with the modules already imported, and it
 works inside daemonic processes (a Dask worker, a multiprocessing pool), where
@@ -22,10 +26,10 @@ in it.
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import sys
-import traceback
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -46,12 +50,19 @@ class ProcessLogger:
         _widen(w)
         sys.stdout.flush()
         sys.stderr.flush()
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:                                    # the writer
-            os.close(w)
-            os.close(rr)
-            code = _writer(Connection(r), Connection(rw), claim, scenario, slots, compression)
-            os._exit(code)
+            code = 1
+            try:
+                os.close(w)
+                os.close(rr)
+                code = _writer(Connection(r), Connection(rw), claim, scenario, slots,
+                               compression, parent)
+            except BaseException:  # noqa: BLE001 - never back into the parent's code
+                pass
+            finally:
+                os._exit(code)
         os.close(r)
         os.close(rw)
         self.pid = pid
@@ -61,10 +72,34 @@ class ProcessLogger:
         self._times = []
         self.n_messages = 0
         self.error = None
+        self.errno = None
         self._finished = False
 
     def _send(self, msg):
-        self._conn.send(msg)
+        if self.error is not None:          # the writer has stopped: every later call says why
+            raise self._failure()
+        try:
+            self._conn.send(msg)
+        except OSError as e:                # the writer has ended (a full disk): its report first
+            self._read_report(f"the log writer process ended early ({e.strerror or e})")
+            raise self._failure() from None
+
+    def _read_report(self, otherwise, timeout=5.0):
+        """The writer's last word (messages written, error, errno) into n_messages, error and
+        errno; ``otherwise`` when it sent none (it was killed)."""
+        try:
+            if self._result.poll(timeout):
+                report = self._result.recv()
+                self.n_messages, self.error = report[0], report[1]
+                self.errno = report[2] if len(report) > 2 else None
+                return
+        except (EOFError, OSError):
+            pass
+        self.error = self.error or otherwise
+
+    def _failure(self):
+        """The writer's failure as an OSError (errno ENOSPC for a full disk)."""
+        return OSError(self.errno, self.error) if self.errno else OSError(self.error)
 
     def metadata(self, name, data):
         self.flush()
@@ -100,15 +135,16 @@ class ProcessLogger:
         try:
             self.flush()
             self._send(("finish",))
-            self.n_messages, self.error = self._result.recv()
-        except (EOFError, OSError) as e:
-            self.error = f"the log writer process ended early: {e}"
+            self._read_report("the log writer process ended without finishing the log",
+                              timeout=None)
+        except OSError:
+            pass                            # the writer's report is in self.error
         finally:
             self._conn.close()
             self._result.close()
-            os.waitpid(self.pid, 0)
+            _reap(self.pid)
         if self.error:
-            raise OSError(self.error)
+            raise self._failure()
 
 
 #: bytes of pipe buffer asked for: the writer spends its first ~60 ms importing mcap and opening
@@ -128,10 +164,47 @@ def _widen(fd):
             pass
 
 
-def _writer(conn, result, claim, scenario, slots, compression):
-    """The writer process's loop.  Returns its exit status."""
+def _reap(pid):
+    """Wait for the writer; a signal meanwhile (deferred by the master) does not stop the wait."""
+    while True:
+        try:
+            os.waitpid(pid, 0)
+            return
+        except ChildProcessError:
+            return
+        except InterruptedError:
+            continue
+
+
+class _ParentGone(Exception):
+    """The simulator died while the writer waited for its next message."""
+
+
+def _watch_parent(parent):
+    """The writer outlives no simulator: on Linux the kernel sends it SIGTERM when the
+    simulator dies (prctl PR_SET_PDEATHSIG; a watchdog thread polling the parent elsewhere).
+    SIGINT, SIGTERM and SIGHUP from anyone else are ignored: they are for the simulator, which
+    ends the run and then tells the writer to finish.  Returns the state the loop reads."""
+    state = {"waiting": False, "gone": False}
+
+    def on_signal(signum, frame):
+        if os.getppid() != parent:          # reparented: the simulator has died
+            state["gone"] = True
+            if state["waiting"]:
+                raise _ParentGone
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, signal.SIG_IGN)
+        signal.signal(sig, on_signal)
+    from cosim.signals import set_parent_death_signal, start_parent_watchdog
+    if not set_parent_death_signal(signal.SIGTERM):
+        start_parent_watchdog(parent, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    if os.getppid() != parent:              # died before the death signal was set
+        state["gone"] = True
+    return state
+
+
+def _writer(conn, result, claim, scenario, slots, compression, parent):
+    """The writer process's loop.  Returns its exit status."""
+    state = _watch_parent(parent)
     from cosim.log.mcap import McapLogger
     logger = None
     last_t, points = None, 0
@@ -140,8 +213,14 @@ def _writer(conn, result, claim, scenario, slots, compression):
                             stream=claim.stream)
         while True:
             try:
-                msg = conn.recv()
-            except (EOFError, OSError):
+                if state["gone"] and not conn.poll(0):     # what the simulator sent is read
+                    raise _ParentGone
+                state["waiting"] = True
+                try:
+                    msg = conn.recv()
+                finally:
+                    state["waiting"] = False
+            except (EOFError, OSError, _ParentGone):
                 _lost(logger, scenario, last_t, points)
                 claim.commit()
                 return 0
@@ -164,11 +243,20 @@ def _writer(conn, result, claim, scenario, slots, compression):
                 result.send((logger.n_messages, None))
                 return 0
     except Exception as e:  # noqa: BLE001 - reported to the simulator, the .partial kept
+        code = getattr(e, "errno", None)
+        if code in (errno.ENOSPC, errno.EDQUOT):
+            text = f"the disk is full: cannot write {claim.partial} ({e.strerror})"
+        elif isinstance(e, OSError):
+            text = f"cannot write {claim.partial}: {e.strerror or e}"
+        else:
+            text = f"{type(e).__name__}: {e}"
         try:
-            result.send((logger.n_messages if logger else 0,
-                         f"{type(e).__name__}: {e}"))
-        except OSError:
-            traceback.print_exc()
+            result.send((logger.n_messages if logger else 0, text, code))
+        except OSError:                     # no simulator to tell: one line, no traceback
+            try:
+                os.write(2, f"rifi: the log writer: {text}\n".encode())
+            except OSError:
+                pass
         return 1
 
 

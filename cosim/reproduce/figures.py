@@ -95,9 +95,12 @@ def plot_bound_vs_stiffness(path, series: list[dict], title: str, ylabel: str = 
 
 def _save(fig, path):
     """Write the figure as PNG (creating its folder) and release it."""
+    from cosim.output import PNG, atomic
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic(path, PNG) as tmp:                  # cosim.output's rule
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return path

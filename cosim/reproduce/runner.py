@@ -34,6 +34,7 @@ from cosim.reproduce.report import bound_row, fmt, render_report
 HELP = "every experiment of the paper's section V: figures, bounds, report.md"
 
 __all__ = ["run_case", "run_bound", "reproduce", "setup_theory", "configure", "main",
+           "check_outputs", "planned_outputs",
            # re-exported for callers of the former single module
            "figure_cases", "bound_cases", "render_report", "bound_row", "fmt", "PAPER"]
 
@@ -233,9 +234,31 @@ def reproduce(outdir, jobs: int = 2, cases=None, bounds=None, followup: bool = T
             own.close()
 
 
+def planned_outputs(cases=None, bounds=None) -> dict:
+    """{name in DIR: cosim.output Kind} of the files and folders a reproduction writes."""
+    from cosim.output import FMU, FOLDER, MCAP, PNG, REPORT_MD, RESULTS_JSON
+    from cosim.scenario import default_fmu_dir
+    cases = X.figure_cases() if cases is None else cases
+    bounds = X.bound_cases() + X.experimental_set_cases() if bounds is None else bounds
+    planned = {"report.md": REPORT_MD, "results.json": RESULTS_JSON, "fmus": FOLDER,
+               "mcap": FOLDER, "bound_vs_stiffness_T1.png": PNG, "bound_vs_stiffness_T2.png": PNG}
+    planned.update((f"fmus/{f.name}", FMU) for f in default_fmu_dir().glob("*.fmu"))
+    for c in cases:
+        planned.update({f"{c.key}.png": PNG, f"mcap/{c.key}.mcap": MCAP})
+    planned.update((f"mcap/{b.key}", FOLDER) for b in bounds)
+    return planned
+
+
+def check_outputs(outdir, cases=None, bounds=None) -> Path:
+    """DIR checked by cosim.output's rule before any experiment runs (OutputError, exit 2)."""
+    from cosim.output import check_dir
+    return check_dir(outdir, planned_outputs(cases, bounds))
+
+
 def _reproduce(outdir, cases, bounds, followup, progress, executor):
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    from cosim.output import REPORT_MD, RESULTS_JSON, make_folder, write_text
+    out = check_outputs(outdir, cases, bounds)
+    make_folder(out)
     t0 = time.perf_counter()
     fmu_dir, guids = _snapshot_fmus(out)
     old_env = os.environ.get("RIFI_FMU_DIR")
@@ -268,8 +291,8 @@ def _reproduce(outdir, cases, bounds, followup, progress, executor):
         _bound_figures(results, out)
         results = jsonable(results)
         results["findings"] = findings(results)
-        (out / "results.json").write_text(json.dumps(results, indent=1))
-        (out / "report.md").write_text(render_report(results))
+        write_text(out / "results.json", RESULTS_JSON, json.dumps(results, indent=1))
+        write_text(out / "report.md", REPORT_MD, render_report(results))
         return results
     finally:
         if old_env is None:
@@ -281,15 +304,13 @@ def _reproduce(outdir, cases, bounds, followup, progress, executor):
 def _snapshot_fmus(out: Path):
     """Copy the built FMUs to DIR/fmus/: every run of one reproduction uses the same binaries
     even if fmus/dist/ is rebuilt meanwhile. Returns (folder, {model: guid})."""
-    import shutil
-
     from cosim.fmu.info import model_info
+    from cosim.output import FMU, copy_file
     from cosim.scenario import default_fmu_dir
     dst = out / "fmus"
-    dst.mkdir(parents=True, exist_ok=True)
     guids = {}
     for f in sorted(default_fmu_dir().glob("*.fmu")):
-        shutil.copy2(f, dst / f.name)
+        copy_file(f, dst / f.name, FMU)                      # cosim.output's rule: atomic
         guids[f.stem] = model_info(dst / f.name).guid
     return dst.resolve(), guids
 
@@ -368,6 +389,7 @@ def main(args) -> int:
         kw = {"cases": [c for c in X.figure_cases(stop_time=0.6, motion_stop_time=2.2)
                         if c.key in ("fig07", "fig13", "fig19")],
               "bounds": X.bound_cases(compliant=False), "followup": False}
+    check_outputs(args.output, kw.get("cases"), kw.get("bounds"))   # OutputError: exit 2
     from cosim.studies.executor import ExecutorError, executor_from_args
     try:
         ex = executor_from_args(args)

@@ -21,7 +21,9 @@ HELP = "summary, metrics, plots, CSV and comparison of logged runs (MCAP); --rec
 # --------------------------------------------------------------------------- CLI
 def configure(p) -> None:
     p.add_argument("runs", nargs="+", metavar="RUN.mcap", help="MCAP logs of `rifi run`")
-    p.add_argument("--json", action="store_true", help="print everything as JSON")
+    p.add_argument("--json", action="store_true", help="print everything as JSON (only JSON on stdout)")
+    p.add_argument("--events", action="store_true",
+                   help="list every logged event, one a line (default: a summary of them)")
     p.add_argument("--plot", metavar="OUT.png", help="the paper's figure layout (several runs overlaid)")
     p.add_argument("--csv", metavar="DIR", help="one CSV per topic: time (s), then field[1]..field[n]")
     p.add_argument("--topics", metavar="T1,T2", help="comma-separated topics to summarise and export "
@@ -41,14 +43,16 @@ def main(args) -> int:
         print(f"rifi review: --from {args.t_from:g} is after --to {args.t_to:g}", file=sys.stderr)
         return 2
     try:
+        _check_outputs(args)                     # before any log is read
         if args.recover:
             if len(args.runs) != 1:
                 print("rifi review: --recover takes one RUN.mcap", file=sys.stderr)
                 return 2
             run = recover(args.runs[0], args.recover)
             print(f"{args.recover}: recovered {sum(run.counts.values())} messages of {args.runs[0]} "
-                  f"({'finished' if run.finished else 'cut short'}, last message at "
-                  f"t = {run.last_time if run.last_time is not None else float('nan'):.6g} s)")
+                  f"({'finished' if run.finished else 'cut short'}, " + (
+                      f"last message at t = {run.last_time:.6g} s)" if run.last_time is not None
+                      else "no message)"))
             return 0
         # decode what the metrics, the plot and the export need; the others are only counted
         need = (set(topics or ()) | rr.METRIC_TOPICS) if topics is not None or not args.csv else None
@@ -61,23 +65,45 @@ def main(args) -> int:
             rr.check_metrics(run)
         report = rr.report(runs, topics)
         if args.csv:
+            from cosim.output import REVIEW_CSV, staged
             for run in runs:
                 out = Path(args.csv) if len(runs) == 1 else Path(args.csv) / run.path.stem
-                files = rr.write_csv(run, out, topics)
-                report["runs"][runs.index(run)]["csv"] = [str(x) for x in files]
+                with staged(out, lambda name: REVIEW_CSV) as stage:    # each file atomic
+                    files = rr.write_csv(run, stage, topics)
+                report["runs"][runs.index(run)]["csv"] = [str(out / x.name) for x in files]
         if args.plot:
+            from cosim.output import PNG, atomic
             from cosim.review.plot import plot
-            report["plot"] = str(plot(runs, args.plot))
+            with atomic(args.plot, PNG, protect=args.runs) as tmp:
+                plot(runs, tmp)
+            report["plot"] = str(Path(args.plot))
         if getattr(args, "foxglove_layout", None):
             report["foxglove_layout"] = str(_write_layout(runs[0], args.foxglove_layout))
     except ReviewError as e:
         print(f"rifi review: {e}", file=sys.stderr)
         return 2
+    if args.json or "plot" in report or "foxglove_layout" in report or args.csv:
+        for line in rr.warnings(report):         # the text shows them; other outputs on stderr
+            print(f"rifi review: warning: {line}", file=sys.stderr)
     if args.json:
         print(json.dumps(rr.jsonable(report), indent=2))
+    elif "plot" in report or "foxglove_layout" in report or args.csv:
+        print("\n".join(rr.written(report)))  # only what was written
     else:
-        print(rr.format_text(report))
+        print(rr.format_text(report, events=args.events))
     return 0
+
+
+def _check_outputs(args):
+    """Every output path of the command checked by cosim.output's rule (OutputError, exit 2)."""
+    from cosim.output import FOLDER, FOXGLOVE_LAYOUT, MCAP, PNG, check_dir, check_file
+    for path, kind in ((args.recover, MCAP), (args.plot, PNG),
+                       (getattr(args, "foxglove_layout", None), FOXGLOVE_LAYOUT)):
+        if path:
+            check_file(path, kind, protect=args.runs)
+    if args.csv:
+        many = len(args.runs) > 1
+        check_dir(args.csv, {Path(r).stem: FOLDER for r in args.runs} if many else None)
 
 
 def _write_layout(run, out):
@@ -88,7 +114,5 @@ def _write_layout(run, out):
         sc = run.scenario
     except Exception:  # noqa: BLE001 - FMUs gone: the layout without per-arm topics
         sc = None
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_bytes(layout_bytes("dual" if is_dual_run(run) else "single", sc))
-    return out
+    from cosim.output import FOXGLOVE_LAYOUT, write_bytes
+    return write_bytes(out, FOXGLOVE_LAYOUT, layout_bytes("dual" if is_dual_run(run) else "single", sc))

@@ -1,13 +1,22 @@
 """Reviewing logged runs: ``rifi review RUN.mcap [RUN2.mcap ...]`` and ``cosim.review.load``.
 
-A log is read record by record with mcap's stream reader (chunk CRCs checked), so a file
-that a SIGKILL cut short (no summary, no footer) is reviewed as far as it goes, and a corrupt
-chunk or a file that is not an MCAP is refused with a message naming the file.
+A log is read record by record with mcap's stream reader, so a file that a SIGKILL cut
+short (no summary, no footer) is reviewed as far as it goes, and a corrupt chunk or a file
+that is not an MCAP is refused with a message naming the file.
+
+Integrity (docs/logs.md): every chunk's CRC, every attachment's CRC, the checksum with which
+rifi seals each metadata record (cosim.log.records.seal: MCAP has no CRC for metadata), the
+data section's CRC and the summary's CRC are checked.  A damaged record the review reads (a
+metadata record, an attachment, an unreadable record) is refused (ReviewError: exit 2 from
+`rifi review`); damage only in what the review does not read (an index, the header, the
+summary) is a warning in ``run.integrity``.  Records without a checksum (a log of an older
+rifi) are read and said to be not verified.
 
     run = load("run.mcap")
     run.time                            # (N,) s, the logged communication points
     run["/arm1/wrench"]["measured"]     # (N, 6); a scalar field is (N,)
     run.status, run.events, run.metadata, run.scenario, run.metrics()
+    run.integrity                       # {"verified", "unverified", "damaged", "warnings"}
 
 The metrics are cosim.review.metrics.case_metrics over the logged topics: the glue `rifi reproduce`
 uses for its report rows (review_report.py); the figure is review_plot.py.
@@ -21,18 +30,18 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import EndOfFile, InvalidMagic
-from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Attachment, Channel, DataEnd, Header, Message, Metadata, Schema
 
 from cosim.errors import ReviewError
+from cosim.log.records import SEAL_KEY
+from cosim.review.integrity import Check, assess, iter_records
 
 try:
     from orjson import loads as _loads
 except ImportError:  # pragma: no cover
     _loads = json.loads
 
-__all__ = ["ReviewError", "Topic", "Run", "load", "iter_records"]
+__all__ = ["ReviewError", "Topic", "Run", "Check", "load", "iter_records"]
 
 #: topics that are not tables of numbers (kept as decoded messages in Run.raw)
 _TF, _EVENTS = "/tf", "/events"
@@ -78,6 +87,7 @@ class Run(Mapping):
         self.last_time = None     # s, the last message's log time
         self.compression = None   # of the first chunk
         self.window = (None, None)
+        self.integrity = {"verified": [], "unverified": [], "damaged": [], "warnings": []}
         self._scenario = None
         self._metrics = None
         self.time = np.zeros(0)
@@ -153,6 +163,15 @@ class Run(Mapping):
                 if self.last_time is not None else "the file ends without a summary, no message")
 
     @property
+    def ending(self) -> str:
+        """How the run ended as one phrase: the message where it starts with the status
+        ('completed at t = 1.5 s', 'failed at t = 0 s: ...'), else 'STATUS: message'."""
+        status, message = self.status, self.message
+        if message.startswith(status):
+            return message
+        return f"{status}: {message}" if message else status
+
+    @property
     def scenario_text(self):
         """The attached scenario TOML (text), or None."""
         for name, media, data in self.attachments:
@@ -202,61 +221,6 @@ class Run(Mapping):
 
 
 # --------------------------------------------------------------------------- reading
-def iter_records(path, f):
-    """MCAP records of an open file in order, chunks opened and CRC-checked.
-
-    Yields records; returns True when the file ends cleanly (footer), False when it is cut
-    short. Raises ReviewError for a non-MCAP or a corrupt record."""
-    size = os.fstat(f.fileno()).st_size
-    if size < 8:
-        raise ReviewError(f"{path}: not an MCAP file ({size} bytes, shorter than the MCAP magic)")
-    reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=size)
-    n_chunk = 0
-    it = reader.records
-    while True:
-        pos = f.tell()
-        try:
-            rec = next(it)
-        except StopIteration:
-            return True
-        except Exception as e:  # noqa: BLE001 - sorted below: not an MCAP, cut short, corrupt
-            f.seek(0)
-            if f.read(8) != _MAGIC:
-                raise ReviewError(f"{path}: not an MCAP file (no MCAP magic at its start)") from None
-            if isinstance(e, InvalidMagic):
-                raise ReviewError(f"{path}: corrupt: bad MCAP magic after the footer") from None
-            if _incomplete(f, pos, size) or isinstance(e, EndOfFile):
-                return False                 # the last record was being written: cut short
-            raise ReviewError(f"{path}: corrupt record at byte {pos}: {type(e).__name__}: {e}") from None
-        if isinstance(rec, Chunk):
-            n_chunk += 1
-            try:
-                inner = breakup_chunk(rec, validate_crc=True)
-            except Exception as e:  # noqa: BLE001 - CRC mismatch, a bad LZ4/zstd frame
-                raise ReviewError(
-                    f"{path}: corrupt chunk {n_chunk} (bytes {pos}..{f.tell()}, messages "
-                    f"{rec.message_start_time / 1e9:.6g}..{rec.message_end_time / 1e9:.6g} s): "
-                    f"{type(e).__name__}: {e}") from None
-            yield ("chunk", rec)
-            yield from inner
-        else:
-            yield rec
-
-
-_MAGIC = b"\x89MCAP0\r\n"
-
-
-def _incomplete(f, pos, size):
-    """True when the record starting at pos runs past the end of the file (a cut-short tail)."""
-    if pos == 0:
-        pos = 8                              # the magic
-    if size - pos < 9:
-        return True
-    f.seek(pos + 1)
-    length = int.from_bytes(f.read(8), "little")
-    return pos + 9 + length > size
-
-
 def _decode(v):
     try:
         return json.loads(v)
@@ -306,11 +270,13 @@ def _table(name, schema, times, msgs):
     return Topic(name, schema, times, fields)
 
 
-def load(path, topics=None, t_from=None, t_to=None) -> Run:
+def load(path, topics=None, t_from=None, t_to=None, verify=True) -> Run:
     """Read one MCAP log (finished or cut short) into a :class:`Run`.
 
     topics : iterable of topic names to decode (None: all); the others are only counted.
     t_from, t_to : keep the messages with t_from <= t <= t_to (s).
+    verify : raise ReviewError when a record the review reads is damaged (see the module
+        docstring); False: read the file as it is, the damage listed in ``run.integrity``.
     Raises ReviewError (names the file) for a missing file, a non-MCAP or a corrupt chunk.
     """
     path = Path(path)
@@ -319,47 +285,80 @@ def load(path, topics=None, t_from=None, t_to=None) -> Run:
     want = None if topics is None else set(topics) | {_EVENTS}
     lo = -np.inf if t_from is None else round(t_from * 1e9) - 1
     hi = np.inf if t_to is None else round(t_to * 1e9) + 1
-    schemas, channels, data = {}, {}, {}
     try:
         f = open(path, "rb")
     except OSError as e:
         raise ReviewError(f"{path}: cannot be read: {e.strerror or e}") from None
     with f:
-        gen = iter_records(path, f)
-        while True:
-            try:
-                rec = next(gen)
-            except StopIteration as stop:
-                run.finished = bool(stop.value)
-                break
-            if isinstance(rec, tuple):          # ("chunk", Chunk)
-                run.compression = run.compression if run.compression is not None else rec[1].compression
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is None:
-                    raise ReviewError(f"{path}: corrupt: a message on channel {rec.channel_id}, "
-                                      "which no channel record defines")
-                t = rec.log_time
-                run.last_time = t * 1e-9 if run.last_time is None else max(run.last_time, t * 1e-9)
-                if lo <= t <= hi:
-                    run.counts[ch.topic] = run.counts.get(ch.topic, 0) + 1
-                    if want is None or ch.topic in want:
-                        data.setdefault(ch.topic, []).append((t, rec.data))
-            elif isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-                sch = schemas.get(rec.schema_id)
-                run.schemas[rec.topic] = sch.name if sch else ""
-                run.counts.setdefault(rec.topic, 0)
-            elif isinstance(rec, Metadata):
-                run.metadata_raw[rec.name] = dict(rec.metadata)
-                run.metadata[rec.name] = {k: _decode(v) for k, v in rec.metadata.items()}
-            elif isinstance(rec, Attachment):
-                run.attachments.append((rec.name, rec.media_type, rec.data))
+        data, checks, n_chunks, library = _read(run, iter_records(path, f), want, lo, hi)
+    run.integrity = assess(checks, n_chunks, run.metadata)
+    if verify and run.integrity["damaged"]:
+        raise ReviewError(f"{path}: " + "; ".join(run.integrity["damaged"]) + "; the messages "
+                          "are intact (chunk CRCs checked): cosim.review.load.load(..., "
+                          "verify=False) reads the file as it is")
     if "scenario" not in run.metadata and not data:
+        if not run.finished and library.startswith("rifi"):
+            raise ReviewError(f"{path}: a rifi log cut short at byte {os.path.getsize(path)}, before "
+                              "the first record of its run (no `scenario` metadata, no messages): "
+                              "nothing to review")
         raise ReviewError(f"{path}: an MCAP file, but not a rifi run log: no `scenario` metadata "
                           "and no messages")
+    _tables(run, data)
+    return run
+
+
+def _read(run, gen, want, lo, hi):
+    """Fill run from the records of gen (iter_records): metadata, attachments, counts, the
+    last time, whether the file is finished.  Returns ({topic: [(t_ns, bytes)]} of the
+    topics wanted in [lo, hi], the integrity checks, the number of chunks, the header's
+    library)."""
+    schemas, channels, data = {}, {}, {}
+    checks, n_chunks, summary, library = [], 0, False, ""
+    while True:
+        try:
+            rec = next(gen)
+        except StopIteration as stop:
+            run.finished = bool(stop.value)
+            return data, checks, n_chunks, library
+        if isinstance(rec, Check):
+            checks.append(rec)
+        elif summary:                         # the summary repeats the data section
+            continue
+        elif isinstance(rec, tuple):          # ("chunk", Chunk)
+            n_chunks += 1
+            run.compression = run.compression if run.compression is not None else rec[1].compression
+        elif isinstance(rec, Message):
+            ch = channels.get(rec.channel_id)
+            if ch is None:
+                raise ReviewError(f"{run.path}: corrupt: a message on channel {rec.channel_id}, "
+                                  "which no channel record defines")
+            t = rec.log_time
+            run.last_time = t * 1e-9 if run.last_time is None else max(run.last_time, t * 1e-9)
+            if lo <= t <= hi:
+                run.counts[ch.topic] = run.counts.get(ch.topic, 0) + 1
+                if want is None or ch.topic in want:
+                    data.setdefault(ch.topic, []).append((t, rec.data))
+        elif isinstance(rec, DataEnd):
+            summary = True                    # what follows repeats the data section
+        elif isinstance(rec, Header):
+            library = rec.library or ""
+        elif isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+            sch = schemas.get(rec.schema_id)
+            run.schemas[rec.topic] = sch.name if sch else ""
+            run.counts.setdefault(rec.topic, 0)
+        elif isinstance(rec, Metadata):
+            md = {k: v for k, v in rec.metadata.items() if k != SEAL_KEY}
+            run.metadata_raw[rec.name] = md
+            run.metadata[rec.name] = {k: _decode(v) for k, v in md.items()}
+        elif isinstance(rec, Attachment):
+            run.attachments.append((rec.name, rec.media_type, rec.data))
+
+
+def _tables(run, data):
+    """The decoded topics of run (Topic tables, raw messages, events) and its time grid."""
     res = run.resolved
     steps = set()
     for topic, items in data.items():
@@ -368,7 +367,7 @@ def load(path, topics=None, t_from=None, t_to=None) -> Run:
         try:
             msgs = [_loads(d) for _, d in items]
         except ValueError as e:
-            raise ReviewError(f"{path}: topic {topic}: a message is not valid JSON: {e}") from None
+            raise ReviewError(f"{run.path}: topic {topic}: a message is not valid JSON: {e}") from None
         times = _snap(t_ns, res)
         if topic == _EVENTS:
             run.events = [{"t": float(t), "level": _LEVELS.get(m.get("level"), str(m.get("level"))),
@@ -382,6 +381,3 @@ def load(path, topics=None, t_from=None, t_to=None) -> Run:
             run.topics[topic] = table
             steps.update(t_ns)
     run.time = _snap(sorted(steps), res)
-    return run
-
-

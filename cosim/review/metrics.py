@@ -300,6 +300,35 @@ def tracking_metrics(t, position_error, orientation_error, xi_measured, xi_desir
                            (lo / reference_force, hi / reference_force), (lo, hi), float(reference_force))
 
 
+def signal_tracking(t, measured, desired, t_from: float = 0.0, frequency: float | None = None) -> dict:
+    """How a force follows a time-varying desired force from t_from on.
+
+    measured, desired (N, 6) wrenches (only the forces enter). Returns {"t_from", "rms_error",
+    "peak_error"} (N, of |f - f_d|) and, for a sine of ``frequency`` Hz, "gain" (amplitude of
+    f over that of f_d at that frequency) and "phase_lag" (rad; f behind f_d by phase_lag /
+    (2 pi frequency) s), from the least-squares fit of sin and cos at that frequency along the
+    axis where f_d moves most."""
+    t = np.asarray(t, dtype=float)
+    sel = t >= t_from - 1e-9
+    fm = np.asarray(measured, dtype=float).reshape(t.size, -1)[sel, :3]
+    fd = np.asarray(desired, dtype=float).reshape(t.size, -1)[sel, :3]
+    err = np.linalg.norm(fm - fd, axis=1)
+    out = {"t_from": float(t_from), "rms_error": float(np.sqrt(np.mean(err ** 2))) if err.size else None,
+           "peak_error": float(err.max()) if err.size else None}
+    if frequency and err.size > 3:
+        axis = int(np.argmax(np.ptp(fd, axis=0)))
+        w = 2.0 * np.pi * frequency * t[sel]
+        basis = np.column_stack([np.sin(w), np.cos(w), np.ones_like(w)])
+        (sm, cm, _), *_ = np.linalg.lstsq(basis, fm[:, axis], rcond=None)
+        (sd, cd, _), *_ = np.linalg.lstsq(basis, fd[:, axis], rcond=None)
+        ad = math.hypot(sd, cd)
+        if ad > 0:
+            lag = (math.atan2(cd, sd) - math.atan2(cm, sm) + math.pi) % (2 * math.pi) - math.pi
+            out.update(frequency=float(frequency), gain=math.hypot(sm, cm) / ad, phase_lag=lag,
+                       axis=axis)
+    return out
+
+
 # --------------------------------------------------------------------------- report-row glue
 # Which signal goes into which metric, the step time and direction, the start of a motion:
 # one implementation shared by `rifi reproduce` (from a RunResult) and `rifi review` (from the

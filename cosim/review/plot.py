@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cosim.review.load import ReviewError  # noqa: E402
-from cosim.review.report import is_dual_run, legend_labels  # noqa: E402
+from cosim.review.report import is_dual_run, legend_labels, missing  # noqa: E402
 
 __all__ = ["NOISE_FLOOR", "plot"]
 
@@ -51,10 +51,17 @@ def _panels(run):
     if track in run.topics:
         tp = run.topics[track]
         tt, pe, oe = tp.time, tp["position_error"], tp["orientation_error"]
-    if wr is None and pe is None:
-        raise ReviewError(f"{run.path}: nothing to plot: none of /arm1/wrench, "
-                          f"/object/internal_wrench, {track} is in the log")
     return (wt, wr, de), (tt, pe, oe), "internal (object axes)" if dual else "end-point"
+
+
+def _nothing(run):
+    """Why the run has nothing to draw (cosim.review.report.missing), or None."""
+    dual = is_dual_run(run)
+    wrench = "/object/internal_wrench" if dual else "/arm1/wrench"
+    track = "/object/tracking" if dual else "/arm1/tracking"
+    if wrench in run.topics or track in run.topics:
+        return None
+    return missing(run, wrench)
 
 
 def _floor(y_si, scale, name, unit):
@@ -80,14 +87,27 @@ def plot(runs, out) -> Path:
     """Write the figure of one run, or several overlaid; returns the PNG path."""
     if not runs:
         raise ReviewError("--plot: no run to plot")
+    empty = {i: _nothing(r) for i, r in enumerate(runs)}
+    empty = {i: why for i, why in empty.items() if why is not None}
+    if len(empty) == len(runs) and all("is not in the log" in why for why in empty.values()):
+        dual = is_dual_run(runs[0])
+        raise ReviewError(f"{runs[0].path}: nothing to plot: none of /arm1/wrench, "
+                          f"/object/internal_wrench, {'/object/tracking' if dual else '/arm1/tracking'} "
+                          "is in the log")
     labels = legend_labels(runs)
     fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
     many = len(runs) > 1
     cmap = plt.get_cmap("tab10")
-    wlabel, zeros = _draw_runs(ax, runs, many, cmap)
-    _dress_axes(ax, wlabel, many)
+    wlabel, zeros = _draw_runs(ax, [r for i, r in enumerate(runs) if i not in empty], many, cmap,
+                               [i for i in range(len(runs)) if i not in empty])
+    _dress_axes(ax, wlabel or ("internal (object axes)" if is_dual_run(runs[0]) else "end-point"),
+                many and len(empty) < len(runs))
     fig.suptitle(_title(runs, labels, many), fontsize=10)
-    bottom = _footer(fig, runs, labels, zeros, many, cmap)
+    if len(empty) == len(runs) and not many:      # nothing at all: the reason on the figure
+        import textwrap
+        fig.text(0.5, 0.5, "\n".join(textwrap.wrap(empty[0], 90)), ha="center", va="center",
+                 fontsize=9, bbox={"facecolor": "white", "edgecolor": "0.6"})
+    bottom = _footer(fig, runs, labels, zeros, many, cmap, empty)
     fig.tight_layout(rect=(0, bottom, 1, 1))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -96,7 +116,7 @@ def plot(runs, out) -> Path:
     return out
 
 
-def _draw_runs(ax, runs, many, cmap):
+def _draw_runs(ax, runs, many, cmap, index=None):
     """Draw every run's force, moment, position and orientation errors on the four panels
     (one run: a colour a component; several: a colour a run, a line style a component) and
     the step time.  Returns (the wrench panels' label, {component: [runs, max |x|, unit]}
@@ -111,7 +131,7 @@ def _draw_runs(ax, runs, many, cmap):
             z[0].append(str(r_i + 1))
             z[1] = max(z[1], float(np.nanmax(np.abs(y_si))) if np.isfinite(y_si).any() else 0.0)
 
-    for r_i, run in enumerate(runs):
+    for r_i, run in zip(index if index is not None else range(len(runs)), runs):
         (wt, wr, de), (tt, pe, oe), wl = _panels(run)
         wlabel = wlabel or wl
         for i in range(3):
@@ -152,7 +172,8 @@ def _dress_axes(ax, wlabel, many):
             a.legend([Line2D([], [], color="0.3", ls=st) for st in _STYLES], names, loc="best", fontsize=7)
     else:
         for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
-            a.legend(loc="best", fontsize=7)
+            if a.get_legend_handles_labels()[0]:      # a run with no data has none
+                a.legend(loc="best", fontsize=7)
         if any(" = 0 (" in ln.get_label() for ln in ax[1, 1].lines):
             ax[1, 1].legend(loc="best", fontsize=7)
     ax[1, 0].set_xlabel("time (s)")
@@ -166,23 +187,31 @@ def _title(runs, labels, many):
         files = sorted({Path(str(r.resolved.get("file", ""))).name for r in runs})
         title += ": " + ", ".join(files)
     else:
-        title = f"{runs[0].resolved.get('description') or runs[0].path.name}  [{runs[0].status}]"
+        ending = runs[0].ending
+        ending = ending if len(ending) <= 60 else ending[:57] + "..."
+        title = f"{runs[0].resolved.get('description') or runs[0].path.name}  [{ending}]"
         if labels[0] != runs[0].path.stem:
             title += f"\n{labels[0]}"
     return title
 
 
-def _footer(fig, runs, labels, zeros, many, cmap):
-    """Below the panels: the note on components drawn as zero and, for several runs, the
-    legend of their colours.  Returns the height (figure fraction) they take."""
+def _footer(fig, runs, labels, zeros, many, cmap, empty=None):
+    """Below the panels: the note on components drawn as zero, the runs with nothing to draw
+    and, for several runs, the legend of their colours.  Returns the height (figure
+    fraction) they take."""
+    import textwrap
     from matplotlib.lines import Line2D
     bottom, lines = 0.0, []
+    if empty and many:
+        lines = textwrap.wrap("nothing drawn: " + "; ".join(
+            f"run {i + 1} ({why})" for i, why in empty.items()), 170)
+        fig.text(0.01, 0.005, "\n".join(lines), fontsize=6.5, va="bottom")
+        bottom += 0.018 * len(lines) + 0.01
     if zeros:
-        import textwrap
         text = (f"drawn as zero (|x| < {NOISE_FLOOR:g} of its SI unit): " + "; ".join(
             f"{name} (run {', '.join(rs)}; max {peak:.2g} {unit})" for name, (rs, peak, unit) in zeros.items()))
         lines = textwrap.wrap(text, 170)
-        fig.text(0.01, 0.005, "\n".join(lines), fontsize=6.5, va="bottom")
+        fig.text(0.01, 0.005 + bottom, "\n".join(lines), fontsize=6.5, va="bottom")
         bottom += 0.018 * len(lines) + 0.01
     if many:
         fig.legend([Line2D([], [], color=cmap(i % 10)) for i in range(len(runs))],

@@ -1,8 +1,6 @@
 """`rifi review --recover`: a cut-short log rewritten as a finished, indexed MCAP."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
@@ -17,18 +15,20 @@ def recover(src, dst) -> Run:
     """Rewrite a (cut-short) log as a finished, indexed MCAP: the same schemas, channels,
     messages, metadata and attachments that survived, plus a `run` metadata record (status
     'lost', the last time and the number of points) when the source has none.
-    Written to a temporary file next to dst and renamed into place. Returns the source Run."""
+    Written by cosim.output's rule: dst checked first (an MCAP or a new file, never src), a
+    temporary file next to it renamed into place. Returns the source Run."""
     from mcap.writer import CompressionType, Writer
+
+    from cosim.output import MCAP, atomic, check_file
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
         raise ReviewError(f"{dst}: --recover must write another file than {src}")
+    check_file(dst, MCAP, protect=[src])
     run = load(src, topics=())        # validates the whole file, collects metadata
     comp = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}.get(run.compression or "",
                                                                           CompressionType.NONE)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".part", dir=dst.parent)
-    try:
-        with os.fdopen(fd, "wb") as out, open(src, "rb") as f:
+    with atomic(dst, MCAP, protect=[src]) as tmp:
+        with open(tmp, "wb") as out, open(src, "rb") as f:
             w = Writer(out, compression=comp)
             sid, cid = {}, {}
             started, points, t_last = False, set(), None
@@ -69,8 +69,4 @@ def recover(src, dst) -> Run:
                     {i: v.get("guid") for i, v in res.get("instances", {}).items()},
                     recovered_from=str(src)).metadata())
             w.finish()
-        os.replace(tmp, dst)
-    except BaseException:
-        os.unlink(tmp)
-        raise
     return run

@@ -10,25 +10,25 @@ report rows, with :func:`cosim.review.metrics.step_timing`) over the logged topi
 - motion runs (an event sets a ``setpoint``): ``/object/tracking`` (single arm
   ``/arm1/tracking``), ``/object/internal_wrench``, ``/object/pose`` against ``/object/setpoint``.
 
-CSV columns are ``time`` (s), then one per element, named as the FMI variables are:
-``measured[1]`` .. ``measured[6]`` (1-based, as in the scenario's ``--set xi[3]=...``); a
-scalar field is one column of its name; /tf has ``FRAME.x y z qx qy qz qw``.
+The CSV export is cosim.review.export (``write_csv``, re-exported here).
 """
 from __future__ import annotations
 
-import csv
 import json
+import re
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from cosim.helpers import jsonable
+from cosim.review.export import write_csv  # noqa: F401 - re-exported: review's API
 from cosim.review.text import fmt_value
 from cosim.review.metrics import case_metrics, step_timing
 
-__all__ = ["METRIC_TOPICS", "overrides", "summary", "metrics", "check_metrics", "report",
-           "format_text", "write_csv", "legend_labels", "jsonable"]
+__all__ = ["METRIC_TOPICS", "overrides", "summary", "events_summary", "metrics", "missing",
+           "check_metrics", "report", "written", "warnings", "format_text", "write_csv",
+           "legend_labels", "jsonable"]
 
 METRIC_TOPICS = {"/arm1/wrench", "/arm1/tracking", "/surface/contact", "/object/internal_wrench",
                  "/object/tracking", "/object/pose", "/object/setpoint"}
@@ -109,9 +109,38 @@ def _fmus(run):
     return out
 
 
+#: the event the master (or the writer, for a lost simulator) logs at the run's end
+_END_EVENT = re.compile(r"^run (completed|diverged|failed|interrupted|lost): ")
+
+
+def events_summary(run) -> dict:
+    """The logged events in brief: {"count", "first", "last" (events), "variables" (what the
+    scenario's events applied in the run set, vectors by their base name), "end" (the run's
+    end event)}; the run's end event is not counted."""
+    evs = [e for e in run.events if not _END_EVENT.match(e["message"])]
+    ends = [e for e in run.events if _END_EVENT.match(e["message"])]
+    lo, hi = run.window
+    t_end = run.t_end
+    names = []
+    for ev in run.resolved.get("events", []):
+        t = ev.get("t")
+        if not isinstance(t, (int, float)) or t > t_end + 1e-9 or (lo is not None and t < lo - 1e-9) \
+                or (hi is not None and t > hi + 1e-9):
+            continue
+        for k in ev.get("set", {}):
+            base = k.split("[")[0]
+            if base not in names:
+                names.append(base)
+    return {"count": len(evs), "first": evs[0] if evs else None, "last": evs[-1] if evs else None,
+            "variables": names, "end": ends[-1] if ends else None}
+
+
 def summary(run, topics=None) -> dict:
     rec, res = run.record, run.resolved
     versions = rec.versions if rec is not None and isinstance(rec.versions, dict) else {}
+    if not versions:                   # a record of the writer (lost simulator) has none
+        v = run.metadata.get("versions", {}).get("json")
+        versions = v if isinstance(v, dict) else {}
     t0 = res.get("start_time", float(run.time[0]) if len(run.time) else None)
     t_end = rec.t_end if rec is not None and rec.t_end is not None else run.last_time
     counts = {t: n for t, n in run.counts.items() if topics is None or t in topics}
@@ -122,6 +151,7 @@ def summary(run, topics=None) -> dict:
         "overrides": run.overrides,
         "status": run.status,
         "message": run.message,
+        "ending": run.ending,
         "finished": run.finished,
         "ends_without_summary": None if run.finished else
         f"the file ends without a summary at t = {run.last_time:.6g} s" if run.last_time is not None
@@ -141,6 +171,8 @@ def summary(run, topics=None) -> dict:
         "rifi_version": versions.get("rifi"),
         "versions": versions,
         "compression": run.compression,
+        "integrity": run.integrity,
+        "events_summary": events_summary(run),
         "events": run.events,
     }
     return out
@@ -199,9 +231,47 @@ def _motion_signals(run):
     return _aligned(run, spec)
 
 
-def _why(e, run=None):
-    if isinstance(e, KeyError) and run is not None and not run.finished and run.last_time is None:
-        return f"the file ends without a summary before any message ({e.args[0]} not reached)"
+def missing(run, topic) -> str:
+    """Why a topic the metrics need has no data in the run.  Only a topic the log leaves out
+    ("... is not in the log") makes `rifi review` refuse the log (check_metrics); a run that
+    ended before its first point, a window without data or a file cut short have no data."""
+    rec = run.record
+    points = rec.points if rec is not None and isinstance(rec.points, int) else None
+    logged = (run.resolved.get("log") or {}).get("topics")
+    lo, hi = run.window
+    if (lo is not None or hi is not None) and run.counts.get(topic) == 0 and run.last_time is not None:
+        return (f"no data in the window --from {lo if lo is not None else '-'} --to "
+                f"{hi if hi is not None else '-'} ({topic} has no message there)")
+    if run.status != "completed" and (points == 0 or (rec is None and run.last_time is None)):
+        return f"no data, {the_run(run)}"
+    if isinstance(logged, list) and topic not in logged:
+        return f"topic {topic} is not in the log (the scenario's log.topics leaves it out)"
+    if not run.finished:
+        return (f"the file ends without a summary before any message ({topic} not reached)"
+                if run.last_time is None else
+                f"the file ends without a summary at t = {run.last_time:.6g} s, before any message of {topic}")
+    if run.last_time is None:
+        src = rec.recovered_from if rec is not None else None
+        return "no data: the file holds no messages" + (f" (recovered from {src})" if src else "")
+    if topic in run.counts:
+        return f"no data: {topic} has no messages"
+    return f"topic {topic} is not in the log"
+
+
+def the_run(run) -> str:
+    """'the run failed at t = 0 s: ...', 'the run was interrupted by ...', 'the run was cut
+    short: ...': how the run ended, as the subject of a reason."""
+    if run.status == "interrupted":
+        return f"the run was {run.ending}"
+    if run.status == "lost":
+        return f"the run was cut short: {run.message}"
+    return f"the run {run.ending}"
+
+
+def _why(e, run):
+    """The reason for a metric from the KeyError of a missing topic ("topic /a/b")."""
+    if isinstance(e, KeyError) and str(e.args[0]).startswith("topic "):
+        return missing(run, str(e.args[0])[6:])
     return f"{e.args[0]} is not in the log" if isinstance(e, KeyError) else str(e)
 
 
@@ -218,11 +288,12 @@ def metrics(run) -> dict:
     if not res:
         errors["all"] = "the log has no `scenario` metadata: step time and kind are not known"
         return out
-    # a cut-short log ('lost': killed, no `run` record) is judged on what it holds
-    status = "completed" if run.status == "lost" else run.status
-    if run.status == "lost":
-        out["note_lost"] = (f"the file ends without a summary ({run.message}): metrics over what "
-                            "it holds, as if the run had completed there")
+    # a run killed ('lost') or stopped by a signal ('interrupted') is judged on what it
+    # holds; a failed run is not judged (its failure is no measurement of stability)
+    status = _judged(run.status)
+    if status == "completed" and run.status != "completed":
+        out["note_lost"] = (f"{the_run(run)}: metrics over what the file holds, as if the "
+                            "run had completed there")
     if timing["t_step"] is not None:
         out["kind"] = "step"
         try:
@@ -231,10 +302,12 @@ def metrics(run) -> dict:
                                     direction=timing["direction"], errors=errors))
             if "in_contact" not in sig and not out["dual"]:
                 out["note"] = "/surface/contact not logged: contact test (c) not applied"
+            _not_judged(run, out, errors)
         except KeyError as e:
             for k in ("pre_step_peak_force", "step", "stability"):
                 out[k], errors[k] = None, _why(e, run)
-    if timing["moves"]:
+    driven = any(f.endswith(".setpoint") for src in signal_sources(run).values() for f in src["feeds"])
+    if timing["moves"] or driven:        # a set-point from an event or from a SignalSource
         out["kind"] = out["kind"] or "motion"
         out["t_from"] = timing["t_from"]
         try:
@@ -242,8 +315,78 @@ def metrics(run) -> dict:
             out.update(case_metrics(t, sig, "motion", status, t_from=timing["t_from"], errors=errors))
         except KeyError as e:
             out["tracking"], errors["tracking"] = None, _why(e, run)
+    _signal_metrics(run, out, errors)
     out["segments"] = _segments(run, timing)
     return out
+
+
+def signal_sources(run) -> dict:
+    """The run's SignalSource instances, each {"shape", "frequency", "t_start", "feeds": [arm
+    inputs it drives, e.g. "arm1.xi"]}, from the logged scenario."""
+    res = run.resolved
+    out = {}
+    for name, inst in res.get("instances", {}).items():
+        if inst.get("model") != "SignalSource":
+            continue
+        p = inst.get("parameters", {})
+        feeds = sorted({c.split(" -> ")[1].split("[")[0] for c in res.get("connections", [])
+                        if c.startswith(f"{name}.")})
+        out[name] = {"shape": p.get("shape", "constant"), "frequency": p.get("frequency", 1.0),
+                     "t_start": float(p.get("t_start", 0.0)), "feeds": feeds}
+    return out
+
+
+def _signal_metrics(run, out, errors):
+    """The tracking of a desired force that a SignalSource drives (kind "signal"): RMS and
+    peak force error, and gain and phase lag for a sine (cosim.review.metrics.signal_tracking).
+    A set-point that a source drives is judged by the motion metrics from t = 0."""
+    from cosim.review.metrics import signal_tracking
+    forced = [(n, s) for n, s in signal_sources(run).items() if any(f.endswith(".xi") for f in s["feeds"])]
+    if not forced:
+        return
+    name, src = forced[0]
+    out["kind"] = out["kind"] or "signal"
+    try:
+        if is_dual_run(run):
+            t, sig = _aligned(run, {"measured": ("/object/internal_wrench", "measured"),
+                                    "desired": ("/object/internal_wrench", "desired")})
+        else:
+            t, sig = _aligned(run, {"measured": ("/arm1/wrench", "measured"),
+                                    "desired": ("/arm1/wrench", "internal_desired")})
+        if run.status == "failed":
+            raise ValueError(f"not available: {the_run(run)}")
+        freq = float(src["frequency"]) if src["shape"] == "sine" else None
+        out["signal"] = {"source": name, "shape": src["shape"],
+                         **signal_tracking(t, sig["measured"], sig["desired"], src["t_start"], freq)}
+    except (KeyError, ValueError) as e:
+        out["signal"], errors["signal"] = None, _why(e, run)
+
+
+#: the window of the step response's final value (cosim.review.metrics.step_metrics)
+_FINAL_WINDOW = 0.1
+
+
+def _judged(status):
+    """The status a run's metrics are judged with: a lost or interrupted run as completed
+    where it ended, a failed one as failed (see _not_judged), a diverged one as diverged."""
+    return "completed" if status in ("lost", "interrupted") else status
+
+
+def _not_judged(run, out, errors):
+    """The step metrics a run that did not complete has not: why, in errors."""
+    if run.status == "failed":
+        why = (f"{the_run(run)} (a failed run is not judged: the criterion needs a run "
+               "that completed or diverged)")
+        for k in ("stability", "step"):
+            out[k], errors[k] = None, why
+    elif run.status == "diverged" and out.get("step") is None and "step" not in errors:
+        errors["step"] = f"{the_run(run)} (step metrics are measured on a completed run)"
+    elif out.get("step") is not None and out.get("t_step") is not None:
+        after = run.t_end - out["t_step"]
+        if after < _FINAL_WINDOW - 1e-9:      # the final value would be the mean of pre-step samples
+            out["step"] = None
+            errors["step"] = (f"the run ended {after:.6g} s after the step, less than the "
+                              f"{_FINAL_WINDOW:g} s window of the final value")
 
 
 def _segments(run, timing):
@@ -260,20 +403,26 @@ def _segments(run, timing):
         row = {"t0": t0, "t1": t1, "changed": sg.changed, "predicted": pred}
         last = i == len(segs) - 1 or t1 >= t_end - 1e-12
         measured, why = {}, {}
+        end = _judged(run.status) if last else "completed"
         if timing["t_step"] is None:
             why["stability"] = "no force step in the run: the criterion is measured after a step"
+        elif end == "failed":
+            try:
+                _step_signals(run)
+                why["stability"] = f"{the_run(run)} (a failed run is not judged)"
+            except KeyError as e:
+                why["stability"] = _why(e, run)
         else:
             try:
                 t, sig = _step_signals(run)
                 sel = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
                 ts = timing["t_step"] if t0 - 1e-9 <= timing["t_step"] <= t1 else t0
-                m = case_metrics(t[sel], {k: v[sel] for k, v in sig.items()}, "step",
-                                 run.status if last and run.status != "lost" else "completed", t_step=ts,
-                                 direction=timing["direction"], errors=why)
+                m = case_metrics(t[sel], {k: v[sel] for k, v in sig.items()}, "step", end,
+                                 t_step=ts, direction=timing["direction"], errors=why)
                 st, sp = m.get("stability"), m.get("step")
                 if st:
                     measured.update(stable=st["stable"], reason=st["reason"], ratio=st["ratio"])
-                if sp and ts == timing["t_step"]:
+                if sp and ts == timing["t_step"] and t1 - ts >= _FINAL_WINDOW - 1e-9:
                     measured["decay_ratio"] = sp["decay_ratio"]
                     measured["overshoot"] = sp["overshoot"]
                 why.pop("pre_step_peak_force", None)
@@ -324,10 +473,23 @@ def legend_labels(runs) -> list[str]:
     return labels
 
 
-def format_text(rep) -> str:
-    """The report as text (cosim.review.text)."""
+def format_text(rep, events=False) -> str:
+    """The report as text (cosim.review.text); events: every event one a line."""
     from cosim.review.text import format_text as _f
-    return _f(rep)
+    return _f(rep, events=events)
+
+
+def written(rep) -> list[str]:
+    """The files `rifi review --csv/--plot/--foxglove-layout` wrote, one a line."""
+    out = [f for r in rep["runs"] for f in r.get("csv", [])]
+    return out + [rep[k] for k in ("plot", "foxglove_layout") if rep.get(k)]
+
+
+def warnings(rep) -> list[str]:
+    """The integrity warnings of the runs (damage only in what the review does not read),
+    each naming its file."""
+    return [f"{r['summary']['file']}: {w}" for r in rep["runs"]
+            for w in r["summary"].get("integrity", {}).get("warnings", [])]
 
 
 def report(runs, topics=None) -> dict:
@@ -335,55 +497,3 @@ def report(runs, topics=None) -> dict:
     return {"runs": [{"summary": summary(r, topics), "metrics": r.metrics(), "label": lab}
                      for r, lab in zip(runs, labels)],
             "labels": labels}
-
-
-# --------------------------------------------------------------------------- CSV
-def _csv_name(topic):
-    return topic.strip("/").replace("/", "_") + ".csv"
-
-
-def _cell(x):
-    return repr(float(x))
-
-
-def write_csv(run, out, topics=None) -> list:
-    """One CSV per topic into the folder out; returns the files written."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    for name, tp in run.topics.items():
-        if topics is not None and name not in topics:
-            continue
-        head, cols = ["time"], [tp.time.reshape(-1, 1)]
-        for field, a in tp.fields.items():
-            if name == "/tf":
-                head += [f"{field}.{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
-            elif a.ndim == 1:
-                head.append(field)
-            else:
-                head += [f"{field}[{i}]" for i in range(1, a.shape[1] + 1)]
-            cols.append(a.reshape(len(tp.time), -1))
-        table = np.hstack(cols)
-        p = out / _csv_name(name)
-        with open(p, "w", newline="") as f:
-            wr = csv.writer(f)
-            wr.writerow(head)
-            wr.writerows([_cell(x) for x in row] for row in table.tolist())
-        files.append(p)
-    if run.events and (topics is None or "/events" in topics):
-        p = out / "events.csv"
-        with open(p, "w", newline="") as f:
-            wr = csv.writer(f)
-            wr.writerow(["time", "level", "name", "message"])
-            wr.writerows([_cell(e["t"]), e["level"], e["name"], e["message"]] for e in run.events)
-        files.append(p)
-    for name, items in run.raw.items():
-        if topics is not None and name not in topics:
-            continue
-        p = out / _csv_name(name)
-        with open(p, "w", newline="") as f:
-            wr = csv.writer(f)
-            wr.writerow(["time", "json"])
-            wr.writerows([_cell(t), json.dumps(m)] for t, m in items)
-        files.append(p)
-    return files

@@ -1,26 +1,58 @@
-"""`rifi review` as text: one block per run, then a comparison of several."""
+"""`rifi review` as text: one block per run, then a comparison of several.
+
+Numbers are written as people write them: four significant digits, no exponent between
+1e-4 and 1e6, and a value below the noise floor of its unit (1e-9 of the SI unit, as the
+plot's NOISE_FLOOR; 1e-4 % for a percentage) written 0.  Events are summarised (count,
+first, last, the variables they set); ``--events`` lists them one a line.
+"""
 from __future__ import annotations
 
 import math
 
 
-__all__ = ["format_text"]
+__all__ = ["format_text", "fmt_value", "fmt"]
+
+#: below this magnitude (of the value's SI unit) a number is written 0 (cosim.review.plot's floor)
+FLOOR = 1e-9
+#: the same for a percentage (1e-6 of the reference)
+FLOOR_PERCENT = 1e-4
+
+_NAMES = {"stability": "stability", "step": "step metrics", "pre_step_peak_force": "pre-step peak force",
+          "tracking": "tracking", "signal": "force tracking", "all": "metrics"}
 
 
-def _n(x, unit="", digits=4):
+def fmt(x, digits=4, floor=FLOOR) -> str:
+    """A number as people write it: '0' below floor, '20', '0.1111', '2.7e-05', '123457'."""
     if x is None:
         return "-"
     if isinstance(x, bool):
         return str(x)
-    if isinstance(x, (int, float)) and not math.isfinite(x):
+    if not isinstance(x, (int, float)):
         return str(x)
-    return f"{x:.{digits}g}{unit}"
+    if isinstance(x, int):
+        return str(x)
+    if not math.isfinite(x):
+        return "inf" if x > 0 else "-inf" if x < 0 else "nan"
+    if abs(x) < floor:
+        return "0"
+    if 10 ** digits <= abs(x) < 1e6:
+        return f"{x:.0f}"
+    return f"{x:.{digits}g}"
+
+
+def _n(x, unit="", digits=4, floor=FLOOR):
+    return "-" if x is None else fmt(x, digits, floor) + unit
+
+
+def _pct(fraction):
+    """A fraction as a percentage ('11.11 %', '0 %')."""
+    return "-" if fraction is None else fmt(100 * fraction, floor=FLOOR_PERCENT) + " %"
 
 
 def _text_metrics(m, w):
     nc = m["not_computable"]
-    if m["kind"] is None:
-        w("  metrics: none (no force step and no motion in the scenario's events)")
+    if m["kind"] is None and "all" not in nc:
+        w("  metrics: none (no force step, no motion and no signal source in the scenario)")
     st, sp = m.get("stability"), m.get("step")
     if m["kind"] == "step" or "stability" in m:
         w(f"  metrics ({'dual' if m['dual'] else 'single'} arm, step at t = {_n(m['t_step'])} s):")
@@ -28,11 +60,11 @@ def _text_metrics(m, w):
             w(f"    stability: {'stable' if st['stable'] else 'UNSTABLE'} ({st['reason']}: A_last/A_first = "
               f"{_n(st['ratio'])}, A_first = {_n(st['a_first'])} N, A_last = {_n(st['a_last'])} N)")
         if sp:
-            w(f"    decay ratio {_n(sp['decay_ratio'])}, overshoot {_n(100 * sp['overshoot'] if sp['overshoot'] is not None else None, ' %')}, "
-              f"settling time {_n(sp['settling_time'], ' s')}")
-        if sp is None and "step" not in nc and m["kind"] == "step":
-            w("    step metrics: none (they are measured on a completed run)")
-        if st and math.isfinite(st["offset"]):
+            settle = sp["settling_time"]
+            settle = (f"settling time {_n(settle, ' s')}" if settle is not None and math.isfinite(settle)
+                      else "not settled by the end (outside the 5 % band)")
+            w(f"    decay ratio {_n(sp['decay_ratio'])}, overshoot {_pct(sp['overshoot'])}, {settle}")
+        if st and st.get("offset") is not None and math.isfinite(st["offset"]):
             w(f"    steady-state force error ||e_inf|| = {_n(st['offset'])} N (mean over the last "
               f"window, moments / 0.1 m)")
         if m.get("pre_step_peak_force") is not None:
@@ -43,59 +75,116 @@ def _text_metrics(m, w):
         w(f"    note: {m['note_lost']}")
     tr = m.get("tracking")
     if tr:
-        w(f"  tracking from t = {_n(tr['t_from'])} s: max position error {_n(1e3 * tr['max_position_error'], ' mm')}, "
-          f"max orientation error {_n(math.degrees(tr['max_orientation_error']), ' deg')}, internal force band "
-          f"[{_n(100 * tr['force_band'][0])}, {_n(100 * tr['force_band'][1])}] % of {_n(tr['reference_force'])} N "
+        w(f"  tracking from t = {_n(tr['t_from'])} s: max position error "
+          f"{_n(1e3 * tr['max_position_error'], ' mm', floor=1e-6)}, max orientation error "
+          f"{_n(math.degrees(tr['max_orientation_error']), ' deg', floor=math.degrees(FLOOR))}, "
+          f"internal force band [{fmt(100 * tr['force_band'][0], floor=FLOOR_PERCENT)}, "
+          f"{fmt(100 * tr['force_band'][1], floor=FLOOR_PERCENT)}] % of {_n(tr['reference_force'])} N "
           f"(claims met: {', '.join(k for k, v in tr['meets_claims'].items() if v) or 'none'})")
         if "true_max_position_error" in tr:
-            w(f"    true object pose vs trajectory: {_n(1e3 * tr['true_max_position_error'], ' mm')}, "
-              f"{_n(math.degrees(tr['true_max_orientation_error']), ' deg')}")
-    for k, why in nc.items():
-        w(f"    {k}: not computable: {why}")
+            w(f"    true object pose vs trajectory: {_n(1e3 * tr['true_max_position_error'], ' mm', floor=1e-6)}, "
+              f"{_n(math.degrees(tr['true_max_orientation_error']), ' deg', floor=math.degrees(FLOOR))}")
+    sg = m.get("signal")
+    if sg:
+        line = (f"  force tracking of {sg['source']} ({sg['shape']}) from t = {_n(sg['t_from'])} s: "
+                f"RMS error {_n(sg['rms_error'], ' N')}, peak error {_n(sg['peak_error'], ' N')}")
+        if "phase_lag" in sg:
+            lag = sg["phase_lag"]
+            line += (f"; at {_n(sg['frequency'])} Hz gain {_n(sg['gain'], digits=3)}, phase lag "
+                     f"{_n(math.degrees(lag), ' deg', digits=3)} "
+                     f"({_n(1e3 * lag / (2 * math.pi * sg['frequency']), ' ms', digits=3)})")
+        w(line)
+    for why, keys in _grouped(nc).items():
+        w(f"    {', '.join(_NAMES.get(k, k) for k in keys)}: not available: {why}")
     for sg in m.get("segments", []):
-        p, ms = sg["predicted"], sg["measured"]
-        head = f"  theory t = {_n(sg['t0'])}..{_n(sg['t1'])} s" + (
-            f" (changed: {', '.join(sg['changed'])})" if sg["changed"] else "")
-        if not p.get("available", True) or not p:
-            w(f"{head}: no prediction ({p.get('reason', 'not recorded')})")
-            continue
-        pred = (f"predicted {'stable' if p.get('stable') else 'unstable'}, spectral radius "
-                f"{_n(p.get('spectral_radius'))}, kappa bound {_n(p.get('kappa_bound'))}")
-        meas = ("measured " + ("stable" if ms["stable"] else "unstable") + f" ({ms['reason']})"
-                + (f", decay ratio {_n(ms['decay_ratio'])}" if "decay_ratio" in ms else "")) if ms else \
-            "measured: " + "; ".join(f"{k} not computable: {v}" for k, v in sg.get("not_computable", {}).items())
-        agree = "" if "agrees" not in sg else ("  [agrees]" if sg["agrees"] else "  [DISAGREES]")
-        w(f"{head}: {pred}; {meas}{agree}")
+        w(_segment(sg))
 
 
-def format_text(rep) -> str:
+def _grouped(reasons):
+    """{why: [metric, ...]}: one line for the metrics that are not available for one reason."""
+    out = {}
+    for k, why in reasons.items():
+        out.setdefault(why, []).append(k)
+    return out
+
+
+def _segment(sg):
+    p, ms = sg["predicted"], sg["measured"]
+    head = f"  theory t = {_n(sg['t0'])}..{_n(sg['t1'])} s" + (
+        f" (changed: {', '.join(sg['changed'])})" if sg["changed"] else "")
+    if not p.get("available", True) or not p:
+        return f"{head}: no prediction ({p.get('reason', 'not recorded')})"
+    pred = (f"predicted {'stable' if p.get('stable') else 'unstable'}, spectral radius "
+            f"{_n(p.get('spectral_radius'))}, kappa bound {_n(p.get('kappa_bound'))}")
+    parts = []
+    if "stable" in ms:
+        parts.append(("stable" if ms["stable"] else "unstable") + f" ({ms['reason']})")
+    if "decay_ratio" in ms:
+        parts.append(f"decay ratio {_n(ms['decay_ratio'])}")
+    why = sg.get("not_computable", {})
+    meas = "measured " + ", ".join(parts) if parts else ""
+    if "stable" not in ms and why:
+        meas += ("; " if meas else "measured: ") + "; ".join(
+            f"{_NAMES.get(k, k)} not available: {v}" for k, v in why.items())
+    agree = "" if "agrees" not in sg else ("  [agrees]" if sg["agrees"] else "  [DISAGREES]")
+    return f"{head}: {pred}; {meas or 'measured: nothing'}{agree}"
+
+
+def _text_events(s, w, listed):
+    es = s.get("events_summary") or {}
+    n = es.get("count", 0)
+    if listed:
+        for ev in s["events"]:
+            w(f"  event t = {_n(ev['t'])} s [{ev['level']}] {ev['message']}")
+        return
+    if not n:
+        w("  events: none" + ("" if not s["events"] else " (besides the run's end; --events lists it)"))
+        return
+    first, last = es["first"], es["last"]
+    sets = f", setting {', '.join(es['variables'])}" if es.get("variables") else ""
+    if n == 1:
+        w(f"  events: 1 at t = {_n(first['t'])} s ({first['message']!r}){sets}; --events lists them")
+    else:
+        w(f"  events: {n}, t = {_n(first['t'])}..{_n(last['t'])} s (first {first['message']!r}, last "
+          f"{last['message']!r}){sets}; --events lists them")
+
+
+def _text_summary(s, w, events):
+    w(f"{s['file']}: {s['scenario']} - {s['description']}")
+    if s["overrides"]:
+        w("  values differing from the scenario file: "
+          + ", ".join(f"{k} = {fmt_value(v)}" for k, v in s["overrides"].items()))
+    w(f"  status: {s.get('ending') or s['status']}")
+    if s["ends_without_summary"]:
+        w(f"  {s['ends_without_summary']} (reviewed: what the file holds)")
+    integ = s.get("integrity") or {}
+    for line in integ.get("unverified", []):
+        w(f"  integrity: {line}")
+    for line in integ.get("warnings", []):
+        w(f"  warning: {line}")
+    wt = f", wall time {_n(s['wall_time'], ' s')}" if s["wall_time"] is not None else ", wall time not recorded"
+    w(f"  simulated {_n(s['simulated']['start'])}..{_n(s['simulated']['end'])} s, {s['steps']} points "
+      f"of {_n(s['step_size'])} s ({s['algorithm']}){wt}")
+    if s.get("engine") not in (None, "rifi"):
+        w(f"  stepped by {s['engine']} ({s.get('engine_version') or 'version not recorded'})")
+    if s["window"]["from"] is not None or s["window"]["to"] is not None:
+        w(f"  window --from {_n(s['window']['from'])} --to {_n(s['window']['to'])}: "
+          f"{s['points_in_window']} points")
+    w("  topics: " + (", ".join(f"{t} ({n})" for t, n in s["topics"].items()) or "none"))
+    for name, f in s["fmus"].items():
+        w(f"  FMU {name}: {f['model']} ({f['fmu']}) version {f['version'] or '?'} GUID {f['guid']}"
+          + (f" - {f['note']}" if f.get("note") else ""))
+    others = ", ".join(f"{k} {v}" for k, v in s["versions"].items() if k not in ("rifi", "platform"))
+    w(f"  rifi {s['rifi_version'] or '?'}" + (f"; {others}" if others else ""))
+    _text_events(s, w, events)
+
+
+def format_text(rep, events=False) -> str:
+    """The report (cosim.review.report.report) as text; events: list every event."""
     lines = []
     w = lines.append
     for r in rep["runs"]:
-        s = r["summary"]
-        w(f"{s['file']}: {s['scenario']} - {s['description']}")
-        if s["overrides"]:
-            w("  values differing from the scenario file: "
-              + ", ".join(f"{k} = {fmt_value(v)}" for k, v in s["overrides"].items()))
-        w(f"  status: {s['status']}: {s['message']}")
-        if s["ends_without_summary"]:
-            w(f"  {s['ends_without_summary']} (reviewed: what the file holds)")
-        wt = f", wall time {_n(s['wall_time'], ' s')}" if s["wall_time"] is not None else ", wall time not recorded"
-        w(f"  simulated {_n(s['simulated']['start'])}..{_n(s['simulated']['end'])} s, {s['steps']} points "
-          f"of {_n(s['step_size'])} s ({s['algorithm']}){wt}")
-        if s.get("engine") not in (None, "rifi"):
-            w(f"  stepped by {s['engine']} ({s.get('engine_version') or 'version not recorded'})")
-        if s["window"]["from"] is not None or s["window"]["to"] is not None:
-            w(f"  window --from {_n(s['window']['from'])} --to {_n(s['window']['to'])}: "
-              f"{s['points_in_window']} points")
-        w("  topics: " + ", ".join(f"{t} ({n})" for t, n in s["topics"].items()))
-        for name, f in s["fmus"].items():
-            w(f"  FMU {name}: {f['model']} ({f['fmu']}) version {f['version'] or '?'} GUID {f['guid']}"
-              + (f" - {f['note']}" if f.get("note") else ""))
-        w(f"  rifi {s['rifi_version'] or '?'}; " + ", ".join(f"{k} {v}" for k, v in s["versions"].items()
-                                                            if k not in ("rifi", "platform")))
-        for ev in s["events"]:
-            w(f"  event t = {_n(ev['t'])} s [{ev['level']}] {ev['message']}")
+        _text_summary(r["summary"], w, events)
         _text_metrics(r["metrics"], w)
         w("")
     if len(rep["runs"]) > 1:
@@ -107,17 +196,20 @@ def format_text(rep) -> str:
             if st:
                 cells.append("stable" if st["stable"] else f"unstable ({st['reason']})")
             if sp:
-                cells.append(f"decay {_n(sp['decay_ratio'])}, overshoot {_n(100 * sp['overshoot'])} %, "
-                             f"settling {_n(sp['settling_time'])} s")
+                cells.append(f"decay {_n(sp['decay_ratio'])}, overshoot {_pct(sp['overshoot'])}, "
+                             f"settling {_n(sp['settling_time'], ' s')}")
             if tr:
-                cells.append(f"pos {_n(1e3 * tr['max_position_error'])} mm, "
-                             f"ori {_n(math.degrees(tr['max_orientation_error']))} deg")
+                cells.append(f"pos {_n(1e3 * tr['max_position_error'], ' mm', floor=1e-6)}, "
+                             f"ori {_n(math.degrees(tr['max_orientation_error']), ' deg', floor=math.degrees(FLOOR))}")
             w(f"  {lab}: " + "; ".join(cells))
     return "\n".join(lines).rstrip()
 
 
 # --------------------------------------------------------------------------- several runs
 def fmt_value(v):
+    """A scenario value as the report writes it ('default': a run that does not set it)."""
+    if v is None or (isinstance(v, list) and v and all(x is None for x in v)):
+        return "default"
     if isinstance(v, list):
         return "[" + ", ".join(fmt_value(x) for x in v) + "]"
     if isinstance(v, float):

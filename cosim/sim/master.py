@@ -84,10 +84,23 @@ class RunResult:
         return self.status == "completed"
 
     def __getitem__(self, name):
-        return self.signals[name]
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise KeyError(_missing_signal(name, self)) from None
 
     def __contains__(self, name):
         return name in self.signals
+
+    @property
+    def names(self) -> list:
+        """The recorded signals' names ('instance.variable'), sorted."""
+        return sorted(self.signals)
+
+    def __repr__(self):
+        shown = ", ".join(self.names[:6]) + (", ..." if len(self.signals) > 6 else "")
+        return (f"RunResult({self.scenario.path.name!r}, status={self.status!r}, "
+                f"{self.points} points, signals=[{shown}])")
 
     @property
     def realtime_factor(self):
@@ -111,6 +124,23 @@ class Batch:
     view: np.ndarray
     idx: np.ndarray
     direct: bool
+
+
+def _missing_signal(name, res) -> str:
+    """The KeyError text of a signal the run did not record: why, and the nearest names."""
+    import difflib
+    if not res.signals:
+        return (f"{name!r}: this run kept no history (history=False): read its MCAP "
+                "with cosim.review.load.load")
+    inst, _, var = name.partition(".")
+    sc = res.scenario
+    if inst in sc.instances and sc.instances[inst].model.expand(var) is not None:
+        return (f"{name!r} is a variable of {sc.instances[inst].model.model_name} that this run "
+                f"did not record: run(..., signals=[{name!r}]) records it")
+    near = difflib.get_close_matches(name, res.signals, n=3, cutoff=0.75)
+    hint = (f"; did you mean {', '.join(map(repr, near))}?" if near else
+            f"; instances: {', '.join(sorted({n.partition('.')[0] for n in res.signals}))}")
+    return f"{name!r} is not a signal of this run (RunResult.names lists the {len(res.signals)}){hint}"
 
 
 # -- the master ---------------------------------------------------------------------------
@@ -303,12 +333,28 @@ def run_master(master, out, *, progress, theory, log, callback, history=True, lo
     """One run (see :func:`run`).  session: FMU instances already made and initialised by
     :func:`open_session` (kept open: the caller closes them); start: a :class:`Branch`
     to go on from, its states restored into the session's instances."""
+    # the signals are deferred first: from here to the end of the log's finish, a signal
+    # only ends the run at its next step (restored at the very end, also on errors)
+    stop_flag, old_handlers = defer_signals()
+    try:
+        res = _run_deferred(master, out, stop_flag, progress=progress, theory=theory, log=log,
+                            callback=callback, history=history, log_process=log_process,
+                            session=session, start=start, engine=engine)
+    finally:
+        restore_signals(old_handlers)
+    if res.signal is None and stop_flag:    # it came after the result was made: the caller's
+        signal.raise_signal(stop_flag[0])   # handler gets it, as if it came now
+    return res
+
+
+def _run_deferred(master, out, stop_flag, *, progress, theory, log, callback, history,
+                  log_process, session, start, engine):
+    """run_master's body, with the stop signals deferred into stop_flag."""
     sc = master.scenario
     wall0 = _time.perf_counter()
     out = out if (log and out is not None) else None
     check_sizes(master, out, history)
     H = np.full((sc.n_steps + 1, master.n_slots), np.nan) if history else None
-    stop_flag, old_handlers = defer_signals()
     watch = Watch(callback=callback, stop_flag=stop_flag)
     end = LoopEnd("failed", -1, 0.0, "not started", sc.start_time)
     loop_cpu, claim, own = 0.0, None, session is None
@@ -333,7 +379,6 @@ def run_master(master, out, *, progress, theory, log, callback, history=True, lo
         if watch.logger is None:              # nothing written: no FMU ran a step
             if own and session is not None:
                 session.close()
-            restore_signals(old_handlers)
             if claim is not None and claim is not out:
                 drop_claim(claim)
             if isinstance(e, KeyboardInterrupt) or stop_flag:
@@ -349,8 +394,7 @@ def run_master(master, out, *, progress, theory, log, callback, history=True, lo
     finally:
         if watch.bar is not None:
             watch.bar.close()
-    close_errors = session.close() if own else []
-    restore_signals(old_handlers)          # no FMU code runs after this point
+    close_errors = session.close() if own else []     # no FMU code runs after this point
     if close_errors and end.status == "completed":
         end = replace(end, status="failed", message="; ".join(close_errors))
     partial = None

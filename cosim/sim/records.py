@@ -83,7 +83,9 @@ def parameter_error(sc, e):
     """An FMUError while starting an instance, as a bad input naming file and key."""
     inst = sc.instances.get(e.instance)
     key = f"instances.{e.instance}.parameters"
-    if inst is not None:
+    if e.function in ("loading the FMU", "fmi2Instantiate"):   # the file, not a value
+        key = f"instances.{e.instance}.fmu"
+    elif inst is not None:
         text = " ".join(e.log)
         named = [n for n in list(inst.parameters) + list(inst.inputs)
                  if n.split("[")[0] in text]

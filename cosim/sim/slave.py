@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import os
 import shutil
 import signal
 import threading
@@ -18,7 +19,7 @@ from fmpy.fmi2 import FMU2Slave
 from cosim.fmu import cache as fmu_cache
 from cosim.errors import FMUError
 from cosim.fmu import fmi
-from cosim.fmu.info import file_key
+from cosim.fmu.info import INTEGER_MAX, INTEGER_MIN, file_key
 
 _EXTRACTED = {}       # file_key -> (extracted folder, owned: removed at exit)
 
@@ -63,14 +64,20 @@ class Slave:
         self.log = log
         # an idle FMU2Slave of an earlier run is reused: fmpy binds ~40 entry points with
         # inspect.signature when it builds one (~2.5 ms an FMU, a fifth of a run's set-up)
-        self._key = (_unzip(m.path), m.model_identifier, m.guid, inst.name)
-        free = _FREE[self._key]
-        if free:
-            self.fmu = free.pop()
-        else:
-            self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=self._key[0],
-                                 modelIdentifier=m.model_identifier, instanceName=inst.name)
-            _LOADED.append(self.fmu)
+        cwd = os.getcwd()
+        try:
+            self._key = (_unzip(m.path), m.model_identifier, m.guid, inst.name)
+            free = _FREE[self._key]
+            if free:
+                self.fmu = free.pop()
+            else:
+                self.fmu = FMU2Slave(guid=m.guid, unzipDirectory=self._key[0],
+                                     modelIdentifier=m.model_identifier, instanceName=inst.name)
+                _LOADED.append(self.fmu)
+        except Exception as e:  # noqa: BLE001 - a zip that does not unpack, a binary that does not load
+            os.chdir(cwd)       # fmpy 0.3 leaves the process in the binary's folder when it fails
+            raise FMUError(inst.name, "loading the FMU", 3,
+                           [f"{m.path}: {type(e).__name__}: {e}"]) from None
         self.fn = fmi.functions(self.fmu)
         self.pythonfmu = fmi.is_pythonfmu(self.fmu)   # see cosim.fmu.fmi.raw_entry
         self.callbacks = callbacks
@@ -106,7 +113,11 @@ class Slave:
                 vals = (ctypes.c_double * len(items))(*[float(v) for _, v in items])
                 self.call("fmi2SetReal", vrs, len(items), vals)
             elif t in ("Integer", "Enumeration"):
-                vals = (ctypes.c_int * len(items))(*[int(v) for _, v in items])
+                ints = [int(v) for _, v in items]
+                if not all(INTEGER_MIN <= v <= INTEGER_MAX for v in ints):  # c_int would wrap
+                    raise ValueError(f"{self.name}: fmi2SetInteger of {ints}: outside the FMI "
+                                     f"Integer's range {INTEGER_MIN} .. {INTEGER_MAX}")
+                vals = (ctypes.c_int * len(items))(*ints)
                 self.call("fmi2SetInteger", vrs, len(items), vals)
             elif t == "Boolean":
                 vals = (ctypes.c_int * len(items))(*[1 if v else 0 for _, v in items])
@@ -180,6 +191,10 @@ def defer_signals():
     ("corrupted double-linked list", SIGABRT / SIGSEGV).  The third signal restores the
     default actions, so that a fourth ends the process at once (by the signal, no Python
     code runs) if an FMU hangs.
+
+    A handler replaced here that held signals without acting on them (the `rifi` command's,
+    cosim.signals.StopSignals, from just before the run) hands them over (its take_pending()):
+    they are this run's, recorded as if they came now.
     """
     stop_flag = []
     if threading.current_thread() is not threading.main_thread():
@@ -190,7 +205,13 @@ def defer_signals():
         if len(stop_flag) >= 3:
             for sig in STOP_SIGNALS:
                 signal.signal(sig, signal.SIG_DFL)
-    return stop_flag, {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+    for handler in {id(h): h for h in old.values()}.values():
+        take = getattr(handler, "take_pending", None)
+        if callable(take):
+            for signum in take():
+                on_signal(signum, None)
+    return stop_flag, old
 
 
 def restore_signals(old_handlers):

@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,8 +257,8 @@ def probe_run(base, spec: BoundSpec, s: float, out=None):
     from cosim.sim.master import run
     sc = base.with_values(spec.values(s))
     res = run(sc, out=out, engine=spec.engine)
-    if res.status == "interrupted":
-        raise KeyboardInterrupt
+    if res.status == "interrupted":       # named: the command says which signal
+        raise KeyboardInterrupt(signal.Signals(res.signal).name if res.signal else "")
     ts = step_time(sc)
     if res.status != "completed":  # a divergence stop, a NaN or an FMU error while stepping
         verdict = StabilityVerdict(False, math.nan, math.nan, math.inf, f"run {res.status}: {res.message}")

@@ -30,12 +30,17 @@ import contextlib
 import logging
 import os
 import signal
+import sys
 import time
 from concurrent import futures as cf
 from concurrent.futures.process import BrokenProcessPool
 
 __all__ = ["Executor", "ProcessExecutor", "DaskExecutor", "ExecutorError",
            "add_executor_options", "executor_from_args", "make_executor", "default_jobs"]
+
+
+#: where the sockets of a local Dask cluster listen unless --dask-host says otherwise
+LOCAL_HOST = "127.0.0.1"
 
 
 class ExecutorError(ValueError):
@@ -144,15 +149,35 @@ class ProcessExecutor(Executor):
         t = time.perf_counter()
         self._n = jobs
         self._ctx = mp.get_context("spawn")
-        with _sigint_ignored():             # see _worker_init
+        _quiet_tracker()
+        _spawn_with_sigint_blocked()       # see _worker_init
+        self._pool = None
+        try:
             self._pool = self._new_pool()
             # start the processes now: start-up is measured here, not in the first task
             for f in [self._pool.submit(_ping) for _ in range(jobs)]:
                 f.result()
+        except BaseException:               # a signal (or an error) while they start
+            self._abandon()
+            raise
         self.startup_time = time.perf_counter() - t
 
+    def _abandon(self):
+        """Kill the workers and drop the pool: nothing of theirs is worth waiting for."""
+        if self._pool is None:
+            return
+        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+            with contextlib.suppress(OSError, AttributeError, ValueError):
+                proc.kill()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
     def _new_pool(self):
-        return cf.ProcessPoolExecutor(self._n, mp_context=self._ctx, initializer=_worker_init)
+        import threading
+        # the kernel's parent-death signal is tied to the thread that spawned the worker:
+        # from another thread, which may end before this process, the watchdog instead
+        by_kernel = threading.current_thread() is threading.main_thread()
+        return cf.ProcessPoolExecutor(self._n, mp_context=self._ctx, initializer=_worker_init,
+                                      initargs=(os.getpid(), by_kernel))
 
     @property
     def n_workers(self):
@@ -187,11 +212,39 @@ class ProcessExecutor(Executor):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _worker_init():
+def _quiet_tracker():
+    """multiprocessing's resource tracker (a process a pool or a LocalCluster starts) takes
+    this process's warning options: after a SIGKILL of this process it still removes the
+    semaphores, without a "leaked semaphore objects" warning on the terminal."""
+    if _QUIET_TRACKER not in sys.warnoptions:
+        sys.warnoptions.append(_QUIET_TRACKER)
+
+
+_QUIET_TRACKER = "ignore:resource_tracker:UserWarning"
+
+
+def _worker_init(parent=None, by_kernel=True):
     # Ctrl-C reaches every process of the terminal's group: an idle worker ignores it (the
     # parent decides what stops); during a run the master installs its own handler, which
     # ends the run cleanly at the next step, and restores this one afterwards
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # (SIGHUP, and SIGTERM when idle, too: interrupt_workers' SIGTERM is for a running task)
+    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED_AT_SPAWN)   # _spawn_with_sigint_blocked
+    if parent is not None:
+        die_with_parent(parent, by_kernel)
+
+
+def die_with_parent(parent, by_kernel=True):
+    """End this worker process when ``parent`` does, even by SIGKILL: the kernel's
+    parent-death signal (Linux prctl PR_SET_PDEATHSIG, SIGKILL: a pool's worker has nothing
+    to finish; its point's MCAP, if kept, stays a recoverable .partial), else a watchdog
+    thread polling os.getppid().  A parent already gone ends it at once."""
+    from cosim.signals import set_parent_death_signal, start_parent_watchdog
+    if not (by_kernel and set_parent_death_signal(signal.SIGKILL)):
+        start_parent_watchdog(parent, lambda: os._exit(1))
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _ping():
@@ -204,7 +257,8 @@ class DaskExecutor(Executor):
 
     kind = "dask"
 
-    def __init__(self, address: str, connect_timeout: float = 10.0):
+    def __init__(self, address: str, connect_timeout: float = 10.0, host: str = LOCAL_HOST,
+                 dashboard: bool = False):
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError as e:
@@ -212,22 +266,47 @@ class DaskExecutor(Executor):
         t = time.perf_counter()
         self.address = address
         self._cluster = None
+        self.dashboard_link = None
         if address.startswith("local:"):
             n = _positive_int(address[6:], f"--dask {address}")
             # single-threaded worker processes: the FMUs (pythonfmu, one embedded Python)
             # are not meant to step in two threads of one process at once
-            # the worker processes are started with SIGINT ignored (inherited through
-            # spawn): a terminal's Ctrl-C reaches the whole process group, and the parent
-            # decides what stops (it closes the cluster); a worker would otherwise print the
-            # KeyboardInterrupt traceback of its event loop
-            with _sigint_ignored():
-                # no dashboard; the scheduler's HTTP routes (health, metrics) on a free
-                # port, not 8787: another cluster on the machine must not matter
-                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
-                                             processes=True, dashboard_address=None,
-                                             scheduler_kwargs={"dashboard_address": ":0"},
-                                             silence_logs=logging.ERROR)
-            self.client = Client(self._cluster)
+            # a terminal's Ctrl-C reaches the whole process group, and the parent decides
+            # what stops (it closes the cluster); a worker would otherwise print the
+            # KeyboardInterrupt traceback of its event loop: the workers start with SIGINT
+            # blocked (_spawn_with_sigint_blocked), then ignore it.  A signal to this process
+            # while the cluster starts is held and acted on once it is up (_signals_held)
+            # every socket on ``host`` (127.0.0.1 unless --dask-host says otherwise): the
+            # scheduler, the nannies, the workers and the scheduler's HTTP routes (health,
+            # metrics; the dashboard only with --dashboard), each on a free port, not 8786 /
+            # 8787: another cluster on the machine must not matter
+            http = f"{_bracketed(host)}:0"
+            self.client = None
+            _quiet_tracker()
+            _spawn_with_sigint_blocked()
+            held = []
+            try:
+                with _signals_held(held):
+                    self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
+                                                 processes=True, host=host,
+                                                 dashboard_address=None,
+                                                 scheduler_kwargs={"dashboard_address": http,
+                                                                   "dashboard": dashboard},
+                                                 silence_logs=logging.ERROR)
+                    self.client = Client(self._cluster)
+                if held:                    # a signal while it started: acted on now, by
+                    self.close()            # the handler in place (rifi's: one line)
+                    signal.raise_signal(held[0])
+            except BaseException as e:      # a signal while it starts, a host it cannot use
+                self.close()
+                if held and not isinstance(e, KeyboardInterrupt):   # Dask's error came
+                    signal.raise_signal(held[0])   # from the signal (a worker it killed)
+                if isinstance(e, OSError):
+                    raise ExecutorError(f"--dask {address} on --dask-host {host}: cannot "
+                                        f"start the cluster: {e}") from None
+                raise
+            if dashboard:
+                self.dashboard_link = self.client.dashboard_link
         else:
             if "://" not in address:
                 raise ExecutorError(f"--dask: expected local:N or a scheduler address such as "
@@ -250,7 +329,8 @@ class DaskExecutor(Executor):
 
     def describe(self):
         where = "LocalCluster" if self._cluster is not None else self.address
-        return f"dask {where}, {self.n_workers} worker thread(s)"
+        board = f", dashboard {self.dashboard_link}" if self.dashboard_link else ""
+        return f"dask {where}, {self.n_workers} worker thread(s){board}"
 
     def submit(self, fn, arg):
         # pure=False: two equal tasks are two runs (Dask would otherwise share one result)
@@ -268,28 +348,72 @@ class DaskExecutor(Executor):
         self.client.cancel(pending)
 
     def close(self):
+        if getattr(self, "_closed", False):
+            return
+        self._closed = True
         # the workers' heartbeats log errors when the scheduler goes first: the run is over
         for name in ("distributed", "distributed.worker", "distributed.nanny",
                      "distributed.core", "distributed.scheduler"):
             logging.getLogger(name).setLevel(logging.CRITICAL)
         try:
-            self.client.close()
+            if self.client is not None:
+                self.client.close()
         finally:
             if self._cluster is not None:
                 self._cluster.close()
 
 
 @contextlib.contextmanager
-def _sigint_ignored():
+def _signals_held(held):
+    """SIGINT, SIGTERM and SIGHUP recorded (into the list held), not acted on, while a Dask
+    LocalCluster starts: an exception inside Dask's start-up leaves nannies half-made, with
+    tracebacks of their own.  The third restores the default actions (a hung start)."""
     import threading
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield held
         return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def record(signum, frame):
+        held.append(signum)
+        if len(held) >= 3:
+            for sig in sigs:
+                signal.signal(sig, signal.SIG_DFL)
+    old = {sig: signal.signal(sig, record) for sig in sigs}
     try:
-        yield
+        yield held
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+#: what a child of multiprocessing's spawn starts with blocked (see _spawn_with_sigint_blocked)
+_BLOCKED_AT_SPAWN = {signal.SIGINT, signal.SIGHUP}
+
+
+def _spawn_with_sigint_blocked():
+    """multiprocessing's spawn (util.spawnv_passfds: the fork and exec of every child it
+    starts, a --jobs pool's workers, a LocalCluster's, the resource tracker) with SIGINT and
+    SIGHUP blocked in the spawning thread, once for the process.  The child inherits the
+    mask: a terminal's Ctrl-C or hang-up, sent to the whole process group, cannot reach one
+    half-started (a KeyboardInterrupt traceback from its bootstrap) nor the resource tracker
+    (killed by SIGHUP, it left KeyError tracebacks of its successor); a worker ignores them,
+    then unblocks them (_worker_init; a LocalCluster's worker when it imports rifi's main
+    module, cosim.cli._spawned_worker).  The parent decides what stops, and gets its signal
+    at once.  SIGTERM stays: Dask's nannies stop their workers with it."""
+    from multiprocessing import util
+    spawn = util.spawnv_passfds
+    if getattr(spawn, "rifi_sigint_blocked", False):
+        return
+
+    def spawnv_passfds(path, args, passfds):
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED_AT_SPAWN)
+        try:
+            return spawn(path, args, passfds)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    spawnv_passfds.rifi_sigint_blocked = True
+    util.spawnv_passfds = spawnv_passfds
 
 
 def _positive_int(text, what):
@@ -302,24 +426,55 @@ def _positive_int(text, what):
     return n
 
 
-def make_executor(jobs=None, dask=None) -> Executor:
-    """An executor from the option values (dask wins; jobs None = the number of cores)."""
+def _bracketed(host):
+    """An IPv6 address in brackets for HOST:PORT ('::1' -> '[::1]')."""
+    return f"[{host}]" if ":" in host and not host.startswith("[") else host
+
+
+def make_executor(jobs=None, dask=None, host=LOCAL_HOST, dashboard=False) -> Executor:
+    """An executor from the option values (dask wins; jobs None = the number of cores).
+    host, dashboard: where a `--dask local:N` cluster listens, and whether with a dashboard."""
     if dask:
-        return DaskExecutor(dask)
+        return DaskExecutor(dask, host=host, dashboard=dashboard)
     return ProcessExecutor(default_jobs() if jobs is None else jobs)
 
 
 def add_executor_options(parser):
-    """--jobs N | --dask ADDRESS, mutually exclusive (for any subcommand)."""
+    """--jobs N | --dask ADDRESS, mutually exclusive, and --dask-host, --dashboard for a
+    local cluster (for any subcommand)."""
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--jobs", type=int, default=None, metavar="N",
                    help=f"local worker processes (default: the number of cores, {default_jobs()})")
     g.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="a Dask cluster: tcp://HOST:PORT (an existing scheduler) or local:N "
                         "(a LocalCluster of N processes)")
+    parser.add_argument("--dask-host", default=LOCAL_HOST, metavar="HOST",
+                        help="the address every socket of a --dask local:N cluster listens on "
+                             f"(scheduler, nannies, workers, dashboard; default {LOCAL_HOST}: "
+                             "this machine only; 0.0.0.0 opens them to the network)")
+    parser.add_argument("--dashboard", action="store_true",
+                        help="start the Dask dashboard of a --dask local:N cluster (off by "
+                             "default) and print its address")
     return parser
 
 
 def executor_from_args(args) -> Executor:
-    """The executor the parsed --jobs / --dask ask for; raises ExecutorError (exit 2)."""
-    return make_executor(jobs=getattr(args, "jobs", None), dask=getattr(args, "dask", None))
+    """The executor the parsed --jobs / --dask ask for; raises ExecutorError (exit 2).  With
+    --dashboard the dashboard's address is printed on stderr."""
+    import sys
+    dask, host = getattr(args, "dask", None), getattr(args, "dask_host", LOCAL_HOST)
+    dashboard = getattr(args, "dashboard", False)
+    local = bool(dask) and dask.startswith("local:")
+    if not local and (dashboard or host != LOCAL_HOST):
+        raise ExecutorError("--dashboard and --dask-host are for --dask local:N (the cluster "
+                            "rifi starts), not for --jobs or an existing scheduler")
+    if not host or any(c.isspace() or c in "/" for c in host):
+        raise ExecutorError(f"--dask-host: expected a host name or an address, got {host!r}")
+    ex = make_executor(jobs=getattr(args, "jobs", None), dask=dask, host=host,
+                       dashboard=dashboard)
+    if getattr(ex, "dashboard_link", None):
+        import importlib.util
+        note = "" if importlib.util.find_spec("bokeh") else \
+            " (bokeh is not installed: the page says how to add it)"
+        print(f"rifi: the Dask dashboard is at {ex.dashboard_link}{note}", file=sys.stderr)
+    return ex

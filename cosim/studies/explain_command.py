@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -84,6 +83,9 @@ def main(args) -> int:
     except Exception as e:  # noqa: BLE001
         print(f"rifi explain-bounds: {e}", file=sys.stderr)
         return 2
+    from cosim.output import EXPLAIN_JSON, PNG, atomic_all, check_dir
+    out = check_dir(args.output, {"explain_bounds.json": EXPLAIN_JSON,     # OutputError: exit 2
+                                  "explain_bounds.png": PNG})
     rec, m = explain(sc, ks, ds, mode, args.tolerance, not args.no_refine)
     b, v = rec["best"], rec["verdict"]
     print(f"map: {len(ks)} x {len(ds)} points, {rec['cost']['wall_time_s']:.1f} s "
@@ -115,10 +117,10 @@ def main(args) -> int:
     else:
         for spec in fmu_specs(b, args.scenario, sets):
             print(f"verify: {spec.command()}")
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
     from cosim.helpers import jsonable
-    (out / "explain_bounds.json").write_text(json.dumps(jsonable(rec), indent=1))
-    plot(m, b, out / "explain_bounds.png", args.tolerance)
+    with atomic_all([(out / "explain_bounds.json", EXPLAIN_JSON),     # both or neither
+                     (out / "explain_bounds.png", PNG)]) as (tmp_json, tmp_png):
+        tmp_json.write_text(json.dumps(jsonable(rec), indent=1))
+        plot(m, b, tmp_png, args.tolerance)
     print(f"wrote {out / 'explain_bounds.json'}, {out / 'explain_bounds.png'}")
     return 0

@@ -56,7 +56,6 @@ import math
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -381,9 +380,10 @@ def main(args) -> int:
 
     def progress(msg):
         print(f"  {msg}", flush=True)
+    from cosim.output import EXPLAIN_JSON, PNG, atomic, check_dir, write_text
+    out = check_dir(args.output, {"explain_bounds_dual.json": EXPLAIN_JSON,   # OutputError: exit 2
+                                  **{f"explain_bounds_{s}.png": PNG for s in setups}})
     rec, maps = explain(setups, args.map_points, scales, args.stiffness_points, args.tolerance, progress)
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
     for s in setups:
         r = rec["setups"][s]
         b, v = r["best"], r["verdict"]
@@ -393,7 +393,8 @@ def main(args) -> int:
               f"s = {b['scale']:.4f} ({100 * v['errors']['scale']:+.1f} %); within {100 * args.tolerance:g} %: {v['exists']}")
         if not v["exists"]:
             print(f"{s}: misses {v['missed']['experiment']} by {100 * v['missed']['relative_error']:+.1f} %")
-        plot(s, maps[s], b, out / f"explain_bounds_{s}.png", args.tolerance)
+        with atomic(out / f"explain_bounds_{s}.png", PNG) as tmp:
+            plot(s, maps[s], b, tmp, args.tolerance)
         if args.verify:
             r["fmu"] = verify(s, b)
             for name in ("kappa", "scale"):
@@ -410,6 +411,6 @@ def main(args) -> int:
         print(f"one joint stiffness explains both set-ups within {100 * args.tolerance:g} %: "
               f"{c['one_joint_stiffness_explains_both']} (best s_K = {c['best']['joint_scale']}, worse of the two "
               f"{c['best']['worse']:.3f})")
-    (out / "explain_bounds_dual.json").write_text(json.dumps(jsonable(rec), indent=1))
+    write_text(out / "explain_bounds_dual.json", EXPLAIN_JSON, json.dumps(jsonable(rec), indent=1))
     print(f"wrote {out / 'explain_bounds_dual.json'} and the maps explain_bounds_<setup>.png ({rec['wall_time_s']:.0f} s)")
     return 0

@@ -31,11 +31,14 @@ import time
 from pathlib import Path
 
 from cosim.errors import OutputError
+from cosim.output import (FOLDER, MCAP, PARQUET, PNG, SWEEP_CSV, SWEEP_JSON, atomic_all, check_dir,
+                          write_text)
 from cosim.studies.sweep_spec import SweepError, load_sweep, point_key
 
 HELP = "parameter studies on local processes or a Dask cluster (Parquet/CSV table, plots)"
 
-__all__ = ["HELP", "configure", "main", "run_sweep", "run_point", "read_table", "SweepResult"]
+__all__ = ["HELP", "configure", "main", "run_sweep", "run_point", "read_table", "SweepResult",
+           "check_outputs"]
 
 TABLE, CSV, META = "sweep.parquet", "sweep.csv", "sweep.json"
 LEAD = ["point"]
@@ -261,18 +264,33 @@ def write_table(rows, value_names, out_dir):
             data[c] = pa.array([None if v is None else str(v) for v in vals])
     table = pa.table(data)
     out_dir = Path(out_dir)
-    for name, write in ((TABLE, lambda p: pq.write_table(table, p)),
-                        (CSV, lambda p: pacsv.write_csv(table, p))):
-        tmp = out_dir / f".{name}.tmp"
-        write(tmp)
-        os.replace(tmp, out_dir / name)
+    with atomic_all([(out_dir / TABLE, PARQUET), (out_dir / CSV, SWEEP_CSV)]) as (tp, tc):
+        pq.write_table(table, tp)                      # cosim.output's rule: both or neither
+        pacsv.write_csv(table, tc)
     return table
 
 
+def check_outputs(spec, out_dir) -> Path:
+    """DIR and what a sweep writes there (with keep_mcap, the point logs already in it)
+    checked by cosim.output's rule before any point runs (OutputError, exit 2)."""
+    logs = sorted((Path(out_dir) / "mcap").glob("point_*.mcap")) if spec.keep_mcap else []
+    return check_dir(out_dir, {TABLE: PARQUET, CSV: SWEEP_CSV, META: SWEEP_JSON, "mcap": FOLDER,
+                               "heatmap.png": PNG, "line.png": PNG,
+                               **{f"mcap/{f.name}": MCAP for f in logs}})
+
+
 def read_table(path):
-    """The rows of a sweep table (Parquet) as a list of dicts."""
+    """The rows of a sweep table (Parquet) as a list of dicts.  A file that is not one (cut
+    short, damaged, another format) is a SweepError naming it (exit 2)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
-    return pq.read_table(path).to_pylist()
+    try:
+        return pq.read_table(path).to_pylist()
+    except (pa.ArrowException, OSError, ValueError) as e:
+        raise SweepError(path, "--resume", "a sweep table (Parquet) as rifi sweep writes it "
+                         "(move it away, or another -o)",
+                         f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") \
+            from None
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -289,14 +307,22 @@ def _on_signal(signum, frame):
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
+def _stop_on_signals():
+    """SIGTERM and SIGHUP stop the sweep as Ctrl-C does (KeyboardInterrupt naming the signal)
+    where nothing else handles them: a caller's handler wins (the `rifi` command's raises once
+    and only records a second signal, which must not interrupt the saving).  Returns the
+    handlers replaced, for signal.signal to put back."""
+    if not _main_thread():
+        return {}
+    return {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)
+            if signal.getsignal(s) in (signal.SIG_DFL, None)}
+
+
 def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2.0):
     """Run every point of spec not yet in DIR's table; returns a SweepResult.
 
-    Raises OutputError (DIR holds a table and resume is False) before anything runs."""
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputError(out_dir, "a folder for the sweep's output")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    Raises OutputError (a bad DIR: cosim.output; a table there, resume False) before it runs."""
+    out_dir = check_outputs(spec, out_dir)
     points = spec.points()
     keys = [point_key(p) for p in points]
     names = spec.swept
@@ -306,8 +332,7 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
     workers = {}
     bar = _bar(len(points), len(rows), progress)
     interrupted = None
-    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)} \
-        if _main_thread() else {}
+    old_handlers = _stop_on_signals()
     t0 = time.perf_counter()
     last_save = -math.inf                 # the first finished point is saved at once
     try:
@@ -331,7 +356,7 @@ def run_sweep(spec, out_dir, executor, resume=False, progress=True, save_every=2
     meta = _meta(spec, executor, names, len(points), len(todo), rows, workers, interrupted, t0)
     if rows:
         write_table(rows, names, out_dir)
-    (out_dir / META).write_text(json.dumps(meta, indent=1, default=str))
+    write_text(out_dir / META, SWEEP_JSON, json.dumps(meta, indent=1, default=str))
     return SweepResult(rows, out_dir, interrupted, meta)
 
 
@@ -458,25 +483,39 @@ def main(args) -> int:
         print(f"rifi sweep: {e}", file=sys.stderr)
         return 2
     out = Path(args.output) if args.output else Path("runs") / Path(args.sweep).stem
+    check_outputs(spec, out)                         # OutputError (exit 2): nothing runs
     if (out / TABLE).exists() and not args.resume:   # before any worker starts
         print(f"rifi sweep: {OutputError(out / TABLE, _NO_TABLE)}", file=sys.stderr)
         return 2
+    if (out / TABLE).exists():                       # --resume: a table it can read
+        try:
+            read_table(out / TABLE)
+        except SweepError as e:
+            print(f"rifi sweep: {e}", file=sys.stderr)
+            return 2
     try:
         executor = executor_from_args(args)
     except ExecutorError as e:
         print(f"rifi sweep: {e}", file=sys.stderr)
         return 2
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
+    old = _stop_on_signals()
+    res = None
     try:
         with executor:
             res = run_sweep(spec, out, executor, resume=args.resume, progress=not args.quiet)
         if not args.no_plot and res.rows and not res.interrupted:
             from cosim.studies.sweep_plot import plot_sweep
             res.meta["plots"] = [p.name for p in plot_sweep(spec, res.rows, out)]
-            (out / META).write_text(json.dumps(res.meta, indent=1, default=str))
-    except KeyboardInterrupt as e:        # after the table was saved: while closing, plotting
-        name = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"
-        print(f"rifi sweep: stopped by {name} after the sweep; the table is saved",
+            write_text(out / META, SWEEP_JSON, json.dumps(res.meta, indent=1, default=str))
+    except KeyboardInterrupt as e:        # after the table was saved: while closing, plotting;
+        name = str(e) if str(e) in signal.Signals.__members__ else "SIGINT"   # or before
+        if res is not None:
+            what = f"after the sweep; the table is saved in {out / TABLE}"
+        elif (out / TABLE).exists():
+            what = f"; {out / TABLE} holds the points saved before; --resume runs the rest"
+        else:
+            what = "before any point was saved, no table written"
+        print(f"rifi sweep: stopped by {name}{'' if what[0] == ';' else ' '}{what}",
               file=sys.stderr)
         return 128 + signal.Signals[name]
     finally:
@@ -491,7 +530,8 @@ def main(args) -> int:
               f"({rate:.2f} points/s; start-up {m['executor']['startup_time']:.1f} s)"
               f" -> {out / TABLE}", file=sys.stderr)
     if res.interrupted:
-        print(f"rifi sweep: stopped by {res.interrupted}: {len(res.rows)} finished points "
-              f"saved in {out / TABLE}; --resume runs the rest", file=sys.stderr)
+        print(f"rifi sweep: stopped by {res.interrupted}: " + (
+              f"{len(res.rows)} finished points saved in {out / TABLE}; --resume runs the rest"
+              if res.rows else "no point had finished, no table written"), file=sys.stderr)
         return 128 + signal.Signals[res.interrupted]
     return 1 if res.n_failed else 0

@@ -68,6 +68,8 @@ def plot_sweep(spec, rows, out_dir):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from cosim.output import PNG, atomic
     axes = _numeric_axes(spec, rows)
     col = plot_column(spec, rows)
     out_dir = Path(out_dir)
@@ -77,10 +79,12 @@ def plot_sweep(spec, rows, out_dir):
     note = f" (mean over {', '.join(others)})" if others else ""
     if len(axes) == 1:
         path = out_dir / "line.png"
-        _line(plt, spec, rows, axes[0], col, note, path)
+        with atomic(path, PNG) as tmp:                    # cosim.output's rule
+            _line(plt, spec, rows, axes[0], col, note, tmp)
     else:
         path = out_dir / "heatmap.png"
-        _heat(plt, spec, rows, axes[0], axes[1], col, note, path)
+        with atomic(path, PNG) as tmp:
+            _heat(plt, spec, rows, axes[0], axes[1], col, note, tmp)
     return [path]
 
 

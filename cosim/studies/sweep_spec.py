@@ -35,13 +35,12 @@ import difflib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import ScenarioError
+from cosim.errors import ScenarioError, one_line
 
 __all__ = ["SweepSpec", "SweepError", "load_sweep", "point_key", "METRIC_PARTS"]
 
@@ -62,7 +61,7 @@ class SweepError(ScenarioError):
     def __init__(self, file, key, expected=None, got=None, hint=None, detail=None):
         super().__init__(file, key, expected or "", got, hint)
         if detail is not None:
-            self.args = (f"{self.file}: {key}: {detail}",)
+            self.args = (one_line(f"{self.file}: {key}: {detail}"),)
 
 
 def point_key(values: dict) -> str:
@@ -107,6 +106,11 @@ class SweepSpec:
             cols[key] = [float(v) for v in x]
         return [{k: cols[k][i] for k in cols} for i in range(self.n)]
 
+    def first_point(self) -> dict:
+        """The first of :meth:`points` (without building the others)."""
+        draws = self.samples()[:1] or [{}]
+        return {**{k: v[0] for k, v in self.grid.items()}, **draws[0]}
+
     def points(self) -> list:
         """Every point: [{key: value}, ...], grid-major, the draws within each grid point."""
         keys = list(self.grid)
@@ -129,7 +133,14 @@ def _flatten(table, is_leaf, prefix=""):
 
 
 def _number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """An int or float (not a bool) that converts to a float: TOML integers are unbounded."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        float(v)
+    except OverflowError:
+        return False
+    return True
 
 
 def _kind(v):
@@ -159,6 +170,11 @@ def _grid_axis(file, key, v):
                     and float(args[2]).is_integer() and args[2] >= 1):
                 raise SweepError(file, f"{where}.{form}", "[start, stop, count] (numbers, "
                                  "count a whole number >= 1)", args)
+            if args[2] > MAX_POINTS:        # before the axis is built (1e12: terabytes)
+                raise SweepError(file, f"{where}.{form}", f"a count of at most {MAX_POINTS} "
+                                 "points", int(args[2]))
+            if not all(math.isfinite(x) for x in args[:2]):
+                raise SweepError(file, f"{where}.{form}", "finite start and stop", args)
             a, b, n = float(args[0]), float(args[1]), int(args[2])
             if form == "geomspace" and (a <= 0 or b <= 0):
                 raise SweepError(file, f"{where}.geomspace", "start and stop > 0", args)
@@ -244,23 +260,23 @@ def load_sweep(path) -> SweepSpec:
     spec = SweepSpec(path=path, scenario=scenario, description=str(raw.get("description", "")),
                      fixed=fixed, grid=grid, random=rnd, seed=seed or 0, n=n or 0,
                      metrics=metrics, keep_mcap=keep, plot=plot, bound=bound, at=at)
-    n_points = math.prod(len(v) for v in grid.values()) * (n or 1)
+    n_points = math.prod(len(v) for v in grid.values()) * (n or 1)   # counts, nothing built
     if n_points > MAX_POINTS:
-        raise SweepError(path, "grid", f"at most {MAX_POINTS} points", n_points)
+        sizes = " x ".join(str(len(v)) for v in grid.values()) + (f" x {n} draws" if n else "")
+        raise SweepError(path, "grid" if grid else "random.n",
+                         f"at most {MAX_POINTS} points ({sizes})", n_points)
     _check_names(spec)
     return spec
 
 
 def _read(path):
-    """The sweep file's TOML as a dict."""
+    """The sweep file's TOML as a dict (a regular file of at most 4 MiB, UTF-8, nested at
+    most 32 levels deep: cosim.scenario_file.read_toml)."""
+    from cosim.scenario_file import read_toml
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise SweepError(path, "<file>", "a readable TOML file", e.strerror or str(e)) from None
-    except UnicodeDecodeError:
-        raise SweepError(path, "<file>", "UTF-8 text (TOML)") from None
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError(path, "<file>", "valid TOML", str(e)) from None
+        return read_toml(path, "TOML sweep file")[0]
+    except ScenarioError as e:
+        raise SweepError(path, e.key, e.expected, e.got) from None
 
 
 def _scenario(path, raw):
@@ -271,7 +287,11 @@ def _scenario(path, raw):
     if not isinstance(raw.get("scenario"), str):
         raise SweepError(path, "scenario", "the scenario's path (a string, relative to the "
                          "sweep file)", raw.get("scenario"))
-    return (path.parent / raw["scenario"]).resolve()
+    try:
+        return (path.parent / raw["scenario"]).resolve()
+    except (OSError, ValueError) as e:       # a NUL byte, a name too long
+        raise SweepError(path, "scenario", "the scenario's path", f"{raw['scenario']} ({e})") \
+            from None
 
 
 def _axes(path, raw):
@@ -290,8 +310,9 @@ def _axes(path, raw):
     if rnd:
         if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
             raise SweepError(path, "random.seed", "a whole number >= 0 (the draws are seeded)", seed)
-        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-            raise SweepError(path, "random.n", "the number of draws, a whole number >= 1", n)
+        if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_POINTS):
+            raise SweepError(path, "random.n", "the number of draws, a whole number from 1 "
+                             f"to {MAX_POINTS}", n)
     elif seed is not None or n is not None:
         raise SweepError(path, "random", "at least one key with { uniform | normal | "
                          "loguniform = [a, b] } besides seed and n")
@@ -323,8 +344,7 @@ def _at(path, at, bound):
     """The at key: the time (s) at which an event sets the swept values, or None."""
     if at is None:
         return None
-    if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) \
-            or at <= 0:
+    if not _number(at) or not math.isfinite(at) or at <= 0:
         raise SweepError(path, "at", "a time > 0 (s) at which an event sets the swept "
                          "values", at)
     if bound is not None:
@@ -344,7 +364,7 @@ def _check_names(spec):
         base = base.with_values(spec.fixed) if spec.fixed else base
     except ScenarioError as e:
         raise SweepError(spec.path, "set", detail=str(e)) from None
-    first = spec.points()[0]
+    first = spec.first_point()
     checks = [(f"grid.{k}", k) for k in spec.grid] + [(f"random.{k}", k) for k in spec.random]
     if spec.bound is not None:
         checks.append(("bound.param", spec.bound["param"]))

@@ -13,7 +13,7 @@ def numerical_record(sc, reason) -> NumericalPrediction:
     """predict() by the exact linearisation of the simulated loop (cosim.theory.linearise): the spectral
     radius and largest eigenvalues at the scenario's own M, and the bound along its impedance
     form (kappa, or the scale s of its (m_trans, m_rot)) where the radius crosses 1."""
-    from controllers import stability as st
+    from controllers import rigid_theory as st
 
     from cosim.theory.linearise import linearise
     from cosim.theory.loops import build_loop
@@ -39,7 +39,7 @@ def numerical_record(sc, reason) -> NumericalPrediction:
 def _bound(sc, form, e, loop, lin) -> dict:
     """The bound along the scenario's impedance form where the radius crosses 1 (the record's
     kappa_bound or diagonal_bound, bound, bound_fd_agreement and note)."""
-    from controllers import stability as st
+    from controllers import rigid_theory as st
 
     from cosim.theory.loops import radius_bound
     if form == "kappa":

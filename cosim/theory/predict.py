@@ -24,7 +24,7 @@ two).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,7 +47,7 @@ def _vec(sc, ref):
 
 
 def _impedance(sc, arm, J, D_bar):
-    from controllers import stability as st
+    from controllers import rigid_theory as st
     form = sc.value(f"{arm}.impedance_form")
     if form == "kappa":
         kappa = float(sc.value(f"{arm}.kappa"))
@@ -100,17 +100,32 @@ def predict(sc, numerical=True) -> Prediction | Unavailable:
                                   f"seconds to half a minute, so `rifi run` leaves it to `rifi theory {sc.path}`")
     if reason is not None:
         from cosim.theory.numerical import numerical_record
-        return numerical_record(sc, reason)
+        return _with_sources(sc, numerical_record(sc, reason))
     pm = sc.instances[plant].model.model_name
     if pm == "SurfaceContactPlant" and sc.value(f"{plant}.contact_model") == "compliant":
-        return compliant_record(sc)
-    return rigid_record(sc)
+        return _with_sources(sc, compliant_record(sc))
+    return _with_sources(sc, rigid_record(sc))
+
+
+def _with_sources(sc, rec):
+    """rec with a note on the scenario's signal sources: the prediction is taken about the start
+    values.  The law is linear in xi (eqs. 17, 24): a moving desired wrench does not move the
+    loop's eigenvalues; a moving set-point moves the arm, and so J(q), which the prediction takes
+    at the initial configuration only."""
+    fed = [ref for refs in rig.sources(sc).values() for ref in refs]
+    if not fed:
+        return rec
+    bases = sorted({r.split("[")[0] for r in fed})
+    what = ("the prediction is for the start values; a time-varying xi does not move it (the law "
+            "is linear in xi), a time-varying set-point moves J(q), which it takes at the start")
+    note = f"signal sources feed {', '.join(bases)}: {what}"
+    return replace(rec, note=f"{rec.note}; {note}" if rec.note else note)
 
 
 def rigid_record(sc) -> RigidPrediction:
     """Theorem 1 (one arm, eq. 28) or Theorem 2 (two arms on the rod, eq. 37) at the scenario's
     initial configuration, with the loop's extra delay e and the peer's delay p."""
-    from controllers import stability as st
+    from controllers import rigid_theory as st
     arms, plant = rig.arms(sc), rig.plant(sc)
     delays = rig.loop_delays(sc)
     data, setups = {}, {}
@@ -143,7 +158,7 @@ def rigid_record(sc) -> RigidPrediction:
 
 def _theorem1(arm, e, ray) -> dict:
     """Theorem 1's loop gain G = I - Phi_cl (eq. 28), its radius with e, kappa* and the scale."""
-    from controllers import stability as st
+    from controllers import rigid_theory as st
     _robot, _q, J, D_bar, M = arm
     G = st.theorem1_loop_gain(J, D_bar, M)
     Phi = _cplx(np.linalg.eigvals(np.eye(6) - G))
@@ -157,7 +172,7 @@ def _theorem2(arm1, arm2, obj, e, peer, ray) -> dict:
     """Theorem 2's loop gain G = I - A11 (eq. 37), its radius with e (and the peer's p), kappa*
     and the scale."""
     from controllers import peer_delay as pd
-    from controllers import stability as st
+    from controllers import rigid_theory as st
     (r1, q1, J1, D1, M1), (r2, q2, J2, D2, M2) = arm1, arm2
     p1 = obj - r1.fkine(q1)[:3, 3]            # end effector -> object frame (eq. 16)
     p2 = obj - r2.fkine(q2)[:3, 3]

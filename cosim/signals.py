@@ -1,0 +1,201 @@
+"""What a signal does to a `rifi` command: the process's handler of SIGINT, SIGTERM and SIGHUP
+(:class:`StopSignals`, installed first thing by cosim.cli.main, before the slow imports),
+the spawned workers' own (:func:`ignore_in_spawned_worker`), and the parent-death signal
+that ends a child with its parent, even by SIGKILL (the log writer, a pool's workers).  Only the standard library:
+this module is imported before anything else of rifi (docs/cli.md, Signals)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+__all__ = ["StopSignals", "ignore_in_spawned_worker", "spawned_worker", "say",
+           "set_parent_death_signal", "start_parent_watchdog"]
+
+
+class StopSignals:
+    """The command's handler of SIGINT, SIGTERM and SIGHUP, installed first thing in
+    cosim.cli.main: the first signal raises KeyboardInterrupt (named: 'SIGTERM') wherever the
+    command is (imports, parsing, loading), later ones are only recorded, and the third
+    restores the default actions (a fourth ends the process at once, as during a run).
+
+    hold(): record without raising; the signals held are handed to the next handler that
+    takes them (cosim.sim.slave.defer_signals calls take_pending()): `rifi run` holds from
+    just before the run, so a signal is the master's (the run ends at its next step, the log
+    finished) or comes after the log is finished, and never interrupts the finishing."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self):
+        self.received = []          # every signal, in order
+        self.pending = []           # held ones not yet taken
+        self.holding = False
+        self.armed = True           # the next signal raises (once)
+        self.in_hook = False
+        self.raised = False
+        self.status = 0             # the command's exit status, once it has one
+        self.command = None         # its name, once parsed
+        self.old = {}
+        self.old_hook = sys.unraisablehook
+
+    def install(self):
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            self.old = {sig: signal.signal(sig, self) for sig in self.SIGNALS}
+            self.old_hook, sys.unraisablehook = sys.unraisablehook, self.unraisable
+        return self
+
+    def uninstall(self):
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        if self.old:
+            sys.unraisablehook = self.old_hook
+        self.old = {}
+
+    def unraisable(self, info):
+        """sys.unraisablehook: the KeyboardInterrupt raised here that struck where Python
+        cannot raise (a weakref callback of the import system, a __del__) is not printed
+        ("Exception ignored in ...") but delivered again, so that it stops the command."""
+        if not (isinstance(info.exc_value, KeyboardInterrupt) and self.raised
+                and self.received):
+            return self.old_hook(info)
+        import _thread
+        self.in_hook = True                 # a signal meanwhile waits (__call__)
+        try:
+            signum = self.received.pop(0)   # counted again when it comes back
+            self.raised, self.armed = False, True
+            _thread.start_new_thread(self._resend, (signum,))   # no wait for the thread
+        finally:
+            self.in_hook = False
+
+    @staticmethod
+    def _resend(signum):
+        import os
+        import time
+        time.sleep(0.001)                   # the hook has returned: raised where it can be
+        os.kill(os.getpid(), signum)
+
+    def hold(self):
+        self.holding = True
+
+    def take_pending(self):
+        taken, self.pending[:] = list(self.pending), []
+        return taken
+
+    def __call__(self, signum, frame):
+        self.received.append(signum)
+        if len(self.received) >= 3:
+            for sig in self.SIGNALS:
+                signal.signal(sig, signal.SIG_DFL)
+        if self.holding or not self.armed or self.in_hook:
+            self.pending.append(signum)
+            return
+        self.armed, self.raised = False, True
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def interrupted(self):
+        """Raise the KeyboardInterrupt of the signal again if one was raised: a library's
+        C code may have turned it into another error (numpy's import: an ImportError)."""
+        if self.raised:
+            raise KeyboardInterrupt(self.first.name) from None
+
+    @property
+    def first(self):
+        """The first signal received (a Signals), or None."""
+        return signal.Signals(self.received[0]) if self.received else None
+
+    def end_by_late_signal(self):
+        """The last exit handler of the `rifi` process (registered first).  After a command
+        that ended by a signal the stop signals are blocked: that status stands.  Otherwise
+        their default actions come back first (the interpreter's finalization follows: a
+        signal there ends the process with its status, without a line), then a signal held
+        after the command returned (while its exit handlers ran) ends the process by that
+        signal, with its status (128 + n to a shell), after one line."""
+        if self.status > 128:
+            try:
+                signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+            except (AttributeError, OSError, ValueError):
+                pass
+        else:
+            for sig in self.SIGNALS:
+                signal.signal(sig, signal.SIG_DFL)
+        late = self.take_pending()
+        if self.received:
+            _forget_unhandled_keyboard_interrupt()
+        if self.status > 128 or not late:
+            return
+        try:
+            sys.stdout.flush()
+        except (OSError, ValueError):
+            pass
+        say(f"rifi{' ' + self.command if self.command else ''}: "
+            f"{signal.Signals(late[0]).name} came as it exited, its work done (exit status "
+            f"{self.status} before it)")
+        signal.raise_signal(late[0])
+
+
+def _forget_unhandled_keyboard_interrupt():
+    """CPython ends a process by SIGINT (or, SIGINT blocked, with 130) when a KeyboardInterrupt
+    went through one of its PyRun_* calls, even one rifi then handled: C code that runs
+    Python that way (an extension's set-up) sets that flag when a signal's KeyboardInterrupt
+    strikes inside it.  rifi has said which signal and set its status: the flag is cleared
+    (a private variable of CPython: where it is not found, nothing is done)."""
+    try:
+        import ctypes
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, OSError, ValueError, ImportError):
+        pass
+
+
+def spawned_worker():
+    """Whether this process is a worker a `rifi` command spawned (a --jobs pool's, a Dask
+    LocalCluster's): multiprocessing's spawn imports the parent's main module (cosim.cli, or
+    the console script that imports it) while it prepares the child, before any of the
+    worker's own code."""
+    mp = sys.modules.get("multiprocessing.process")
+    return mp is not None and bool(getattr(mp.current_process(), "_inheriting", False))
+
+
+def ignore_in_spawned_worker():
+    """In a spawned worker (only): SIGINT and SIGHUP ignored, then unblocked.  A terminal's
+    Ctrl-C or hang-up reaches the whole process group, and the parent decides what stops;
+    the parent started the worker with them blocked (cosim.studies.executor), so that none
+    reached it half-started.  A run in the worker defers them with its own handler."""
+    if spawned_worker():
+        for sig in (signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGHUP})
+
+
+def say(line):
+    """One line on stderr, whatever stderr is (closed, a broken pipe)."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def set_parent_death_signal(sig):
+    """prctl(PR_SET_PDEATHSIG, sig) for this process (Linux): the kernel sends ``sig`` when
+    the parent (the thread that forked it) ends, even by SIGKILL.  False where unavailable."""
+    import ctypes
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)     # the process's own symbols: libc's
+        return libc.prctl(1, int(sig), 0, 0, 0) == 0     # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        return False
+
+
+def start_parent_watchdog(parent, on_death, period=0.5):
+    """A daemon thread that calls on_death() once os.getppid() is no longer ``parent``."""
+    import threading
+    import time
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(period)
+        on_death()
+    threading.Thread(target=watch, name="rifi-parent-watchdog", daemon=True).start()
