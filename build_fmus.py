@@ -6,8 +6,9 @@ Each FMU is built with pythonfmu 0.7.0 from a staging folder that holds:
   (``rifi_arm_controller_<hash>.py``): three lines that import the adapter class from the
   private package (``fmus/arm_controller.py`` there).  pythonfmu 0.7.0 compiles and runs the
   script's source again at every fmi2Instantiate: an adapter defined in it was made anew, and
-  kept, at each one (see ``pythonfmu_entry`` in ``fmus/_table.py``);
-* the shared adapter machinery (package ``fmus``: ``__init__``, ``errors``, ``_layout``, ``_table``) and
+  kept, at each one (see ``pythonfmu_entry`` in ``fmus/_pythonfmu.py``);
+* the shared adapter machinery (package ``fmus``: ``__init__``, ``errors``, ``_layout``,
+  ``_pythonfmu``, ``_table``, ``_model_description``) and
   the project packages the FMU needs (``controllers``, ``plant``), all inside one private
   package ``rifi_<Model>_<hash>`` with their imports rewritten to it: two rifi FMUs in one
   process never share the project's code through ``sys.modules`` (FMUs of one build with the
@@ -64,8 +65,8 @@ except ImportError:          # Windows: no lock, builds must not run concurrentl
 
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "fmus" / "dist"
-MACHINERY = ("fmus/__init__.py", "fmus/errors.py", "fmus/_layout.py", "fmus/_table.py",
-             "fmus/_model_description.py")
+MACHINERY = ("fmus/__init__.py", "fmus/errors.py", "fmus/_layout.py", "fmus/_pythonfmu.py",
+             "fmus/_table.py", "fmus/_model_description.py")
 LOADER = ROOT / "fmus" / "native" / "rifi_loader.c"
 DOCS = ROOT / "fmus" / "_docs.py"     # makes documentation/index.html (not bundled as code)
 #: import name -> distribution name, for resources/requirements.txt
@@ -270,7 +271,7 @@ def _privatise(path: Path, private: str) -> None:
 _ENTRY = """\
 # The {model} FMU's entry module: pythonfmu imports it, and runs this source again at each
 # fmi2Instantiate to find the class, so the adapter itself is in {private}.{module}.
-from {private}.fmus._table import pythonfmu_entry
+from {private}.fmus._pythonfmu import pythonfmu_entry
 pythonfmu_entry(globals())
 from {private}.{module} import {model}
 """

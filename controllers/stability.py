@@ -33,26 +33,13 @@ from controllers.rigid_theory import (  # Theorems 1 and 2, re-exported (see __a
     diagonal_impedance, gain_bound, kappa_bound, spectral_radius, theorem1_input_matrix,
     theorem1_loop_gain, theorem1_matrix, theorem2_loop_gain, theorem2_matrices,
 )
+from controllers.rigid_theory import __all__ as RIGID_NAMES
 from controllers.rigid_theory import (  # the theory's input checks
     check_delay, check_jacobian, check_matrix, check_positive, check_psd, check_spd, check_vector3,
 )
 
 __all__ = [
-    # Theorems 1 and 2: defined in controllers.rigid_theory, re-exported here
-    "cartesian_inertia",
-    "theorem1_matrix",
-    "theorem1_input_matrix",
-    "theorem1_loop_gain",
-    "Theorem2Matrices",
-    "theorem2_matrices",
-    "theorem2_loop_gain",
-    "spectral_radius",
-    "delay_loop_radius",
-    "critical_gain",
-    "gain_bound",
-    "kappa_bound",
-    "diagonal_impedance",
-    "diagonal_bound",
+    *RIGID_NAMES,       # Theorems 1 and 2: defined in controllers.rigid_theory, re-exported here
     # defined here
     "tde_error_eigenvalues",
     "alpha_bound",

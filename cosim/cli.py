@@ -283,8 +283,8 @@ def _missing(name, why):
 STOP = None
 
 #: what a command interrupted before it finished has written (the run says more itself)
-_WROTE = {"run": "before the first step, nothing written", "theory": "nothing written",
-          "bound": "nothing written", "sweep": "before any point ran, nothing written"}
+_WROTE = {"run": "before the first step, nothing written", "theory": "; nothing written",
+          "bound": "; nothing written", "sweep": "before any point ran, nothing written"}
 
 
 def _signal_name(e, stop):
@@ -323,7 +323,8 @@ def main(argv=None):
         name = _signal_name(e, stop)
         what = _WROTE.get(command, "before it finished") if started else \
             "at start-up, nothing written"
-        say(f"rifi{' ' + command if command else ''}: interrupted by {name} {what}")
+        say(f"rifi{' ' + command if command else ''}: interrupted by {name}"
+            f"{'' if what.startswith(';') else ' '}{what}")
         stop.status = 128 + signal.Signals[name]
         return stop.status
     except BrokenPipeError:             # `rifi review X | head -1`: the reader left; quiet,

@@ -13,13 +13,13 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.errors import ScenarioError
-from cosim.fmu.info import INTEGER_MAX, INTEGER_MIN, FMUFileError, ModelInfo, closest, model_info
+from cosim.fmu.info import INTEGER_MAX, INTEGER_MIN, FMUFileError, closest, model_info
 from cosim.scenario_limits import MAX_STEPS, MAX_TIME, MIN_STEP_SIZE
 from cosim.scenario_limits import finite as _finite
+from cosim.scenario_records import Event, Instance, LogSpec, Stop, Timing  # noqa: F401 - re-exported
 
 __all__ = ["ScenarioCheck", "Timing", "Instance", "Event", "Stop", "LogSpec",
            "default_fmu_dir", "ALGORITHMS", "LOG_COMPRESSIONS", "LOG_KEYS"]
@@ -40,58 +40,6 @@ def default_fmu_dir():
     if env:
         return Path(env)
     return Path(__file__).resolve().parent.parent / "fmus" / "dist"
-
-
-@dataclass(frozen=True)
-class Timing:
-    """The scenario's description and time grid: t = start_time + k step_size, k = 0..n_steps."""
-    description: str
-    step_size: float
-    start_time: float
-    stop_time: float
-    n_steps: int
-    algorithm: str       # one of ALGORITHMS
-
-
-@dataclass
-class Instance:
-    """One FMU instance of a scenario with its scalar start values."""
-    name: str
-    fmu: Path
-    model: ModelInfo
-    parameters: dict = field(default_factory=dict)   # scalar name -> value
-    inputs: dict = field(default_factory=dict)       # scalar name -> value
-
-
-@dataclass(frozen=True)
-class Event:
-    """Set inputs or tunable parameters at communication point k (t = t0 + k h)."""
-    t: float
-    k: int
-    sets: tuple          # ((instance, scalar name, value), ...)
-    message: str
-    key: str
-
-
-@dataclass(frozen=True)
-class Stop:
-    """Divergence limit on an output: |x_i| > abs_max or ||x|| > norm_max -> diverged."""
-    signal: str
-    instance: str
-    names: tuple
-    kind: str            # abs_max | norm_max
-    limit: float
-    key: str
-
-
-@dataclass(frozen=True)
-class LogSpec:
-    """The [log] table: whether to write the MCAP, its chunk compression, the topics kept
-    (None: all) and the extra signals, [(instance, variable)]."""
-    mcap: bool
-    compression: str
-    topics: list | None
-    signals: list
 
 
 class ScenarioCheck:
@@ -412,21 +360,20 @@ class ScenarioCheck:
                                f"{name}.sample_period ({sp})", sp)
 
     def events(self, raw, timing, sources):
-        """[[events]]: (the events that fire, ordered by communication point; warnings, one
-        for each event after stop_time, which does not fire)."""
+        """[[events]]: (the events that fire, ordered by communication point; warnings: the
+        events after stop_time, which do not fire, in one line)."""
         evs = raw.get("events", [])
         if not isinstance(evs, list):
             raise self.err("events", "an array of tables [[events]]", evs)
-        events, warnings = [], []
+        events, late = [], []
         for i, e in enumerate(evs):
             ev = self._event(f"events[{i}]", e, timing, sources)
             if ev.k > timing.n_steps:       # valid, but the run ends first (--set stop_time=...)
-                warnings.append(f"{ev.key} at t = {ev.t:g} s is after stop_time = "
-                                f"{timing.stop_time:g} s: it does not fire ({ev.message})")
+                late.append(ev)
                 continue
             events.append(ev)
         events.sort(key=lambda ev: ev.k)
-        return events, warnings
+        return events, [_late_events(late, timing.stop_time)] if late else []
 
     def _event(self, where, e, timing, sources):
         """One [[events]] table as an Event at the first communication point at or after t;
@@ -524,3 +471,14 @@ class ScenarioCheck:
                 raise self.err(key, f"a variable of {model.model_name}", var)
             signals.append((iname, var))
         return LogSpec(mcap, compression, topics, signals)
+
+
+def _late_events(late, stop_time) -> str:
+    """One warning for the events after stop_time (they do not fire)."""
+    if len(late) == 1:
+        ev = late[0]
+        return (f"{ev.key} at t = {ev.t:g} s is after stop_time = {stop_time:g} s: it does not "
+                f"fire ({ev.message})")
+    ts = sorted(ev.t for ev in late)
+    return (f"{len(late)} events after stop_time = {stop_time:g} s do not fire: t = {ts[0]:g} ... "
+            f"{ts[-1]:g} s ({late[0].key} ... {late[-1].key})")

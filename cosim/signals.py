@@ -33,6 +33,7 @@ class StopSignals:
         self.holding = False
         self.armed = True           # the next signal raises (once)
         self.in_hook = False
+        self.exiting = False        # the process is ending (end_by_late_signal)
         self.raised = False
         self.status = 0             # the command's exit status, once it has one
         self.command = None         # its name, once parsed
@@ -71,10 +72,12 @@ class StopSignals:
 
     @staticmethod
     def _resend(signum):
-        import os
+        import _thread
         import time
         time.sleep(0.001)                   # the hook has returned: raised where it can be
-        os.kill(os.getpid(), signum)
+        # as if it came again to the main thread's Python handler (no signal is sent: once
+        # the handlers are gone, at the interpreter's exit, this does nothing)
+        _thread.interrupt_main(signum)
 
     def hold(self):
         self.holding = True
@@ -85,6 +88,8 @@ class StopSignals:
 
     def __call__(self, signum, frame):
         self.received.append(signum)
+        if self.exiting:                    # after the last exit handler: see there
+            self._exit_by(signum)
         if len(self.received) >= 3:
             for sig in self.SIGNALS:
                 signal.signal(sig, signal.SIG_DFL)
@@ -107,32 +112,32 @@ class StopSignals:
 
     def end_by_late_signal(self):
         """The last exit handler of the `rifi` process (registered first).  After a command
-        that ended by a signal the stop signals are blocked: that status stands.  Otherwise
-        their default actions come back first (the interpreter's finalization follows: a
-        signal there ends the process with its status, without a line), then a signal held
-        after the command returned (while its exit handlers ran) ends the process by that
-        signal, with its status (128 + n to a shell), after one line."""
-        if self.status > 128:
-            try:
-                signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
-            except (AttributeError, OSError, ValueError):
-                pass
-        else:
-            for sig in self.SIGNALS:
-                signal.signal(sig, signal.SIG_DFL)
-        late = self.take_pending()
+        that ended by a signal the stop signals are ignored: that status stands.  Otherwise a
+        signal held after the command returned (while its exit handlers ran), or one that
+        comes from now on (the interpreter's finalization), ends the process by that signal,
+        with its status (128 + n to a shell), after one line.  Dispositions, not a mask:
+        another thread (numpy's, a pool's) takes a signal the main thread blocks."""
         if self.received:
             _forget_unhandled_keyboard_interrupt()
-        if self.status > 128 or not late:
+        if self.status > 128:
+            for sig in self.SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)   # the finalization leaves ignored ones
             return
+        self.exiting = True
+        late = self.take_pending()
+        if late:
+            self._exit_by(late[0])
+
+    def _exit_by(self, signum):
         try:
             sys.stdout.flush()
         except (OSError, ValueError):
             pass
         say(f"rifi{' ' + self.command if self.command else ''}: "
-            f"{signal.Signals(late[0]).name} came as it exited, its work done (exit status "
+            f"{signal.Signals(signum).name} came as it exited, its work done (exit status "
             f"{self.status} before it)")
-        signal.raise_signal(late[0])
+        signal.signal(signum, signal.SIG_DFL)
+        signal.raise_signal(signum)
 
 
 def _forget_unhandled_keyboard_interrupt():

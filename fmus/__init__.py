@@ -7,8 +7,8 @@ wraps, and calls ``controllers/`` or ``plant/``.  The shared machinery (table
 save/restore, the modelDescription.xml completion) is in :mod:`fmus._table`.
 
 Nothing here imports an adapter eagerly: a built FMU bundles only
-``fmus/__init__.py``, ``fmus/errors.py``, ``fmus/_layout.py``, ``fmus/_table.py`` and
-``fmus/_model_description.py`` beside its
+``fmus/__init__.py``, ``fmus/errors.py``, ``fmus/_layout.py``, ``fmus/_pythonfmu.py``,
+``fmus/_table.py`` and ``fmus/_model_description.py`` beside its
 own script.
 """
 

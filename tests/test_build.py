@@ -224,13 +224,14 @@ def test_fmu_bundles_its_code(dist, model, script, packages):
     digest = build_fmus.source_hash(model)
     private = build_fmus.private_package(model, digest)
     assert module == f"{script}_{digest[:12]}" and stamp["package"] == private
-    assert {f"resources/{private}/fmus/_table.py", f"resources/{private}/fmus/errors.py",
+    assert {f"resources/{private}/fmus/_table.py", f"resources/{private}/fmus/_pythonfmu.py",
+            f"resources/{private}/fmus/errors.py",
             f"binaries/linux64/{model}.so", f"binaries/linux64/{model}_pythonfmu.so"} <= names
     for pkg in ("controllers", "plant"):
         assert (f"resources/{private}/{pkg}/__init__.py" in names) == (pkg in packages)
         assert f"resources/{pkg}/__init__.py" not in names
     # every import of the bundled packages points into the private package
-    assert f"from {private}.fmus._table import" in script_text
+    assert f"from {private}.fmus._pythonfmu import pythonfmu_entry" in script_text
     assert re.search(r"^\s*from (fmus|plant|controllers)\b", script_text, re.M) is None
     if packages:
         assert "pin" in reqs and "numpy" in reqs

@@ -500,3 +500,48 @@ def test_a_signal_at_every_moment_of_a_sweep(tmp_path, sigs):
         assert "Traceback" not in err, (delay, err)
         delay += 0.25
     assert delay > 1
+
+
+def test_a_keyboardinterrupt_python_cannot_raise_is_delivered_again():
+    """A signal's KeyboardInterrupt that strikes where Python cannot raise it (a weakref
+    callback of the import system: "Exception ignored in ...", and the command went on as if
+    no signal had come) is not printed but delivered again, and stops the command."""
+    from cosim.signals import StopSignals
+    stop = StopSignals().install()
+    try:
+        with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+            try:
+                signal.raise_signal(signal.SIGTERM)
+            except KeyboardInterrupt as e:
+                class Unraisable:
+                    exc_type, exc_value, exc_traceback = KeyboardInterrupt, e, None
+                    err_msg, object = None, None
+                stop.unraisable(Unraisable())
+            time.sleep(2)
+    finally:
+        stop.uninstall()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_to_the_whole_process_group_of_a_dask_sweep(tmp_path, sig):
+    """A terminal's Ctrl-C or hang-up (or a service manager's SIGTERM) reaches every process
+    of the group: the workers, the nannies' processes, the resource tracker.  No traceback
+    from any of them, the signal's status, one line."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'scenario = "{SINGLE}"\n[set]\nstop_time = 2.0\n'
+                     '[grid]\n"arm1.kappa" = [0.9, 1.0, 1.1, 1.2, 2.0, 2.1]\n')
+    for delay in (0.5, 1.0, 1.5, 2.0, 3.0, 4.0):
+        p = start("sweep", sweep, "-o", tmp_path / f"out{delay}", "--dask", "local:2",
+                  "--quiet")
+        time.sleep(delay)
+        was_alive = p.poll() is None
+        try:
+            os.killpg(p.pid, sig)
+        except ProcessLookupError:
+            pass
+        _, err = p.communicate(timeout=120)
+        if not was_alive:
+            break
+        assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, (delay, err)
+        assert p.returncode in (128 + sig, -sig), (delay, p.returncode, err)

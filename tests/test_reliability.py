@@ -315,8 +315,9 @@ def test_12_event_after_stop_time_is_said(tmp_path):
         '[[events]]\nt = 5.0\nset = { "arm1.kappa" = 1.0 }\n'))
     p = rifi("run", s, "--set", "stop_time=0.05", "--no-log")
     assert p.returncode == 0, p.stderr
-    for w in ("warning", "events[0]", "events[1]", "does not fire"):
+    for w in ("warning", "2 events after stop_time", "events[0] ... events[1]", "do not fire"):
         assert w in p.stderr, p.stderr
+    assert p.stderr.count("warning") == 1          # the late events in one line
 
 
 def test_12_failure_before_the_first_step_reports_no_speed(tmp_path):

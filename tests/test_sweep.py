@@ -272,7 +272,7 @@ def test_points_set_at_a_time_branch_from_one_prefix(tmp_path):
     from cosim.sim.branch import variant
     from cosim.sim.master import run
     from cosim.scenario import Scenario
-    from cosim.studies.sweep import _metrics
+    from cosim.studies.sweep_point import _metrics
     body = """
 at = 0.3
 [set]
