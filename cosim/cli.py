@@ -20,6 +20,7 @@ from __future__ import annotations
 # only these before main() has installed its signal handlers (cosim.signals.StopSignals):
 # every other import is inside the functions, so that a signal at start-up is main's
 # (docs/cli.md, Signals)
+import atexit
 import signal
 import sys
 
@@ -298,13 +299,13 @@ def _signal_name(e, stop):
 def main(argv=None):
     """Entry point; returns the exit status (see the module docstring)."""
     global STOP
-    stop, previous = StopSignals().install(), STOP    # the very first thing
+    stop, previous = StopSignals(), STOP
     STOP = stop
     command, started, console = None, False, argv is None
-    if console:
-        import atexit                   # registered first, so run last: see its docstring
-        atexit.register(stop.end_by_late_signal)
     try:
+        stop.install()                  # the very first thing
+        if console:                     # registered first, so run last: see its docstring
+            atexit.register(stop.end_by_late_signal)
         argv = sys.argv[1:] if argv is None else list(argv)
         command = _command_of(argv)
         known = command in EXTENSIONS or command in ("build", "run", "theory")
@@ -369,7 +370,8 @@ def _dispatch(args):
             raise
         if STOP is not None:
             STOP.interrupted()
-        print(f"rifi {args.command}: BrokenPipeError (--debug shows the traceback)", file=sys.stderr)
+        print(f"rifi {args.command}: BrokenPipeError (--debug shows the traceback)",
+              file=sys.stderr)
         return EXIT_FAILED
     except (ScenarioError, OutputError, BoundError, FMUError) as e:   # bad input, nothing
         if STOP is not None:                   # written; FMUError: an FMU that cannot start

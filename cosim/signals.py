@@ -1,17 +1,20 @@
 """What a signal does to a `rifi` command: the process's handler of SIGINT, SIGTERM and SIGHUP
 (:class:`StopSignals`, installed first thing by cosim.cli.main, before the slow imports),
-the spawned workers' own (:func:`ignore_in_spawned_worker`), and the parent-death signal
-that ends a child with its parent, even by SIGKILL (the log writer, a pool's workers).  Only the standard library:
-this module is imported before anything else of rifi (docs/cli.md, Signals)."""
+the spawned workers' own (:func:`ignore_in_spawned_worker`, :func:`spawn_with_signals_blocked`),
+and the parent-death signal that ends a child with its parent, even by SIGKILL (the log
+writer, a pool's workers).  Only the standard library, imported when first needed: this
+module is imported before anything else of rifi (docs/cli.md, Signals)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 
 __all__ = ["StopSignals", "ignore_in_spawned_worker", "spawned_worker", "say",
-           "set_parent_death_signal", "start_parent_watchdog"]
+           "set_parent_death_signal", "start_parent_watchdog", "spawn_with_signals_blocked",
+           "pool_spawns", "signals_held", "BLOCKED_AT_SPAWN", "POOL_BLOCKED"]
 
 
 class StopSignals:
@@ -33,24 +36,31 @@ class StopSignals:
         self.holding = False
         self.armed = True           # the next signal raises (once)
         self.in_hook = False
-        self.exiting = False        # the process is ending (end_by_late_signal)
         self.raised = False
-        self.status = 0             # the command's exit status, once it has one
+        self.status = None          # the command's exit status, once it has returned one
         self.command = None         # its name, once parsed
         self.old = {}
         self.old_hook = sys.unraisablehook
 
     def install(self):
-        import threading
-        if threading.current_thread() is threading.main_thread():
-            self.old = {sig: signal.signal(sig, self) for sig in self.SIGNALS}
-            self.old_hook, sys.unraisablehook = sys.unraisablehook, self.unraisable
+        """In the main thread (elsewhere signal.signal refuses: nothing is installed).  An
+        ignored signal stays ignored (`nohup rifi ...`: SIGHUP; a script's `rifi ... &`:
+        SIGINT), as Python itself leaves SIGINT when it starts ignored.  One by one into
+        self.old: a signal in between raises, and uninstall still undoes what was done."""
+        try:
+            for sig in self.SIGNALS:
+                if signal.getsignal(sig) != signal.SIG_IGN:
+                    previous = signal.signal(sig, self)
+                    self.old[sig] = previous
+        except ValueError:              # not the main thread
+            return self
+        self.old_hook, sys.unraisablehook = sys.unraisablehook, self.unraisable
         return self
 
     def uninstall(self):
         for sig, handler in self.old.items():
             signal.signal(sig, handler)
-        if self.old:
+        if sys.unraisablehook == self.unraisable:
             sys.unraisablehook = self.old_hook
         self.old = {}
 
@@ -88,10 +98,8 @@ class StopSignals:
 
     def __call__(self, signum, frame):
         self.received.append(signum)
-        if self.exiting:                    # after the last exit handler: see there
-            self._exit_by(signum)
         if len(self.received) >= 3:
-            for sig in self.SIGNALS:
+            for sig in self.old:
                 signal.signal(sig, signal.SIG_DFL)
         if self.holding or not self.armed or self.in_hook:
             self.pending.append(signum)
@@ -111,33 +119,46 @@ class StopSignals:
         return signal.Signals(self.received[0]) if self.received else None
 
     def end_by_late_signal(self):
-        """The last exit handler of the `rifi` process (registered first).  After a command
-        that ended by a signal the stop signals are ignored: that status stands.  Otherwise a
-        signal held after the command returned (while its exit handlers ran), or one that
-        comes from now on (the interpreter's finalization), ends the process by that signal,
-        with its status (128 + n to a shell), after one line.  Dispositions, not a mask:
-        another thread (numpy's, a pool's) takes a signal the main thread blocks."""
+        """The last exit handler of the `rifi` process (registered first).  A signal held
+        after the command returned (while its exit handlers ran) ends the process by that
+        signal, with its status (128 + n to a shell), after one line; else the process ends
+        here with the command's status, without the interpreter's own finalization (in
+        which a signal would meet the default action, or be dropped): stdio flushed,
+        os._exit.  Where the command returned no status (an exception, argparse's exit),
+        the interpreter finishes as usual, the default actions back."""
         if self.received:
             _forget_unhandled_keyboard_interrupt()
-        if self.status > 128:
-            for sig in self.SIGNALS:
-                signal.signal(sig, signal.SIG_IGN)   # the finalization leaves ignored ones
+        if self.status is None:
+            for sig in self.old:
+                signal.signal(sig, signal.SIG_DFL)
             return
-        self.exiting = True
+        _flush_all()                # before the last look at the signals: then at once out
         late = self.take_pending()
-        if late:
+        if late and self.status <= 128:
             self._exit_by(late[0])
+        os._exit(self.status)
 
     def _exit_by(self, signum):
-        try:
-            sys.stdout.flush()
-        except (OSError, ValueError):
-            pass
+        _flush_all()
         say(f"rifi{' ' + self.command if self.command else ''}: "
             f"{signal.Signals(signum).name} came as it exited, its work done (exit status "
             f"{self.status} before it)")
         signal.signal(signum, signal.SIG_DFL)
         signal.raise_signal(signum)
+
+
+def _flush_all():
+    """Python's stdout and stderr, then the C library's streams (what C code printed)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    try:
+        import ctypes
+        ctypes.CDLL(None).fflush(None)
+    except (AttributeError, OSError):
+        pass
 
 
 def _forget_unhandled_keyboard_interrupt():
@@ -204,3 +225,76 @@ def start_parent_watchdog(parent, on_death, period=0.5):
             time.sleep(period)
         on_death()
     threading.Thread(target=watch, name="rifi-parent-watchdog", daemon=True).start()
+
+
+@contextlib.contextmanager
+def signals_held(held):
+    """SIGINT, SIGTERM and SIGHUP recorded (into the list held), not acted on, while a Dask
+    LocalCluster starts: an exception inside Dask's start-up leaves nannies half-made, with
+    tracebacks of their own.  The third restores the default actions (a hung start)."""
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def record(signum, frame):
+        held.append(signum)
+        if len(held) >= 3:
+            for sig in old:
+                signal.signal(sig, signal.SIG_DFL)
+    old = {sig: signal.signal(sig, record) for sig in sigs
+           if signal.getsignal(sig) != signal.SIG_IGN}     # ignored ones stay so
+    try:
+        yield held
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+#: what a child of multiprocessing's spawn starts with blocked (see spawn_with_signals_blocked)
+BLOCKED_AT_SPAWN = {signal.SIGINT, signal.SIGHUP}
+#: and a --jobs pool's worker (SIGTERM too: the executor's interrupt_workers must not end a
+#: worker half-started)
+POOL_BLOCKED = BLOCKED_AT_SPAWN | {signal.SIGTERM}
+_SPAWNING = {}      # thread id -> the extra signals blocked for the children it spawns
+
+
+@contextlib.contextmanager
+def pool_spawns():
+    """The workers this thread spawns meanwhile are a --jobs pool's: POOL_BLOCKED."""
+    import threading
+    me = threading.get_ident()
+    _SPAWNING[me] = POOL_BLOCKED
+    try:
+        yield
+    finally:
+        _SPAWNING.pop(me, None)
+
+
+def spawn_with_signals_blocked():
+    """multiprocessing's spawn (util.spawnv_passfds: the fork and exec of every child it
+    starts, a --jobs pool's workers, a LocalCluster's, the resource tracker) with SIGINT and
+    SIGHUP blocked in the spawning thread, once for the process.  The child inherits the
+    mask: a terminal's Ctrl-C or hang-up, sent to the whole process group, cannot reach one
+    half-started (a KeyboardInterrupt traceback from its bootstrap) nor the resource tracker
+    (killed by SIGHUP, it left KeyError tracebacks of its successor); a worker ignores them,
+    then unblocks them (cosim.studies.executor's worker initializer; a LocalCluster's worker
+    when it imports rifi's main module: ignore_in_spawned_worker).  The parent decides what
+    stops, and gets its signal at once.  SIGTERM stays, but for a pool's workers
+    (pool_spawns): Dask's nannies stop their workers with it."""
+    from multiprocessing import util
+    spawn = util.spawnv_passfds
+    if getattr(spawn, "rifi_sigint_blocked", False):
+        return
+
+    def spawnv_passfds(path, args, passfds):
+        import threading
+        extra = _SPAWNING.get(threading.get_ident(), ())
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, BLOCKED_AT_SPAWN | set(extra))
+        try:
+            return spawn(path, args, passfds)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    spawnv_passfds.rifi_sigint_blocked = True
+    util.spawnv_passfds = spawnv_passfds

@@ -145,8 +145,6 @@ def previous(tmp_path):
 
 
 # --------------------------------------------------------------------------- signals
-@pytest.mark.slow        # fails about 1 run in 5: a signal between Python's SIGINT handler and
-                         # rifi's gives a traceback (issue 25 open); `make faults` runs it
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_a_signal_at_start_up_is_one_line_and_writes_nothing(previous, sig):
     out, before = previous
@@ -398,15 +396,15 @@ def test_a_sweep_axis_too_large_is_refused_before_it_is_built(tmp_path, capsys):
     from cosim import cli
     sweep = tmp_path / "big.toml"
     sweep.write_text(f'scenario = "{SINGLE}"\n[grid]\n'
-                     '"arm1.kappa" = {{ linspace = [0.3, 1.7, 1e12] }}\n'.replace("{{", "{")
-                     .replace("}}", "}"))
+                     '"arm1.kappa" = { linspace = [0.3, 1.7, 1e12] }\n')
     t = time.perf_counter()
     assert cli.main(["sweep", str(sweep)]) == 2
     assert time.perf_counter() - t < 5
     line = one_line(capsys.readouterr().err)
     assert str(sweep) in line and "grid.arm1.kappa.linspace" in line and "1000000" in line
-    sweep.write_text(f'scenario = "{SINGLE}"\n[grid]\n"arm1.kappa" = '
-                     '{ linspace = [0.3, 1.7, 2000] }\n"arm1.b_ratio" = { linspace = [50, 70, 2000] }\n')
+    sweep.write_text(f'scenario = "{SINGLE}"\n[grid]\n'
+                     '"arm1.kappa" = { linspace = [0.3, 1.7, 2000] }\n'
+                     '"arm1.b_ratio" = { linspace = [50, 70, 2000] }\n')
     assert cli.main(["sweep", str(sweep)]) == 2
     line = one_line(capsys.readouterr().err)
     assert "grid:" in line and "2000 x 2000" in line, line
@@ -451,8 +449,9 @@ def _probe(args, out, before, delay, sigs, gap=0.003):
             (delay, sigs, p.returncode, err)        # signal came as it exited (then -n)
         said = ("nothing written", "the log is finished", "came as it exited")
         assert any(w in lines[0] for w in said), (delay, sigs, err)
-    else:   # the interpreter's own finalization, after rifi's last exit handler: the
-        assert p.returncode in {-s for s in sigs}, (delay, sigs, p.returncode)   # default
+    else:   # a signal in the instant of the exit (after rifi's last look, or the kernel
+        assert p.returncode == 0 and status_of(out) == "completed", \
+            (delay, sigs, p.returncode)     # ending the process): the run done, its log
     assert not Path(f"{out}.partial").exists(), (delay, sigs, err)
     if out.read_bytes() != before:                  # replaced: by a finished log
         assert status_of(out) in ("interrupted", "completed"), (delay, sigs, err)
@@ -497,9 +496,13 @@ def test_a_signal_at_every_moment_of_a_sweep(tmp_path, sigs):
         _, err = p.communicate(timeout=300)
         if not was_alive:
             break
-        assert p.returncode in {128 + sigs[0], -sigs[0]}, (delay, p.returncode, err)
         assert len([ln for ln in err.splitlines() if ln.strip()]) <= 1, (delay, err)
         assert "Traceback" not in err, (delay, err)
+        if p.returncode == 0:      # the signal came as the process was leaving the kernel
+            from cosim.studies.sweep import read_table     # (os._exit done): all was done
+            assert not err and len(read_table(out / "sweep.parquet")) == 6, (delay, err)
+            break
+        assert p.returncode in {128 + s for s in sigs}, (delay, p.returncode, err)
         delay += 0.25
     assert delay > 1
 

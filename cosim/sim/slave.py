@@ -203,9 +203,12 @@ def defer_signals():
     def on_signal(signum, frame):
         stop_flag.append(signum)
         if len(stop_flag) >= 3:
-            for sig in STOP_SIGNALS:
+            for sig in old:
                 signal.signal(sig, signal.SIG_DFL)
-    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+    # a signal ignored by whoever started the process stays ignored (`nohup rifi run`: no
+    # SIGHUP; a shell script's `rifi run &`: no SIGINT), as Python itself leaves them
+    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS
+           if signal.getsignal(sig) != signal.SIG_IGN}
     for handler in {id(h): h for h in old.values()}.values():
         take = getattr(handler, "take_pending", None)
         if callable(take):

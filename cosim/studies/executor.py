@@ -31,9 +31,13 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
 from concurrent import futures as cf
 from concurrent.futures.process import BrokenProcessPool
+
+from cosim.signals import (BLOCKED_AT_SPAWN, POOL_BLOCKED, pool_spawns, signals_held,
+                           spawn_with_signals_blocked)
 
 __all__ = ["Executor", "ProcessExecutor", "DaskExecutor", "ExecutorError",
            "add_executor_options", "executor_from_args", "make_executor", "default_jobs"]
@@ -150,12 +154,15 @@ class ProcessExecutor(Executor):
         self._n = jobs
         self._ctx = mp.get_context("spawn")
         _quiet_tracker()
-        _spawn_with_sigint_blocked()       # see _worker_init
+        spawn_with_signals_blocked()       # see _worker_init
         self._pool = None
+        self._before = _child_pids()
         try:
-            self._pool = self._new_pool()
-            # start the processes now: start-up is measured here, not in the first task
-            for f in [self._pool.submit(_ping) for _ in range(jobs)]:
+            with pool_spawns():
+                self._pool = self._new_pool()
+                # start the processes now: start-up is measured here, not in the first task
+                futs = [self._pool.submit(_ping) for _ in range(jobs)]
+            for f in futs:
                 f.result()
         except BaseException:               # a signal (or an error) while they start
             self._abandon()
@@ -163,13 +170,21 @@ class ProcessExecutor(Executor):
         self.startup_time = time.perf_counter() - t
 
     def _abandon(self):
-        """Kill the workers and drop the pool: nothing of theirs is worth waiting for."""
-        if self._pool is None:
-            return
-        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
-            with contextlib.suppress(OSError, AttributeError, ValueError):
-                proc.kill()
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        """Kill the workers and drop the pool: nothing of theirs is worth waiting for.  Also
+        one being spawned when the signal came, not yet the pool's: multiprocessing's exit
+        handler would wait for it forever."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._kill_leftovers()
+
+    def _kill_leftovers(self):
+        """SIGKILL to every child this pool started that is still there (not the resource
+        tracker, which outlives the pool and ends with this process)."""
+        from multiprocessing import resource_tracker
+        tracker = getattr(getattr(resource_tracker, "_resource_tracker", None), "_pid", None)
+        for pid in _child_pids() - self._before - {tracker}:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
 
     def _new_pool(self):
         import threading
@@ -187,14 +202,15 @@ class ProcessExecutor(Executor):
         return f"{self._n} local process{'es' if self._n != 1 else ''}"
 
     def submit(self, fn, arg):
-        try:
-            return self._pool.submit(fn, arg)
-        except BrokenProcessPool:
-            # a worker died (an FMU crashed the process): the tasks it had are reported
-            # broken to the caller; the rest go to a new pool
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = self._new_pool()
-            return self._pool.submit(fn, arg)
+        with pool_spawns():                # a submit may start a worker
+            try:
+                return self._pool.submit(fn, arg)
+            except BrokenProcessPool:
+                # a worker died (an FMU crashed the process): the tasks it had are reported
+                # broken to the caller; the rest go to a new pool
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+                return self._pool.submit(fn, arg)
 
     def _wait_first(self, pending, timeout):
         return cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
@@ -210,6 +226,22 @@ class ProcessExecutor(Executor):
 
     def close(self):
         self._pool.shutdown(wait=True, cancel_futures=True)
+        # a worker the pool lost track of (CPython 3.11's manager thread can die of an
+        # InvalidStateError when a worker dies as futures are cancelled) would be waited for
+        # forever by multiprocessing's exit handler
+        self._kill_leftovers()
+
+
+def _child_pids():
+    """The pids of this process's children (Linux: /proc/self/task/*/children), else none."""
+    pids = set()
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            with open(f"/proc/self/task/{tid}/children") as f:
+                pids.update(int(p) for p in f.read().split())
+    except OSError:
+        pass
+    return pids
 
 
 def _quiet_tracker():
@@ -227,12 +259,18 @@ def _worker_init(parent=None, by_kernel=True):
     # Ctrl-C reaches every process of the terminal's group: an idle worker ignores it (the
     # parent decides what stops); during a run the master installs its own handler, which
     # ends the run cleanly at the next step, and restores this one afterwards
-    # (SIGHUP, and SIGTERM when idle, too: interrupt_workers' SIGTERM is for a running task)
-    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+    # (SIGHUP too; SIGTERM when idle is caught and dropped, not ignored: interrupt_workers'
+    # SIGTERM is for a running task, whose master takes it, and takes no ignored signal)
+    for sig in BLOCKED_AT_SPAWN:
         signal.signal(sig, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED_AT_SPAWN)   # _spawn_with_sigint_blocked
+    signal.signal(signal.SIGTERM, _idle_worker_signal)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, POOL_BLOCKED)   # spawn_with_signals_blocked
     if parent is not None:
         die_with_parent(parent, by_kernel)
+
+
+def _idle_worker_signal(signum, frame):
+    """An idle pool worker's SIGTERM: nothing to stop (the parent ends the pool)."""
 
 
 def die_with_parent(parent, by_kernel=True):
@@ -271,11 +309,14 @@ class DaskExecutor(Executor):
             n = _positive_int(address[6:], f"--dask {address}")
             # single-threaded worker processes: the FMUs (pythonfmu, one embedded Python)
             # are not meant to step in two threads of one process at once
+            # the workers log nothing below CRITICAL: a task's error is its point's row, and
+            # a worker's heartbeat that finds the scheduler closed first (a sweep stopped by
+            # a signal while points run) is no error of the sweep
             # a terminal's Ctrl-C reaches the whole process group, and the parent decides
             # what stops (it closes the cluster); a worker would otherwise print the
             # KeyboardInterrupt traceback of its event loop: the workers start with SIGINT
-            # blocked (_spawn_with_sigint_blocked), then ignore it.  A signal to this process
-            # while the cluster starts is held and acted on once it is up (_signals_held)
+            # blocked (spawn_with_signals_blocked), then ignore it.  A signal to this process
+            # while the cluster starts is held and acted on once it is up (signals_held)
             # every socket on ``host`` (127.0.0.1 unless --dask-host says otherwise): the
             # scheduler, the nannies, the workers and the scheduler's HTTP routes (health,
             # metrics; the dashboard only with --dashboard), each on a free port, not 8786 /
@@ -283,16 +324,16 @@ class DaskExecutor(Executor):
             http = f"{_bracketed(host)}:0"
             self.client = None
             _quiet_tracker()
-            _spawn_with_sigint_blocked()
+            spawn_with_signals_blocked()
             held = []
             try:
-                with _signals_held(held):
+                with signals_held(held):
                     self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
                                                  processes=True, host=host,
                                                  dashboard_address=None,
                                                  scheduler_kwargs={"dashboard_address": http,
                                                                    "dashboard": dashboard},
-                                                 silence_logs=logging.ERROR)
+                                                 silence_logs=logging.CRITICAL)
                     self.client = Client(self._cluster)
                 if held:                    # a signal while it started: acted on now, by
                     self.close()            # the handler in place (rifi's: one line)
@@ -361,59 +402,6 @@ class DaskExecutor(Executor):
         finally:
             if self._cluster is not None:
                 self._cluster.close()
-
-
-@contextlib.contextmanager
-def _signals_held(held):
-    """SIGINT, SIGTERM and SIGHUP recorded (into the list held), not acted on, while a Dask
-    LocalCluster starts: an exception inside Dask's start-up leaves nannies half-made, with
-    tracebacks of their own.  The third restores the default actions (a hung start)."""
-    import threading
-    if threading.current_thread() is not threading.main_thread():
-        yield held
-        return
-    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-    def record(signum, frame):
-        held.append(signum)
-        if len(held) >= 3:
-            for sig in sigs:
-                signal.signal(sig, signal.SIG_DFL)
-    old = {sig: signal.signal(sig, record) for sig in sigs}
-    try:
-        yield held
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-
-
-#: what a child of multiprocessing's spawn starts with blocked (see _spawn_with_sigint_blocked)
-_BLOCKED_AT_SPAWN = {signal.SIGINT, signal.SIGHUP}
-
-
-def _spawn_with_sigint_blocked():
-    """multiprocessing's spawn (util.spawnv_passfds: the fork and exec of every child it
-    starts, a --jobs pool's workers, a LocalCluster's, the resource tracker) with SIGINT and
-    SIGHUP blocked in the spawning thread, once for the process.  The child inherits the
-    mask: a terminal's Ctrl-C or hang-up, sent to the whole process group, cannot reach one
-    half-started (a KeyboardInterrupt traceback from its bootstrap) nor the resource tracker
-    (killed by SIGHUP, it left KeyError tracebacks of its successor); a worker ignores them,
-    then unblocks them (_worker_init; a LocalCluster's worker when it imports rifi's main
-    module, cosim.cli._spawned_worker).  The parent decides what stops, and gets its signal
-    at once.  SIGTERM stays: Dask's nannies stop their workers with it."""
-    from multiprocessing import util
-    spawn = util.spawnv_passfds
-    if getattr(spawn, "rifi_sigint_blocked", False):
-        return
-
-    def spawnv_passfds(path, args, passfds):
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED_AT_SPAWN)
-        try:
-            return spawn(path, args, passfds)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-    spawnv_passfds.rifi_sigint_blocked = True
-    util.spawnv_passfds = spawnv_passfds
 
 
 def _positive_int(text, what):
