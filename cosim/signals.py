@@ -227,6 +227,21 @@ def start_parent_watchdog(parent, on_death, period=0.5):
     threading.Thread(target=watch, name="rifi-parent-watchdog", daemon=True).start()
 
 
+def record_signals(into, sigs=(signal.SIGINT, signal.SIGTERM, signal.SIGHUP)) -> dict:
+    """Install a handler that only appends each stop signal to the list ``into``; the third
+    restores the default actions (so that a fourth ends a hung process).  A signal ignored by
+    whoever started the process stays ignored (`nohup`, a script's `rifi ... &`), as Python
+    itself leaves them.  Returns the handlers replaced, {signal: handler}."""
+    def record(signum, frame):
+        into.append(signum)
+        if len(into) >= 3:
+            for sig in old:
+                signal.signal(sig, signal.SIG_DFL)
+    old = {sig: signal.signal(sig, record) for sig in sigs
+           if signal.getsignal(sig) != signal.SIG_IGN}
+    return old
+
+
 @contextlib.contextmanager
 def signals_held(held):
     """SIGINT, SIGTERM and SIGHUP recorded (into the list held), not acted on, while a Dask
@@ -236,15 +251,7 @@ def signals_held(held):
     if threading.current_thread() is not threading.main_thread():
         yield held
         return
-    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-    def record(signum, frame):
-        held.append(signum)
-        if len(held) >= 3:
-            for sig in old:
-                signal.signal(sig, signal.SIG_DFL)
-    old = {sig: signal.signal(sig, record) for sig in sigs
-           if signal.getsignal(sig) != signal.SIG_IGN}     # ignored ones stay so
+    old = record_signals(held)
     try:
         yield held
     finally:

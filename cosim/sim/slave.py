@@ -200,20 +200,14 @@ def defer_signals():
     if threading.current_thread() is not threading.main_thread():
         return stop_flag, None
 
-    def on_signal(signum, frame):
-        stop_flag.append(signum)
-        if len(stop_flag) >= 3:
-            for sig in old:
-                signal.signal(sig, signal.SIG_DFL)
-    # a signal ignored by whoever started the process stays ignored (`nohup rifi run`: no
-    # SIGHUP; a shell script's `rifi run &`: no SIGINT), as Python itself leaves them
-    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS
-           if signal.getsignal(sig) != signal.SIG_IGN}
+    from cosim.signals import record_signals
+    old = record_signals(stop_flag, STOP_SIGNALS)
+    record = signal.getsignal(next(iter(old))) if old else None    # the recording handler
     for handler in {id(h): h for h in old.values()}.values():
         take = getattr(handler, "take_pending", None)
         if callable(take):
             for signum in take():
-                on_signal(signum, None)
+                record(signum, None)
     return stop_flag, old
 
 
