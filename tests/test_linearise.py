@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cosim.theory import linearise as L
-from cosim.theory.loops import build_loop, radius_bound  # noqa: F401
+from cosim.theory.loops import bracket_radii, build_loop, radius_bound  # noqa: F401
 from cosim.reproduce.experiments import SCENARIOS
 from cosim.scenario import Scenario
 from cosim.theory.predict import predict
@@ -32,13 +32,13 @@ def test_radius_crosses_one_at_the_simulated_bound(loop):
     run). The exact linearisation crosses at 2.761, 2.2 % above the bracket: this is the steepest
     stretch of the bound against stiffness (d kappa*/d ln k = 4.2 at 1e6 N/m, c = 650 N s/m,
     cosim.reproduce.curves), where 1.3 % in the contact's effective stiffness moves kappa* by 2 %.
-    So: stable 3 % above the bracket, unstable 1 % below it."""
-    rho = {}
-    for kappa in (2.65 * 0.99, 2.70 * 1.03):
-        loop.set_impedance(kappa=kappa)
-        rho[kappa] = L.linearise(loop).radius
-    lo, hi = sorted(rho)
-    assert rho[lo] >= 1.0 > rho[hi], rho
+    So: stable 3 % above the bracket, unstable 1 % below it (bracket_radii, the check `rifi
+    reproduce` makes of a stored bound); a bracket wholly on the stable side does not hold."""
+    sc = Scenario.load(SCENARIOS / "single_arm_step.toml").with_values(ROW)
+    r = bracket_radii(sc, 2.65 * 0.99, 2.70 * 1.03, loop=loop)
+    assert r["holds"] and r["radius_lo"] >= 1.0 > r["radius_hi"], r
+    above = bracket_radii(sc, 2.70 * 1.03, 3.0, loop=loop, delta=r["fd_step"])
+    assert not above["holds"] and above["radius_lo"] < 1.0, above
 
 
 def test_exact_and_improved_analytic_radius_agree(loop):

@@ -281,6 +281,36 @@ def test_experimental_sets_are_verified_rows_and_findings():
     assert ratio["outcome"] is False and "does **not** reproduce the experiment" in md
 
 
+def test_a_stored_model_value_is_checked_in_the_run():
+    """The dual set's stored row carries its model value's check (cosim.theory.loops.bracket_radii
+    at the run); a check that holds is a finding and a sentence, one that does not fails the exit status."""
+    import cosim.reproduce.experiments as X
+    from cosim.reproduce.findings import failures, findings
+    from cosim.reproduce.report import render_report
+    cases = {c.key: c for c in X.experimental_set_cases()}
+    for key, param in (("E2_kappa_set", "kappa"), ("E2_diagonal_set", "scale")):
+        chk = cases[key].stored["recheck"]
+        assert chk["param"] == param and chk["rtol"] == X.MODEL_RTOL and chk["delta"] == X.MODEL_DELTA["dual"]
+    assert cases["E1_kappa_set"].stored is None            # the single set is bisected on the FMUs
+    # stored rows with a check run first: they are the longest jobs
+    check = {"model": 0.8401, "rtol": 0.02, "param": "kappa", "lo": 0.8228, "hi": 0.8409, "seconds": 12.0}
+    row = {"key": "E2_kappa_set", "form": "kappa", "paper": "T2_kappa", "theorem": 2, "label": "E2_kappa_set",
+           "contact": "experimental_set", "command": "rifi bound ...",
+           "simulated": {"bound": 0.8246, "n_runs": 0, "stored": "the search"},
+           "theory": {"bound": 0.8401, "recheck": {**check, "radius_lo": 1.0067, "radius_hi": 0.9511, "holds": True}}}
+    res = {"runs": [], "bounds": [row]}
+    assert failures(res) == []
+    f = {x["name"]: x for x in findings(res)}["E2_kappa_set.model_recomputed"]
+    assert f["outcome"] is True
+    md = render_report({**res, "findings": findings(res)})
+    assert ("The stored model kappa* = 0.8401 was found again in this run: the exact linearisation's spectral "
+            "radius is 1.0067 at 0.8228 and 0.9511 at 0.8409") in md
+    row["theory"]["recheck"].update(radius_hi=1.002, holds=False)
+    assert failures(res) == [("E2_kappa_set", "the stored model value was not found again: radius 1.007 at "
+                              "0.8228, 1.002 at 0.8409 (expected >= 1, then < 1)")]
+    assert "was **not** found again" in render_report({**res, "findings": findings(res)})
+
+
 def _row(expect, bound=None, error=None, stable=(False, False)):
     runs = [{"value": v, "stable": s, "status": "completed" if s else "diverged", "t_end": 0.2 + v / 10}
             for v, s in zip((0.4, 1.6), stable)]

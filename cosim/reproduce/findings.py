@@ -117,6 +117,11 @@ def failures(results) -> list:
             bad.append((b["key"], b.get("error") or sim["error"]))
         elif sim.get("converged") is False:
             bad.append((b["key"], f"bisection not converged after {sim.get('n_runs')} runs"))
+        chk = (b.get("theory") or {}).get("recheck")
+        if chk is not None and not chk.get("holds"):
+            bad.append((b["key"], "the stored model value was not found again: " + (chk.get("error") or (
+                f"radius {chk['radius_lo']:.4g} at {chk['lo']:.4g}, {chk['radius_hi']:.4g} at {chk['hi']:.4g} "
+                "(expected >= 1, then < 1)"))))
     return bad
 
 
@@ -195,6 +200,12 @@ def _experimental_findings(results, bounds) -> list:
                         ok, "experimental"))
         if fit.get("untested_by_fit") == "ratio":     # two parameters on two targets: the ratio is left
             out.append(_fit_ratio(th, setup, rows, fit, thr))
+    for b in bounds.values():
+        chk = (b.get("theory") or {}).get("recheck")
+        if chk is not None:
+            out.append({**_rec(f"{b['key']}.model_recomputed", "model_recomputed", "the exact linearisation's "
+                               "radius >= 1 at model / (1 + rtol) and < 1 at model (this run)", chk.get("rtol"),
+                               chk, bool(chk.get("holds")), "experimental"), "row": b["label"]})
     cj = (results.get("experimental_sets") or {}).get("common_joints") or []
     both = [max(r["single"], r["dual"]) for r in cj if r.get("single") is not None and r.get("dual") is not None]
     if both and out:          # beside the sets' rows, in their section

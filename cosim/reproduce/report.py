@@ -173,7 +173,7 @@ def _experimental(results, w):
     w("`rifi explain-bounds` searched plausible plant parameters for each set-up (`scenarios/experimental_sets.toml`: "
       "what was searched, the command, the set and its model's bounds); here both bounds of each set are bisected "
       "on the FMUs, except where the set's plant sub-step is below 1e-4 s: its probes take minutes, and the "
-      "row (runs: stored) is the FMU bisection `rifi explain-bounds --verify` made and stored with the set. Diagonal rows: the scale s* along the paper's theoretical ray, and m1 = s* times its first "
+      "row (runs: stored) is the FMU bisection `rifi explain-bounds --verify` made and stored with the set, and the set's model values are checked in the run (findings `*.model_recomputed`). Diagonal rows: the scale s* along the paper's theoretical ray, and m1 = s* times its first "
       "element beside the paper's experimental m1.\n")
     w("| row | simulated (FMUs) | as m1 | paper experiment (quoted) | diff % | search's model | theory here | runs |")
     w("|---|---|---|---|---|---|---|---|")

@@ -186,6 +186,8 @@ def run_bound(case: X.BoundCase, outdir: str) -> dict:
         rec["simulated"] = {"bound": case.stored["bound"], "n_runs": 0, "stored": case.stored["source"],
                             "bound_values": spec.values(case.stored["bound"])}
         rec["theory"] = {"source": "the search's model, stored with the set", "bound": case.stored["model"]}
+        if case.stored.get("recheck") and case.stored.get("model") is not None:
+            rec["theory"]["recheck"] = _recheck(spec, case.stored)
         rec["wall_time"] = time.perf_counter() - t0
         return jsonable(rec)
     try:
@@ -207,6 +209,21 @@ def run_bound(case: X.BoundCase, outdir: str) -> dict:
     rec["wall_time"] = time.perf_counter() - t0
     rec["theory"] = _bound_theory(case, (rec.get("simulated") or {}).get("bound"))
     return jsonable(rec)
+
+
+def _recheck(spec, stored) -> dict:
+    """The stored model value b of a set found again in this run: the exact linearisation of the
+    row's scenario has radius >= 1 at b / (1 + rtol) and < 1 at b (each end moved out by 0.1 %:
+    b is stored to 4 digits), cosim.theory.loops.bracket_radii; ~10 s at the dual set's 5e-6 s."""
+    from cosim.theory.loops import bracket_radii
+    r, b = stored["recheck"], float(stored["model"])
+    t0 = time.perf_counter()
+    try:
+        out = bracket_radii(_scenario(spec.scenario, spec.overrides), float(f"{b / (1 + r['rtol']) / 1.001:.6g}"),
+                            float(f"{b * 1.001:.6g}"), r["param"], delta=r["delta"])
+    except Exception as e:  # noqa: BLE001 - recorded; failures() fails the exit status
+        out = {"holds": False, "error": f"{type(e).__name__}: {e}"}
+    return {**out, "model": b, "rtol": r["rtol"], "param": r["param"], "seconds": time.perf_counter() - t0}
 
 
 def setup_theory() -> dict:
@@ -310,7 +327,9 @@ def _reproduce(outdir, cases, bounds, followup, progress, executor):
         bounds = X.bound_cases() + X.experimental_set_cases() if bounds is None else bounds
         # longest first: bisections, the stiffest compliant ones first
         job = [str(out), str(fmu_dir)]
-        work = [("bound", b, *job) for b in sorted(bounds, key=lambda b: -(b.stiffness or 0.0))]
+        # a stored row's recheck (two linearisations at a fine sub-step, ~10-20 s) goes first
+        work = [("bound", b, *job) for b in sorted(bounds, key=lambda b: (not (b.stored or {}).get("recheck"),
+                                                                            -(b.stiffness or 0.0)))]
         work.insert(2, ("curves", _theory_job(bounds), *job))     # after the two longest
         work += [("run", c, *job) for c in cases]
         results = {"runs": [], "bounds": []}
@@ -458,7 +477,10 @@ def main(args) -> int:
             return
         if kind == "bound":
             sim = rec.get("simulated") or {}
-            msg = f"bound {rec['key']}: {fmt(sim.get('bound'))} ({sim.get('n_runs', 0)} runs)"
+            chk = (rec.get("theory") or {}).get("recheck")
+            runs = ("stored" + ("" if chk is None else "; model " + ("found again" if chk.get("holds") else "NOT found again"))
+                    if sim.get("stored") else f"{sim.get('n_runs', 0)} runs")
+            msg = f"bound {rec['key']}: {fmt(sim.get('bound'))} ({runs})"
         else:
             msg = f"run {rec['key']}: {rec.get('status', 'error')}"
         why = no_bound(rec) if kind == "bound" else None

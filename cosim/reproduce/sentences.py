@@ -273,7 +273,18 @@ def _s_common(f):
                    "No joint stiffness in the searched range explains both set-ups.")
 
 
-SENTENCES = {"agree": _s_agree, "arm_independent": _s_arm_independent, "moves_with_the_arm": _s_moves, "figures_vs_paper": _s_figures, "friction_gap": _s_friction, "reproduces": _s_reproduces, "fit_ratio": _s_fit_ratio, "common_joints": _s_common,
+def _s_recomputed(f):
+    i = f["inputs"]
+    what = "kappa*" if i["param"] == "kappa" else "s"
+    if i.get("error"):
+        return f"The stored model {what} = {fmt(i['model'])} could not be checked in this run: {i['error']}."
+    return (f"The stored model {what} = {fmt(i['model'])} was " + ("found again" if f["outcome"] else "**not** found again")
+            + f" in this run: the exact linearisation's spectral radius is {i['radius_lo']:.4f} at {fmt(i['lo'])} and "
+            f"{i['radius_hi']:.4f} at {fmt(i['hi'])} (the model's {100 * i['rtol']:g} % bracket, each end moved out by "
+            f"0.1 %; {i['seconds']:.0f} s).")
+
+
+SENTENCES = {"model_recomputed": _s_recomputed, "agree": _s_agree, "arm_independent": _s_arm_independent, "moves_with_the_arm": _s_moves, "figures_vs_paper": _s_figures, "friction_gap": _s_friction, "reproduces": _s_reproduces, "fit_ratio": _s_fit_ratio, "common_joints": _s_common,
              "chosen_matches": _s_chosen, "others_match": _s_others,
              "free_space_stable": _s_free, "default_contact": _s_default, "as_predicted": _s_predicted,
              "decreasing": _s_decreasing, "pre_step_quiet": _s_quiet, "claims_met": _s_claims,

@@ -10,7 +10,7 @@ import numpy as np
 from cosim.theory.linearise import (SETTLE_KAPPA, SETTLE_TIME, Linearisation, Loop, jacobian,
                                     linearise, relative_difference)
 
-__all__ = ["build_loop", "radius_bound"]
+__all__ = ["build_loop", "radius_bound", "bracket_radii"]
 
 
 
@@ -48,29 +48,9 @@ def radius_bound(sc, lo, hi, rtol=1e-3, param="kappa", loop=None, delta=None, me
     bracket (the radius is continuous but kinks where the dominant eigenvalue changes; the
     clamp keeps the bracket shrinking): about half the probes for the same rtol.
     Returns {"bound", "bracket", "radius_lo", "radius_hi", "fd_step", "fd_agreement", "probes"}."""
-    from plant.errors import PlantError
     loop = build_loop(sc) if loop is None else loop
-    base, saved = loop.pack(), loop.impedance()
-    ray = loop.ray
-    probes, cache, step = [], {}, [delta]
-
-    def lin(v):
-        if v not in cache:
-            if param == "kappa":
-                loop.set_impedance(impedance_form="kappa", kappa=v)
-            else:
-                loop.set_impedance(impedance_form="diagonal", m_trans=v * ray[0], m_rot=v * ray[1])
-            near = min((u for u in cache if math.isfinite(cache[u].radius)),
-                       key=lambda u: abs(math.log(u / v)), default=None)
-            x0, A0 = (base, None) if near is None else (cache[near].x, cache[near].A)
-            try:
-                cache[v] = linearise(loop, x0, A0, step[0], check=False)
-                step[0] = cache[v].delta         # chosen once, at the first probe that linearises
-            except PlantError:   # the Newton path left the plant's range: unstable side
-                cache[v] = Linearisation(np.eye(1), base, math.inf, np.array([math.inf]), step[0] or 1e-8,
-                                         math.nan)
-            probes.append({"value": v, "radius": cache[v].radius, "fd_agreement": cache[v].agreement})
-        return cache[v]
+    saved = loop.impedance()
+    lin, probes, step = _prober(loop, param, delta)
 
     for _ in range(3):
         if lin(lo).radius >= 1.0:
@@ -108,3 +88,46 @@ def radius_bound(sc, lo, hi, rtol=1e-3, param="kappa", loop=None, delta=None, me
             "radius_hi": final.radius, "fd_step": delta, "fd_agreement": agreement,
             "fd_agreement_first": probes[0]["fd_agreement"], "probes": probes,
             "linearisation": final.record()}
+
+
+def _prober(loop, param, delta):
+    """(lin, probes, step): lin(v) is the exact linearisation with every arm's kappa (param
+    "kappa") or scale s along the loop's ray (param "scale") set to v, memoised, each from the
+    fixed point of the nearest value already linearised; probes lists them in order; step[0]
+    the finite-difference step (chosen at the first probe when delta is None)."""
+    from plant.errors import PlantError
+    base, ray = loop.pack(), loop.ray
+    probes, cache, step = [], {}, [delta]
+
+    def lin(v):
+        if v not in cache:
+            if param == "kappa":
+                loop.set_impedance(impedance_form="kappa", kappa=v)
+            else:
+                loop.set_impedance(impedance_form="diagonal", m_trans=v * ray[0], m_rot=v * ray[1])
+            near = min((u for u in cache if math.isfinite(cache[u].radius)),
+                       key=lambda u: abs(math.log(u / v)), default=None)
+            x0, A0 = (base, None) if near is None else (cache[near].x, cache[near].A)
+            try:
+                cache[v] = linearise(loop, x0, A0, step[0], check=False)
+                step[0] = cache[v].delta         # chosen once, at the first probe that linearises
+            except PlantError:   # the Newton path left the plant's range: unstable side
+                cache[v] = Linearisation(np.eye(1), base, math.inf, np.array([math.inf]), step[0] or 1e-8,
+                                         math.nan)
+            probes.append({"value": v, "radius": cache[v].radius, "fd_agreement": cache[v].agreement})
+        return cache[v]
+    return lin, probes, step
+
+
+def bracket_radii(sc, lo, hi, param="kappa", loop=None, delta=None) -> dict:
+    """The spectral radius of the exact linearisation at lo and at hi (param as
+    :func:`radius_bound`'s): a stored bound b was found again when the radius is >= 1 at
+    lo = b / (1 + rtol) and < 1 at hi = b, two linearisations instead of a bisection.
+    Returns {"lo", "hi", "radius_lo", "radius_hi", "holds", "fd_step"}."""
+    loop = build_loop(sc) if loop is None else loop
+    saved = loop.impedance()
+    lin, _, step = _prober(loop, param, delta)
+    r_lo, r_hi = lin(lo).radius, lin(hi).radius
+    loop.restore_impedance(saved)
+    return {"lo": lo, "hi": hi, "radius_lo": r_lo, "radius_hi": r_hi, "holds": bool(r_lo >= 1.0 > r_hi),
+            "fd_step": step[0]}
