@@ -16,9 +16,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 # The FMUs' loader (fmus/native/rifi_loader.c) and the tests' C FMI host need a C compiler
-# and Python's headers: installed from Debian's packages when missing (as root).
+# and Python's headers, the plant's compiled loop (plant/native) a C++ compiler: installed
+# from Debian's packages when missing (as root).
 $(SYSDEPS): | $(BIN)/python
 	@need=""; command -v cc >/dev/null 2>&1 || need="gcc libc6-dev"; \
+	command -v g++ >/dev/null 2>&1 || command -v c++ >/dev/null 2>&1 || need="$$need g++"; \
 	$(BIN)/python -c "import sysconfig, os, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()['include'], 'Python.h')))" || need="$$need python3-dev"; \
 	if [ -n "$$need" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \

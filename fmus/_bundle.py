@@ -16,7 +16,10 @@ pythonfmu 0.7.0 from a staging folder that holds:
   same sources share the same name, i.e. the same code).  pythonfmu's own package is shared
   by every FMU of a process; an FMU refuses to start beside another pythonfmu version;
 * ``resources/requirements.txt`` (the third-party packages the bundled code imports) and
-  ``rifi_build.json``: model, source hash, GUID (uuid5 of the hash: same sources, same GUID).
+  ``rifi_build.json``: model, source hash, GUID (uuid5 of the hash: same sources, same GUID);
+* in the bundled ``plant/native/build/``, the plant's compiled sub-step loop (plant/native:
+  ``rifi_dynamics-<key>.so`` and its record, found beside the bundled package at run time) when
+  :func:`compile_dynamics` could build it; without it the plant runs its Python loop.
 
 pythonfmu's zip is then completed (:func:`build_models`, ``_finish``):
 
@@ -35,7 +38,8 @@ pythonfmu's zip is then completed (:func:`build_models`, ``_finish``):
 
 The hash of a model's inputs (:func:`source_hash`: its sources, build_fmus.py and this file, the
 loader's C source, fmus/_docs.py, the target Python, the pythonfmu version, pyproject's
-dependency pins, the user's robots) names its private package and its GUID.
+dependency pins, the user's robots, the native library it bundles) names its private package and
+its GUID.
 """
 
 from __future__ import annotations
@@ -57,7 +61,7 @@ from fmus import MODELS
 
 __all__ = ["BuildError", "ROOT", "MACHINERY", "LOADER", "DOCS", "DISTRIBUTIONS", "DATA_SUFFIXES",
            "PLATFORM", "python_info", "source_hash", "private_package", "guid", "requirements",
-           "compile_loader", "build_models"]
+           "compile_loader", "compile_dynamics", "native_record", "build_models"]
 
 ROOT = Path(__file__).resolve().parent.parent
 #: the build's own sources: in every FMU's hash, not bundled as code
@@ -93,8 +97,9 @@ def _py_files(package: str) -> list[Path]:
     return sorted(p for p in (ROOT / package).rglob("*.py") if "__pycache__" not in p.parts)
 
 
-#: data files the bundled packages read at run time (the robots: plant/robots/NAME.urdf + .toml)
-DATA_SUFFIXES = (".urdf", ".toml")
+#: data files the bundled packages read at run time (the robots: plant/robots/NAME.urdf + .toml;
+#: plant/native/rifi_dynamics.cpp, whose hash the native library's record is checked against)
+DATA_SUFFIXES = (".urdf", ".toml", ".cpp")
 
 
 def _data_files(package: str) -> list[Path]:
@@ -137,6 +142,9 @@ def source_hash(model: str, python: dict | None = None, robots: dict | None = No
     h.update(json.dumps(python, sort_keys=True).encode() + b"\0")
     for f in _inputs(model):
         h.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes() + b"\0")
+    if "plant" in MODELS[model][2]:     # the native library it bundles (or none)
+        rec = native_record()
+        h.update(f"native {rec['library'] if rec else 'none'}".encode() + b"\0")
     if robots and "plant" in MODELS[model][2]:
         for name in sorted(robots):       # the user's robots, by the name the FMU gives them
             urdf = Path(robots[name])
@@ -198,6 +206,53 @@ def compile_loader(python: dict, where: Path) -> Path:
     return out
 
 
+def _native():
+    sys.path.insert(0, str(ROOT))
+    try:
+        from plant import native
+    finally:
+        sys.path.remove(str(ROOT))
+    return native
+
+
+def compile_dynamics(log=print) -> Path | None:
+    """The plant's native sub-step loop (plant/native/rifi_dynamics.cpp) built into
+    plant/native/build/ (cached by content; ~45 s the first time), or None with a warning that
+    says what is missing (no g++, no headers): the FMUs then run the plant's Python loop."""
+    native = _native()
+    try:
+        return native.build(log=log)
+    except native.NativeBuildError as e:
+        print(f"warning: the FMUs will run the plant's Python loop: {e}", file=sys.stderr)
+        return None
+
+
+def native_record() -> dict | None:
+    """The record of the native library built from the current plant/native source, or None."""
+    return _native().record()
+
+
+def _copy_native(private: Path) -> None:
+    """The current native library and its record into the bundled plant/native/build/."""
+    native = _native()
+    rec = native.record()
+    if rec is None:
+        return
+    dest = private / "plant" / "native" / native.BUILD.name
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in (rec["library"], native.RECORD.name):
+        shutil.copy2(native.BUILD / name, dest / name)
+
+
+def _ignore_in_bundle(folder, names):
+    """What the bundled packages leave out: caches, tests, plant/native's build folder (the
+    current library alone is copied, _copy_native)."""
+    out = {n for n in names if n in ("__pycache__", "tests") or n.endswith(".pyc")}
+    if Path(folder).resolve() == ROOT / "plant" / "native" and "build" in names:
+        out.add("build")
+    return out
+
+
 _BUNDLED_IMPORT = re.compile(r"^([ \t]*)(from|import)[ \t]+(controllers|plant|fmus)\b", re.M)
 
 
@@ -233,8 +288,9 @@ def _stage(model: str, where: Path, python: dict, robots: dict | None = None) ->
     for m in MACHINERY:
         shutil.copy2(ROOT / m, private / m)
     for pkg in packages:
-        shutil.copytree(ROOT / pkg, private / pkg,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "tests"))
+        shutil.copytree(ROOT / pkg, private / pkg, ignore=_ignore_in_bundle)
+    if "plant" in packages:
+        _copy_native(private)
     if robots and "plant" in packages:
         for name, urdf in sorted(robots.items()):
             urdf = Path(urdf)

@@ -46,6 +46,12 @@ then the sensor spring's force, what the JR3 reads.
 FMU use: ``advance`` is ``step`` without building the outputs; ``outputs_flat`` and
 ``link_poses_flat`` give the same numbers as flat lists of floats (the FMU's value list).
 
+Native loop: with the rigid grasp (free or clamped rod, rigid or flexible joints, friction or
+not) ``advance``, the drift and ``link_poses_flat`` run in plant.native's compiled loop when it
+is built (``make build``), the same operations as the Python loop here (which stays the
+reference, and runs the other cases): equal to rounding (tests/test_native_dynamics.py).
+RIFI_NATIVE=0 forces the Python loop.
+
 Outputs: wrench_i is the wrench end effector i EXERTS on the object, world axes, about its
 tool point, as acting during the last sub-step. Before the first step the held torques are
 tau_i = g_i(q_i) + J_i^T w_i with w_i the equal share (0, 0, W/2, 0, 0, 0) of the weight at the
@@ -62,16 +68,17 @@ import pinocchio as pin
 
 from . import _common as C
 from . import layout
+from . import native
 from .errors import PlantError
 from .flexible_joints import JOINT_MODELS, FlexibleJoints
 from .dual_arm_params import GRASP_MODELS, OBJECT_CONSTRAINTS, DualArmObjectParams
-from .dual_model import (GRAVITY, ROD_RADIUS, ROT_STIFFNESS_RADIUS, build_model, grasp_deflections,
+from .dual_model import (GRAVITY, ROD_RADIUS, ROT_STIFFNESS_RADIUS, build_model,
                          grasp_drift, rigid_constraints, rigid_grasp_wrenches, rod_inertia,
                          rod_twist_world, spring_omega)
 from .robot import Arm, RobotFriction
-from .poses import (UpperToFull, as_se3, frame_pose_list, frame_poses,
-                      pose_to_se3, se3_to_pose)
-from .sensor_spring import SensorStiffness, SeriesSpring, end_force, implicit_spring_dv
+from .poses import UpperToFull, as_se3, frame_pose_list, pose_to_se3, se3_to_pose
+from .dual_springs import GraspSprings
+from .sensor_spring import SensorStiffness
 from .sensors import Encoder, ForceTorqueSensor
 
 __all__ = ["DualArmObjectParams", "DualArmObject", "DualOutputs", "GRASP_MODELS", "OBJECT_CONSTRAINTS",
@@ -83,7 +90,7 @@ DualOutputs = namedtuple("DualOutputs", ["q1", "qd1", "wrench1", "q2", "qd2", "w
                                          "object_twist", "constraint_drift"])
 
 
-class DualArmObject:
+class DualArmObject(GraspSprings):
     """The dual-arm scene. See the module docstring for the models and conventions."""
 
     def __init__(self, params=None):
@@ -159,30 +166,6 @@ class DualArmObject:
         return np.concatenate([self.arms[i].gravity(qs[i]) + self.arms[i].jacobian(qs[i]).T @ w[i]
                                for i in range(2)])
 
-    def _set_springs(self, sensor):
-        """Stiffness and damping of the grasp springs (DualArmObjectParams' defaults), or the
-        sensor spring alone (rigid grasp), or the sensor in series with the grasp spring
-        (SeriesSpring, its deflections a state); _k, _kr the effective stiffnesses."""
-        p = self.params
-        k = float(p.grasp_stiffness)
-        kr = float(p.grasp_rot_stiffness) if p.grasp_rot_stiffness is not None else k * ROT_STIFFNESS_RADIUS ** 2
-        c = float(p.grasp_damping) if p.grasp_damping is not None else 0.4 * math.sqrt(k * self.mass / 2.0)
-        cr = c * ROT_STIFFNESS_RADIUS ** 2 if p.grasp_rot_stiffness is None else (c * kr / k)
-        self._K12 = np.tile([k, k, k, kr, kr, kr], 2)
-        self._C12 = np.tile([c, c, c, cr, cr, cr], 2)
-        self._series = None
-        self._sensor_alone = False
-        if not sensor.rigid:
-            ks, cs = np.tile(sensor.k, 2), np.tile(sensor.c, 2)
-            if p.grasp_model == "rigid":  # the sensor spring alone
-                self._K12, self._C12 = ks, cs
-                self._sensor_alone = True
-            else:  # the sensor in series with the grasp spring
-                self._series = SeriesSpring(ks, cs, self._K12, self._C12)
-                self._x = np.zeros(12)   # the sensors' deflections (world axes)
-        keff = self._K12 if self._series is None else self._series.k_eq
-        self._k, self._kr = float(keff[0]), float(keff[3])
-
     def _set_joint_model(self, q, qs, flexible):
         """Friction and the joint model: flexible joints (plant.flexible_joints, friction on
         the motors) or rigid ones; returns the largest sub-step they allow (accuracy of the
@@ -246,6 +229,19 @@ class DualArmObject:
         else:
             self._compliant_dv(self._q, self._v, s0, self.substep)
         self._set_wrenches(self._grasp_wrenches(), 0.0)
+        self._native, self._drift_native = self._native_dynamics(), None
+
+    def _native_dynamics(self):
+        """plant.native's loop for this plant when it is built and covers it (the rigid grasp),
+        else None (the Python loop)."""
+        if not self.rigid or not native.available():
+            return None
+        try:
+            return native.Dynamics(self.model, self._cmodels, self._kp, self._kd,
+                                   [self.model.frames[f] for f in self._pose_frames],
+                                   self._friction, self._flex, self.free)
+        except native.NativeUnsupported:
+            return None
 
     # --- dynamics of one sub-step ---------------------------------------------------------------
     def _accel(self, q, v, tau):
@@ -258,39 +254,6 @@ class DualArmObject:
         # eq. 1 for each arm, closed through the object (Newton-Euler of the free-flyer body)
         return pin.constraintDynamics(self.model, self.data, q, v, tau_full, self._cmodels, self._cdatas,
                                       self._prox)
-
-    def _compliant_dv(self, q, v, tau, h):
-        """Compliant grasp (or sensor springs): velocity increment of one linearly implicit
-        Euler sub-step (sensor_spring.implicit_spring_dv) of the springs between each tool and
-        its grasp frame (dual_model.grasp_deflections): spring wrench on tool i w_i = K e_i +
-        C G_i v, generalised force -sum G_i^T w_i. The arms' friction and the rest of the
-        dynamics are explicit, as in semi-implicit Euler."""
-        model, data = self.model, self.data
-        tau_full = self._tau_full
-        tau_full[:12] = tau - self._lfric(v[:12]) if self._lfric is not None else tau
-        pin.computeAllTerms(model, data, q, v)  # D (upper triangle), nle = C qd + g, joint Jacobians
-        M = self._full(data.M)
-        G, e = self._G, self._e
-        grasp_deflections(self._ids, data, self._oMg_fixed, G, e)
-        Gv = G @ v
-        if self._series is None:
-            K, Cd = self._K12, self._C12
-            w = K * e + Cd * Gv  # spring-damper wrenches on the tools (world, tool points): f~_i = -w_i (eq. 1)
-        else:  # sensor and grasp in series: F(t + h) = F0 x + K_eff e+ + C_eff e'+
-            _, K, Cd = self._series.coefficients(h)
-            w = self._series.force(self._x, e, Gv, h)  # the sensors' springs
-        dv = implicit_spring_dv(M, tau_full - data.nle, G, w, Gv, K, Cd, h)
-        if self._sensor_alone:  # the sensor reads the force of the sub-step (end_force)
-            w = end_force(e, G, v + dv, K, Cd, h)
-        self._spring = [w[:6].copy(), w[6:].copy()]
-        return dv
-
-    def _sensor_substep(self, v):
-        """Series sensors: their deflections x at the end of the sub-step that _compliant_dv
-        set up (e+ ~ e + h G v+, e'+ = G v+), v the sub-step's new velocity."""
-        Gv = self._G @ v
-        h = self._series.h
-        self._x = self._series.node(self._x, self._e + h * Gv, Gv, h)
 
     def _grasp_wrenches(self):
         """Wrench each end effector exerts on the object (world, about its tool point): one
@@ -309,6 +272,8 @@ class DualArmObject:
         self._wm_flat = wrenches if self._ft_ideal else None
 
     def _drift(self):
+        if self._drift_native is not None:   # the native loop's, as below
+            return self._drift_native
         if self.rigid:  # violation at the start of the last sub-step, from the constraint data
             # sums of squares on Python floats (fewer calls than two numpy dot products)
             a, b, c, d, e, f = self._cd[0].contact_placement_error.vector.tolist()
@@ -369,6 +334,8 @@ class DualArmObject:
         """step() without building the outputs (the FMU reads outputs_flat() instead)."""
         tau = C.check_tau_pair(tau1, tau2)
         dt, n, h = self._division(dt)
+        if self._native is not None:
+            return self._advance_native(tau, dt, n, h)
         model = self.model
         after = self._sensor_substep if self._series is not None else None
         if self._flex is not None:  # plant.flexible_joints, the object integrated with the links
@@ -409,14 +376,36 @@ class DualArmObject:
         ql, vl = q.tolist(), v.tolist()
         # any NaN or inf makes the sum non-finite
         if not math.isfinite(sum(ql) + sum(vl) + motors + sum(wrenches)):
-            raise PlantError(f"step produced a non-finite state with tau1={tau[:6].tolist()}, "
-                             f"tau2={tau[6:].tolist()}, dt={dt}")
+            self._non_finite(tau, dt)
         if self._flex is not None:
             self._flex.commit(th, w)
         self._q, self._v, self._tau = q, v, tau
         self._qv_flat = (ql, vl)
         self._set_wrenches(wrenches, dt)
         self._steps += 1
+
+    def _advance_native(self, tau, dt, n, h):
+        """advance() in plant.native's loop: from the state buffer that holds the state (or a
+        copy of it) into the other, so a non-finite step leaves the state as it was."""
+        nat, fx = self._native, self._flex
+        k = nat.slot(self._q, self._v, *((fx.theta, fx.w) if fx is not None else ()))
+        nat.tau[:] = tau
+        if nat.advance(k, n, h):
+            self._non_finite(tau, dt)
+        k = 1 - k
+        if fx is not None:
+            fx.commit(nat.theta[k], nat.w[k])
+        self._q, self._v, self._tau = nat.q[k], nat.v[k], tau
+        self._qv_flat = (self._q.tolist(), self._v.tolist())
+        out = nat.out.tolist()
+        self._drift_native = out[12]
+        self._set_wrenches(out[:12], dt)
+        self._steps += 1
+
+    @staticmethod
+    def _non_finite(tau, dt):
+        raise PlantError(f"step produced a non-finite state with tau1={tau[:6].tolist()}, "
+                         f"tau2={tau[6:].tolist()}, dt={dt}")
 
     def _h_vector(self, h):
         """An nv array of h (kept for the next step of the same h)."""
@@ -431,13 +420,18 @@ class DualArmObject:
 
     def link_poses(self):
         """((7, 7), (7, 7)): poses in world of links 1..6 and the tool of each arm."""
-        P = frame_poses(self.model, self.data, self._q, self._pose_frames)
+        P = np.array(self._pose_list()).reshape(-1, 7)
         return P[:7], P[7:]
 
     def link_poses_flat(self):
         """link_poses() as two flat lists of 49 floats (the FMU's output values)."""
-        P = frame_pose_list(self.model, self.data, self._q, self._pose_frames)
+        P = self._pose_list()
         return P[:49], P[49:]
+
+    def _pose_list(self):
+        if self._native is not None:   # the same numbers (plant.native)
+            return self._native.poses(self._q)
+        return frame_pose_list(self.model, self.data, self._q, self._pose_frames)
 
     @property
     def steps(self):

@@ -1,0 +1,322 @@
+"""The compiled sub-step loop of the dual-arm plant's rigid grasp (rifi_dynamics.cpp, which says
+what it computes and why) and its thin Python side: building it, loading it, one plant's handle.
+
+Building (:func:`build`): g++ (or $CXX) on rifi_dynamics.cpp with Pinocchio's, Eigen's and
+Boost's headers from the cmeel wheels (``cmeel.prefix/include`` beside a sys.path entry, where
+pin, cmeel-eigen and cmeel-boost install them); header-only, nothing of libpinocchio is linked.
+The library is cached in ``build/`` beside this file under a content key (the source, the
+compiler and its version, the flags, the headers' Pinocchio version), with ``rifi_dynamics.json``
+naming the current one; a file lock serialises concurrent builders. ``make build`` (build_fmus.py)
+builds it, and the FMUs that bundle ``plant`` carry it in their ``plant/native/build/``.
+
+Loading (:func:`load`, :func:`available`) never compiles: a hot path only ever finds the library
+built for this source and for the Pinocchio it runs with, or falls back to the Python loop.
+``RIFI_NATIVE=0`` in the environment forces the Python loop (comparisons, benchmarks).
+"""
+
+import ctypes
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PlantError
+
+__all__ = ["NativeBuildError", "NativeUnsupported", "SOURCE", "BUILD", "FLAGS", "build", "record",
+           "library_path", "load", "available", "enabled", "Dynamics"]
+
+HERE = Path(__file__).resolve().parent
+SOURCE = HERE / "rifi_dynamics.cpp"
+BUILD = HERE / "build"
+RECORD = BUILD / "rifi_dynamics.json"
+#: -O3: ~20 % faster than -O2 (5.6 against 7.0 us a sub-step), the same numbers; -ffp-contract=off:
+#: no fused multiply-add, the Python loop's roundings; the BOOST_* limits are
+#: the compile definitions Pinocchio's CMake target exports (pinocchioTargets.cmake)
+FLAGS = ("-O3", "-shared", "-fPIC", "-std=c++17", "-DNDEBUG", "-ffp-contract=off",
+         "-fvisibility=hidden", "-Wno-deprecated-declarations", "-s",
+         "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+         "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12")
+STATE_EXTRA = 24   # theta, w (12 each) after q, v in a state buffer
+N_OUT = 25         # wrenches (12), drift, lambda_c (12)
+#: pin joint short names -> rifi_dynamics.cpp's type codes (plant/robot_model.py's joints + the rod)
+JOINT_CODES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2,
+               "JointModelRevoluteUnaligned": 3, "JointModelPX": 4, "JointModelPY": 5,
+               "JointModelPZ": 6, "JointModelPrismaticUnaligned": 7, "JointModelFreeFlyer": 8}
+
+
+class NativeBuildError(PlantError):
+    """The native library cannot be built here; the message names what is missing."""
+
+
+class NativeUnsupported(PlantError):
+    """A model the native loop does not cover (the Python loop runs it)."""
+
+
+# --- building -----------------------------------------------------------------------------------
+def _source_digest():
+    return hashlib.sha256(SOURCE.read_bytes()).hexdigest()
+
+
+def include_dirs():
+    """[prefix/include, prefix/include/eigen3] of the cmeel prefix with Pinocchio's, Boost's and
+    Eigen's headers; NativeBuildError naming the missing ones."""
+    prefixes = [Path(p) / "cmeel.prefix" / "include" for p in sys.path if p]
+    need = {"pinocchio/multibody.hpp": "pinocchio's C++ headers (the pin wheel: pip install pin)",
+            "boost/variant.hpp": "Boost's headers (cmeel-boost, a dependency of pin)",
+            "eigen3/Eigen/Core": "Eigen's headers (pip install cmeel-eigen)"}
+    for inc in prefixes:
+        if all((inc / f).exists() for f in need):
+            return [inc, inc / "eigen3"]
+    found = [i for i in prefixes if i.is_dir()]
+    missing = [why for f, why in need.items() if not any((i / f).exists() for i in found)]
+    what = "; ".join(missing) or "one prefix with all of them"
+    where = ", ".join(map(str, found)) or "no cmeel.prefix/include on sys.path"
+    raise NativeBuildError(f"cannot build {SOURCE.name}: missing {what} (searched {where})")
+
+
+def compiler():
+    """(path, version line) of the C++ compiler: $CXX, g++ or c++; NativeBuildError if none."""
+    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+    path = shutil.which(cxx) if cxx else None
+    if not path:
+        raise NativeBuildError(f"no C++ compiler{f' ({cxx!r}, $CXX)' if cxx else ''}: {SOURCE.name} needs "
+                               "g++ (Debian: apt-get install g++) or set CXX; the plant runs its "
+                               "Python loop without it")
+    run = subprocess.run([path, "--version"], capture_output=True, text=True)
+    return path, (run.stdout.splitlines() or [""])[0]
+
+
+def _headers_version(inc):
+    for line in (inc / "pinocchio" / "config.hpp").read_text().splitlines():
+        if line.split()[:3] == ["#", "define", "PINOCCHIO_VERSION"] or \
+                line.split()[:2] == ["#define", "PINOCCHIO_VERSION"]:
+            return line.split()[-1].strip('"')
+    return "unknown"
+
+
+def record():
+    """The build record (rifi_dynamics.json) if it names a library of the current source that
+    exists, else None (no compiler or pinocchio needed: what the FMU bundler copies)."""
+    try:
+        rec = json.loads(RECORD.read_text())
+    except (OSError, ValueError):
+        return None
+    if rec.get("source") != _source_digest() or not (BUILD / rec.get("library", "")).is_file():
+        return None
+    return rec
+
+
+def build(force=False, log=None):
+    """Compile rifi_dynamics.cpp into build/ unless the library of this source, compiler, flags
+    and headers is there; return its path. NativeBuildError if g++ or the headers are absent."""
+    inc = include_dirs()
+    cxx, version = compiler()
+    flags = [*FLAGS, *(f"-I{i}" for i in inc)]
+    pin_version = _headers_version(inc[0])
+    digest = _source_digest()
+    key = hashlib.sha256(json.dumps([digest, cxx, version, flags, pin_version]).encode()).hexdigest()[:16]
+    out = BUILD / f"rifi_dynamics-{key}.so"
+    BUILD.mkdir(parents=True, exist_ok=True)
+    import fcntl
+    with open(BUILD / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)        # concurrent builders take turns
+        if force or not out.exists():
+            if log:
+                log(f"compiling {SOURCE.name} with {cxx} (~45 s, ~3 GB of memory)")
+            tmp = BUILD / f".{out.name}.{os.getpid()}"
+            run = subprocess.run([cxx, str(SOURCE), "-o", str(tmp), *flags], capture_output=True, text=True)
+            if run.returncode != 0:
+                tmp.unlink(missing_ok=True)
+                raise NativeBuildError(f"compiling {SOURCE.name} with {cxx} failed:\n{run.stderr[-3000:]}")
+            os.replace(tmp, out)
+        rec = {"library": out.name, "source": digest, "pinocchio": pin_version, "compiler": version}
+        tmp = BUILD / f".record.{os.getpid()}"
+        tmp.write_text(json.dumps(rec, indent=1) + "\n")
+        os.replace(tmp, RECORD)
+        for old in BUILD.glob("rifi_dynamics-*.so"):   # earlier builds (a loaded one stays mapped)
+            if old != out:
+                old.unlink(missing_ok=True)
+    return out
+
+
+# --- loading ------------------------------------------------------------------------------------
+_LIB = []   # [CDLL or None] once looked up
+
+
+def enabled():
+    """False when RIFI_NATIVE=0 asks for the Python loop."""
+    return os.environ.get("RIFI_NATIVE", "1").strip() != "0"
+
+
+def library_path():
+    """The built library of this source, or None (never compiles)."""
+    rec = record()
+    return None if rec is None else BUILD / rec["library"]
+
+
+def load():
+    """The loaded library (ctypes), or None if it is not built or was built for another Pinocchio
+    than the one this process runs (its numbers would not be the Python loop's)."""
+    if _LIB:
+        return _LIB[0]
+    lib = None
+    path = library_path()
+    if path is not None:
+        import pinocchio as pin
+        lib = ctypes.CDLL(str(path))
+        lib.rd_version.restype = ctypes.c_char_p
+        if lib.rd_version().decode() != pin.__version__:
+            lib = None
+        else:
+            _declare(lib)
+    _LIB.append(lib)
+    return lib
+
+
+def available():
+    """Whether the native loop will be used: built, loadable, and not disabled by RIFI_NATIVE=0."""
+    return enabled() and load() is not None
+
+
+def _declare(lib):
+    vp, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+    p = ctypes.c_void_p   # addresses are passed as ints (pre-computed once)
+    lib.rd_error.restype = ctypes.c_char_p
+    lib.rd_create.restype = vp
+    lib.rd_create.argtypes = [i, p, p, p, p, p, p, p, i, p, p, p, p, d, d, i]
+    lib.rd_set_friction.argtypes = [vp, p, p, p, d]
+    lib.rd_set_flexible.argtypes = [vp, p, p, p]
+    lib.rd_add_frame.argtypes = [vp, i, p]
+    lib.rd_bind.argtypes = [vp, p, p, p, p, p, p]
+    lib.rd_advance.argtypes = [vp, i, i, d]
+    lib.rd_poses.argtypes = [vp, i]
+    lib.rd_destroy.argtypes = [vp]
+
+
+def _addr(a):
+    return a.ctypes.data
+
+
+def _se3(M):
+    return np.concatenate([M.rotation.reshape(-1), M.translation])
+
+
+def model_arrays(model):
+    """The arrays rd_create rebuilds a pin.Model from (NativeUnsupported for another joint)."""
+    nj = model.njoints - 1
+    parent = np.array([model.parents[i] for i in range(1, nj + 1)], dtype=np.intc)
+    names = [model.joints[i].shortname() for i in range(1, nj + 1)]
+    if any(n not in JOINT_CODES for n in names):
+        raise NativeUnsupported(f"joint types {sorted(set(names) - set(JOINT_CODES))}")
+    types = np.array([JOINT_CODES[n] for n in names], dtype=np.intc)
+    axis = np.zeros(3 * nj)
+    for k, n in enumerate(names):
+        if n.endswith("Unaligned"):
+            axis[3 * k:3 * k + 3] = model.joints[k + 1].extract().axis
+    place = np.concatenate([_se3(model.jointPlacements[i]) for i in range(1, nj + 1)])
+    inert = np.concatenate([np.r_[Y.mass, Y.lever, Y.inertia.reshape(-1)]
+                            for Y in (model.inertias[i] for i in range(1, nj + 1))])
+    return nj, parent, types, axis, place, inert, np.array(model.armature, dtype=float), \
+        np.array(model.gravity.linear, dtype=float)
+
+
+class Dynamics:
+    """One plant's handle on the native loop, with its buffers bound once.
+
+    model, cmodels: the pin.Model and the CONTACT_6D constraint models (LOCAL) with Baumgarte
+    (kp, kd); frames: the pin.Frames whose world poses poses() returns; friction: a
+    plant.robot_model.Friction (on the links, or on the motors with flexible) or None;
+    flexible: a plant.flexible_joints.FlexibleJoints or None; free: the rod is a free flyer.
+
+    state[k] (k = 0, 1): [q, v, theta, w]; q[k], v[k], theta[k], w[k] are views of it. advance(k,
+    n, h) integrates from state[k] into state[1 - k]; out = [wrenches (12), drift, lambda (12)].
+    """
+
+    def __init__(self, model, cmodels, kp, kd, frames, friction=None, flexible=None, free=True):
+        self._args = (model, cmodels, kp, kd, frames, friction, flexible, free)
+        lib = load()
+        if lib is None:
+            raise NativeUnsupported("the native library is not built (make build)")
+        self._lib = lib
+        nj, parent, types, axis, place, inert, arm, grav = arrays = model_arrays(model)
+        c1 = np.array([c.joint1_id for c in cmodels], dtype=np.intc)
+        c2 = np.array([c.joint2_id for c in cmodels], dtype=np.intc)
+        p1 = np.concatenate([_se3(c.joint1_placement) for c in cmodels])
+        p2 = np.concatenate([_se3(c.joint2_placement) for c in cmodels])
+        self._keep = (arrays, c1, c2, p1, p2)
+        h = lib.rd_create(nj, _addr(parent), _addr(types), _addr(axis), _addr(place), _addr(inert),
+                          _addr(arm), _addr(grav), len(cmodels), _addr(c1), _addr(p1), _addr(c2),
+                          _addr(p2), float(kp), float(kd), int(bool(free)))
+        if not h:
+            raise PlantError(f"native dynamics: {lib.rd_error().decode()}")
+        self._h = h
+        if friction is not None:
+            fr = [np.ascontiguousarray(x, dtype=float) for x in (friction.visc, friction.mid, friction.half)]
+            lib.rd_set_friction(h, *map(_addr, fr), float(friction.inv_v0))
+        if flexible is not None:
+            fx = [np.ascontiguousarray(x, dtype=float) for x in (flexible.K, flexible.D, flexible.Binv)]
+            lib.rd_set_flexible(h, *map(_addr, fx))
+        for f in frames:
+            M = _se3(f.placement)   # referenced until the call returns (rd_add_frame copies it)
+            lib.rd_add_frame(h, int(f.parentJoint), _addr(M))
+        nq, nv = model.nq, model.nv
+        self.nq, self.nv, self.n_frames = nq, nv, len(frames)
+        self.state = (np.zeros(nq + nv + STATE_EXTRA), np.zeros(nq + nv + STATE_EXTRA))
+        self.q = tuple(s[:nq] for s in self.state)
+        self.v = tuple(s[nq:nq + nv] for s in self.state)
+        self.theta = tuple(s[nq + nv:nq + nv + 12] for s in self.state)
+        self.w = tuple(s[nq + nv + 12:] for s in self.state)
+        self.tau = np.zeros(12)
+        self.out = np.zeros(N_OUT)
+        self.poses_out = np.zeros(7 * len(frames))
+        self.qpose = np.zeros(nq)
+        lib.rd_bind(h, _addr(self.state[0]), _addr(self.state[1]), _addr(self.tau), _addr(self.out),
+                    _addr(self.poses_out), _addr(self.qpose))
+        self._advance = lib.rd_advance
+        self._poses = lib.rd_poses
+
+    def slot(self, q, v, theta=None, w=None):
+        """k such that (q, v, theta, w) are state[k]'s views; else they are copied into state[0]."""
+        for k in (0, 1):
+            if q is self.q[k] and v is self.v[k] and (theta is None or (theta is self.theta[k]
+                                                                        and w is self.w[k])):
+                return k
+        self.q[0][:] = q
+        self.v[0][:] = v
+        if theta is not None:
+            self.theta[0][:] = theta
+            self.w[0][:] = w
+        return 0
+
+    def advance(self, k, n, h):
+        """n sub-steps h from state[k] (tau held) into state[1 - k]: 0, or 1 if not finite."""
+        rc = self._advance(self._h, k, n, h)
+        if rc < 0:
+            raise PlantError(f"native dynamics: {self._lib.rd_error().decode()}")
+        return rc
+
+    def poses(self, q):
+        """The frames' poses at q as one list of 7 floats per frame (frame_pose_list's numbers)."""
+        k = 0 if q is self.q[0] else 1 if q is self.q[1] else 2
+        if k == 2:
+            self.qpose[:] = q
+        if self._poses(self._h, k) < 0:
+            raise PlantError(f"native dynamics: {self._lib.rd_error().decode()}")
+        return self.poses_out.tolist()
+
+    def __deepcopy__(self, memo):
+        """A handle of its own (two owners of one would free it twice)."""
+        return Dynamics(*self._args)
+
+    def __reduce__(self):
+        return Dynamics, self._args
+
+    def __del__(self):
+        h, self._h = getattr(self, "_h", None), None
+        if h:
+            self._lib.rd_destroy(h)
