@@ -98,8 +98,8 @@ def _py_files(package: str) -> list[Path]:
 
 
 #: data files the bundled packages read at run time (the robots: plant/robots/NAME.urdf + .toml;
-#: plant/native/rifi_dynamics.cpp, whose hash the native library's record is checked against)
-DATA_SUFFIXES = (".urdf", ".toml", ".cpp")
+#: plant/native/*.cpp and *.hpp, whose hash the native library's record is checked against)
+DATA_SUFFIXES = (".urdf", ".toml", ".cpp", ".hpp")
 
 
 def _data_files(package: str) -> list[Path]:
@@ -216,8 +216,8 @@ def _native():
 
 
 def compile_dynamics(log=print) -> Path | None:
-    """The plant's native sub-step loop (plant/native/rifi_dynamics.cpp) built into
-    plant/native/build/ (cached by content; ~45 s the first time), or None with a warning that
+    """The plants' native sub-step loops (plant/native/*.cpp) built into
+    plant/native/build/ (cached by content; ~90 s the first time), or None with a warning that
     says what is missing (no g++, no headers): the FMUs then run the plant's Python loop."""
     native = _native()
     try:

@@ -47,10 +47,12 @@ FMU use: ``advance`` is ``step`` without building the outputs; ``outputs_flat`` 
 ``link_poses_flat`` give the same numbers as flat lists of floats (the FMU's value list).
 
 Native loop: with the rigid grasp (free or clamped rod, rigid or flexible joints, friction or
-not) ``advance``, the drift and ``link_poses_flat`` run in plant.native's compiled loop when it
+not), and with the compliant grasp or the sensor spring alone on rigid joints (free or clamped
+rod), ``advance``, the drift and ``link_poses_flat`` run in plant.native's compiled loop when it
 is built (``make build``), the same operations as the Python loop here (which stays the
-reference, and runs the other cases): equal to rounding (tests/test_native_dynamics.py).
-RIFI_NATIVE=0 forces the Python loop.
+reference, and runs the other cases: series sensors, flexible joints on springs): equal to
+rounding (tests/test_native_dynamics.py, tests/test_native_contact.py). RIFI_NATIVE=0 forces
+the Python loop.
 
 Outputs: wrench_i is the wrench end effector i EXERTS on the object, world axes, about its
 tool point, as acting during the last sub-step. Before the first step the held torques are
@@ -232,14 +234,21 @@ class DualArmObject(GraspSprings):
         self._native, self._drift_native = self._native_dynamics(), None
 
     def _native_dynamics(self):
-        """plant.native's loop for this plant when it is built and covers it (the rigid grasp),
-        else None (the Python loop)."""
-        if not self.rigid or not native.available():
+        """plant.native's loop for this plant when it is built and covers it (the rigid grasp;
+        the grasp springs without series sensors, on rigid joints), else None (the Python loop)."""
+        springs, frames, ids = None, self.model.frames, self._ids
+        if not self.rigid:
+            if self._series is not None or self._flex is not None:
+                return None
+            springs = native.SpringSpec([frames[f] for f in ids.tool_fid],
+                                        [frames[f] for f in ids.grasp_fid] if self.free else None,
+                                        self._oMg_fixed, self._K12, self._C12, self._sensor_alone)
+        if not native.available():
             return None
         try:
-            return native.Dynamics(self.model, self._cmodels, self._kp, self._kd,
-                                   [self.model.frames[f] for f in self._pose_frames],
-                                   self._friction, self._flex, self.free)
+            return native.Dynamics(self.model, self._cmodels if self.rigid else (), self._kp, self._kd,
+                                   [frames[f] for f in self._pose_frames], self._friction, self._flex,
+                                   self.free, springs=springs)
         except native.NativeUnsupported:
             return None
 
@@ -399,6 +408,8 @@ class DualArmObject(GraspSprings):
         self._qv_flat = (self._q.tolist(), self._v.tolist())
         out = nat.out.tolist()
         self._drift_native = out[12]
+        if not self.rigid:   # the springs' forces of the last sub-step (get_state keeps them)
+            self._spring = [nat.out[13:19].copy(), nat.out[19:25].copy()]
         self._set_wrenches(out[:12], dt)
         self._steps += 1
 
@@ -475,6 +486,7 @@ class DualArmObject(GraspSprings):
         self._wm_flat = None
         if s["spring"] is not None:
             self._spring = s["spring"]
+            self._drift_native = None   # the drift of the springs is grasp_drift's at the new q
         for sensor, st in zip(self._ft, s["ft"]):
             sensor.set_state(st)
         if self._series is not None:

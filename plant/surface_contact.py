@@ -47,6 +47,12 @@ tool's effective mass along n at q0 (omega h = 0.2, well inside the stability li
 rigid models there is no contact stiffness: the default is RIGID_SUBSTEP_MAX (2.5 ms), also kept
 below the friction limit (see _common.friction_substep).
 
+Native loop: the weld and the compliant surface with rigid joints and the rigid sensor run
+their sub-steps, the tip position and the link poses in plant.native's compiled loop when it is
+built (``make build``), the same operations as the Python loop here, which stays the reference
+and runs the other cases (point, the sensor springs, flexible joints): equal to rounding
+(tests/test_native_contact.py). RIFI_NATIVE=0 forces the Python loop.
+
 Outputs: the wrench is the one the tool EXERTS on the surface, world axes, about the tool
 point, as acting during the last sub-step (for the rigid models, the constraint force at the
 start of that sub-step with the held tau). At rest with tau held, weld gives exactly
@@ -64,6 +70,7 @@ import pinocchio as pin
 
 from . import _common as C
 from . import layout
+from . import native
 from .errors import PlantError
 from .flexible_joints import JOINT_DAMPING, JOINT_MODELS, JOINT_STIFFNESS, FlexibleJoints, check_joint_params
 from .poses import UpperToFull, se3_to_pose
@@ -164,6 +171,23 @@ class SurfaceContact:
         self._set_substep(h_max)
         self._set_contact_model(sensor, oMtool0)
         self._init_state(q0, flexible)
+        self._native, self._poses = self._native_dynamics(), None
+
+    def _native_dynamics(self):
+        """plant.native's loop for this plant when it is built and covers it (the weld or the
+        compliant surface, rigid joints, a rigid sensor), else None (the Python loop)."""
+        kind = self._model_kind
+        if kind not in ("weld", "compliant") or self._flex is not None or not native.available():
+            return None
+        model, arm = self.model, self.arm
+        contact = None if kind == "weld" else native.ContactSpec(
+            model.frames[self._fid], self.normal, self._plane_offset, self._k, self._c)
+        try:
+            return native.Dynamics(model, self._cmodels if kind == "weld" else (), self._kp, self._kd,
+                                   [model.frames[f] for f in arm.link_frames + [arm.tool_frame]],
+                                   self._link_friction, None, False, model.nv, contact)
+        except native.NativeUnsupported:
+            return None
 
     def _set_normal_mass(self, q0, flexible):
         """normal_mass m_n = 1/(J_n D^-1 J_n^T) at q0, the tool's effective mass along the
@@ -344,9 +368,16 @@ class SurfaceContact:
 
     # --- public API -------------------------------------------------------------------------
     def outputs(self):
-        """SurfaceOutputs at the current time."""
-        pin.forwardKinematics(self.model, self.data, self._q)
-        tip = pin.updateFramePlacement(self.model, self.data, self._fid).translation.copy()
+        """SurfaceOutputs at the current time (native: the tip from the link poses, kept for
+        link_poses_flat)."""
+        if self._native is not None:
+            if self._poses is None:
+                self._poses = self._native.poses(self._q)
+            t = 7 * len(self.arm.link_frames)   # the tool frame's pose, after the links'
+            tip = np.array(self._poses[t:t + 3])
+        else:
+            pin.forwardKinematics(self.model, self.data, self._q)
+            tip = pin.updateFramePlacement(self.model, self.data, self._fid).translation.copy()
         if self._flex is not None:  # encoders and tachometers on the motors
             return SurfaceOutputs(self._flex.encoder(self._enc, 0), self._flex.w.copy(),
                                   self._wrench_meas.copy(), tip, bool(self._in_contact))
@@ -363,6 +394,8 @@ class SurfaceContact:
         tau = C.check_tau("tau", tau)
         dt, n, h = self._division(dt)
         self._h = h
+        if self._native is not None:
+            return self._step_native(tau, dt, n, h)
         after = self._sensor_substep if self._model_kind == "series" else None
         if self._flex is not None:
             q, v, th, w = self._flex.advance(tau, self._q.copy(), self._v.copy(), n, h,
@@ -391,13 +424,38 @@ class SurfaceContact:
         self._steps += 1
         return self.outputs()
 
+    def _step_native(self, tau, dt, n, h):
+        """step() in plant.native's loop: from the state buffer that holds the state (or a copy
+        of it) into the other, so a non-finite step leaves the state as it was."""
+        nat = self._native
+        k = nat.slot(self._q, self._v)
+        nat.tau[:] = tau
+        if nat.advance(k, n, h):
+            raise PlantError(f"step produced a non-finite state with tau={tau.tolist()}, dt={dt}: "
+                             f"q={nat.q[1 - k].tolist()}, qd={nat.v[1 - k].tolist()}")
+        k = 1 - k
+        out = nat.out.tolist()
+        contact = True
+        if self._model_kind == "compliant":   # what _contact_wrench reads, for the record
+            self._fn, self._touch = out[13], out[12] != 0.0
+            contact = self._touch
+        self._q, self._v, self._tau, self._poses = nat.q[k], nat.v[k], tau, None
+        self._wrench_true, self._in_contact = np.array(out[:6]), contact
+        self._wrench_meas = self._ft.measure(self._wrench_true, dt)
+        self._steps += 1
+        return self.outputs()
+
     def link_poses(self):
         """(7, 7) poses in world of links 1..6 and the tool."""
-        return self.arm.link_poses(self._q)
+        return np.array(self.link_poses_flat()).reshape(7, 7)
 
     def link_poses_flat(self):
         """link_poses() as one flat list of 49 floats, row-major (the FMU's output values)."""
-        return self.arm.link_pose_list(self._q)
+        if self._native is None:
+            return self.arm.link_pose_list(self._q)
+        if self._poses is None:   # the same numbers (plant.native), kept until q changes
+            self._poses = self._native.poses(self._q)
+        return list(self._poses)
 
     @property
     def tau_held(self):
@@ -429,6 +487,7 @@ class SurfaceContact:
         if self._flex is not None:
             self._flex.set_state(s)  # raises before any change if the motor state is missing
         self._q, self._v, self._tau = s["q"], s["v"], s["tau"]
+        self._poses = None
         self._steps = s["steps"]
         self._wrench_true, self._wrench_meas = s["wrench_true"], s["wrench_meas"]
         self._in_contact = s["in_contact"]

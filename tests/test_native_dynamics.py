@@ -1,5 +1,6 @@
 """plant.native (the rigid grasp's sub-step loop compiled against Pinocchio's templates) against
-the Python loop of plant.dual_arm_object it replaces.
+the Python loop of plant.dual_arm_object it replaces (the single arm's loops and the grasp
+springs: tests/test_native_contact.py).
 
 Where the two loops make the same IEEE operations they agree to the bit, and that is tested
 with ==: the rigid joints without friction (constraintDynamics, integrate and the products
@@ -49,7 +50,7 @@ FLOOR_FACTOR = 10.0
 
 @pytest.fixture(scope="module", autouse=True)
 def built():
-    """The library, built if it is not (cached: ~45 s only the first time)."""
+    """The library, built if it is not (cached: ~90 s only the first time)."""
     try:
         native.build()
     except native.NativeBuildError as e:
@@ -218,8 +219,8 @@ def test_state_round_trip_and_a_failed_step_leave_the_state(monkeypatch):
 def test_the_python_loop_runs_where_native_does_not_cover(monkeypatch):
     monkeypatch.setenv("RIFI_NATIVE", "1")
     assert DualArmObject(DualArmObjectParams())._native is not None
-    assert DualArmObject(DualArmObjectParams(grasp_model="compliant"))._native is None
-    assert DualArmObject(DualArmObjectParams(sensor_stiffness=1e6))._native is None
+    assert DualArmObject(DualArmObjectParams(grasp_model="compliant", sensor_stiffness=1e6))._native is None
+    assert DualArmObject(DualArmObjectParams(grasp_model="compliant", joint_model="flexible"))._native is None
     monkeypatch.setenv("RIFI_NATIVE", "0")
     assert not native.available()
     assert DualArmObject(DualArmObjectParams())._native is None
@@ -258,21 +259,25 @@ def test_missing_headers_are_named(monkeypatch, tmp_path):
         native.build()
 
 
-def test_the_dual_arm_fmu_bundles_and_uses_the_library(tmp_path):
-    """The DualArmObjectPlant FMU carries the library in its bundled plant/native/build/ and its
-    plant runs it there (in a fresh process, from the FMU's own package)."""
+@pytest.mark.parametrize("model, output", [("DualArmObjectPlant", "q1"), ("SurfaceContactPlant", "q")])
+def test_the_plant_fmus_bundle_and_use_the_library(tmp_path, model, output):
+    """The plant FMUs carry the library in their bundled plant/native/build/ (with the sources
+    and the header its record is checked against) and their plant runs it there (in a fresh
+    process, from the FMU's own package)."""
     import subprocess
     import build_fmus
-    path = build_fmus.build_all(models=["DualArmObjectPlant"], log=lambda *a: None)["DualArmObjectPlant"]
+    path = build_fmus.build_all(models=[model], log=lambda *a: None)[model]
     rec = native.record()
     with zipfile.ZipFile(path) as z:
         names = z.namelist()
     assert any(n.endswith(f"/plant/native/build/{rec['library']}") for n in names)
     assert sum("/plant/native/build/" in n for n in names) == 2      # the library and its record
+    for src in (*native.SOURCES, *native.HEADERS):
+        assert any(n.endswith(f"/plant/native/{src.name}") for n in names), src.name
     script = f"""
 import sys
 from fmpy import simulate_fmu
-simulate_fmu({str(path)!r}, stop_time=0.02, step_size=0.005, output=["q1"])
+simulate_fmu({str(path)!r}, stop_time=0.02, step_size=0.005, output=[{output!r}])
 mods = [m for n, m in sys.modules.items() if n.endswith(".plant.native") and n.startswith("rifi_")]
 print(len(mods), all(m._LIB and m._LIB[0] is not None for m in mods), mods[0].__file__)
 """

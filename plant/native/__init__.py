@@ -1,16 +1,24 @@
-"""The compiled sub-step loop of the dual-arm plant's rigid grasp (rifi_dynamics.cpp, which says
-what it computes and why) and its thin Python side: building it, loading it, one plant's handle.
+"""The compiled sub-step loops of the plants (the C++ sources here say what they compute and why)
+and their thin Python side: building them, loading them, one plant's handle.
 
-Building (:func:`build`): g++ (or $CXX) on rifi_dynamics.cpp with Pinocchio's, Eigen's and
-Boost's headers from the cmeel wheels (``cmeel.prefix/include`` beside a sys.path entry, where
-pin, cmeel-eigen and cmeel-boost install them); header-only, nothing of libpinocchio is linked.
-The library is cached in ``build/`` beside this file under a content key (the source, the
-compiler and its version, the flags, the headers' Pinocchio version), with ``rifi_dynamics.json``
-naming the current one; a file lock serialises concurrent builders. ``make build`` (build_fmus.py)
-builds it, and the FMUs that bundle ``plant`` carry it in their ``plant/native/build/``.
+What is compiled: the dual-arm plant's rigid grasp (free or clamped rod, rigid or flexible
+joints) and its compliant grasp with rigid sensors or the sensor spring alone (rigid joints);
+the single arm's weld and compliant surface (rigid joints, rigid sensor). rifi_dynamics.cpp
+holds the model, the C API and the constraint loop, rifi_contact.cpp the compliant surface,
+rifi_springs.cpp the grasp springs, rifi_plant.hpp what they share. Every other case runs the
+plants' Python loops (which stay the reference).
+
+Building (:func:`build`): g++ (or $CXX) on the three sources (in parallel, then linked into one
+library) with Pinocchio's, Eigen's and Boost's headers from the cmeel wheels
+(``cmeel.prefix/include`` beside a sys.path entry, where pin, cmeel-eigen and cmeel-boost install
+them); header-only, nothing of libpinocchio is linked. The library is cached in ``build/``
+beside this file under a content key (the sources and the header, the compiler and its version,
+the flags, the headers' Pinocchio version), with ``rifi_dynamics.json`` naming the current one;
+a file lock serialises concurrent builders. ``make build`` (build_fmus.py) builds it, and the
+FMUs that bundle ``plant`` carry it in their ``plant/native/build/``.
 
 Loading (:func:`load`, :func:`available`) never compiles: a hot path only ever finds the library
-built for this source and for the Pinocchio it runs with, or falls back to the Python loop.
+built for these sources and for the Pinocchio it runs with, or falls back to the Python loop.
 ``RIFI_NATIVE=0`` in the environment forces the Python loop (comparisons, benchmarks).
 """
 
@@ -21,28 +29,34 @@ import os
 import shutil
 import subprocess
 import sys
+from collections import namedtuple
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import PlantError
 
-__all__ = ["NativeBuildError", "NativeUnsupported", "SOURCE", "BUILD", "FLAGS", "build", "record",
-           "library_path", "load", "available", "enabled", "Dynamics"]
+__all__ = ["NativeBuildError", "NativeUnsupported", "SOURCE", "SOURCES", "HEADERS", "BUILD", "FLAGS",
+           "build", "record", "library_path", "load", "available", "enabled", "Dynamics", "ContactSpec",
+           "SpringSpec"]
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "rifi_dynamics.cpp"
+#: the translation units compiled into the one library, and the header they share (all of them
+#: in the content key; fmus/_bundle.py bundles both suffixes)
+SOURCES = (SOURCE, HERE / "rifi_contact.cpp", HERE / "rifi_springs.cpp")
+HEADERS = (HERE / "rifi_plant.hpp",)
 BUILD = HERE / "build"
 RECORD = BUILD / "rifi_dynamics.json"
 #: -O3: ~20 % faster than -O2 (5.6 against 7.0 us a sub-step), the same numbers; -ffp-contract=off:
 #: no fused multiply-add, the Python loop's roundings; the BOOST_* limits are
 #: the compile definitions Pinocchio's CMake target exports (pinocchioTargets.cmake)
-FLAGS = ("-O3", "-shared", "-fPIC", "-std=c++17", "-DNDEBUG", "-ffp-contract=off",
-         "-fvisibility=hidden", "-Wno-deprecated-declarations", "-s",
+FLAGS = ("-O3", "-fPIC", "-std=c++17", "-DNDEBUG", "-ffp-contract=off",
+         "-fvisibility=hidden", "-Wno-deprecated-declarations",
          "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
          "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12")
-STATE_EXTRA = 24   # theta, w (12 each) after q, v in a state buffer
-N_OUT = 25         # wrenches (12), drift, lambda_c (12)
+LINK_FLAGS = ("-shared", "-s")
+N_OUT = 25         # the out buffer: see Dynamics
 #: pin joint short names -> rifi_dynamics.cpp's type codes (plant/robot_model.py's joints + the rod)
 JOINT_CODES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2,
                "JointModelRevoluteUnaligned": 3, "JointModelPX": 4, "JointModelPY": 5,
@@ -59,7 +73,14 @@ class NativeUnsupported(PlantError):
 
 # --- building -----------------------------------------------------------------------------------
 def _source_digest():
-    return hashlib.sha256(SOURCE.read_bytes()).hexdigest()
+    """sha256 of the sources and the header (names and contents), None if one is missing."""
+    h = hashlib.sha256()
+    try:
+        for f in (*SOURCES, *HEADERS):
+            h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    except OSError:
+        return None
+    return h.hexdigest()
 
 
 def include_dirs():
@@ -106,20 +127,22 @@ def record():
         rec = json.loads(RECORD.read_text())
     except (OSError, ValueError):
         return None
-    if rec.get("source") != _source_digest() or not (BUILD / rec.get("library", "")).is_file():
+    digest = _source_digest()
+    if digest is None or rec.get("source") != digest or not (BUILD / rec.get("library", "")).is_file():
         return None
     return rec
 
 
 def build(force=False, log=None):
-    """Compile rifi_dynamics.cpp into build/ unless the library of this source, compiler, flags
-    and headers is there; return its path. NativeBuildError if g++ or the headers are absent."""
+    """Compile the sources into build/ unless the library of these sources, compiler, flags and
+    headers is there; return its path. NativeBuildError if g++ or the headers are absent."""
     inc = include_dirs()
     cxx, version = compiler()
     flags = [*FLAGS, *(f"-I{i}" for i in inc)]
     pin_version = _headers_version(inc[0])
     digest = _source_digest()
-    key = hashlib.sha256(json.dumps([digest, cxx, version, flags, pin_version]).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([digest, cxx, version, flags, LINK_FLAGS, pin_version]).encode()
+                         ).hexdigest()[:16]
     out = BUILD / f"rifi_dynamics-{key}.so"
     BUILD.mkdir(parents=True, exist_ok=True)
     import fcntl
@@ -127,13 +150,9 @@ def build(force=False, log=None):
         fcntl.flock(lock, fcntl.LOCK_EX)        # concurrent builders take turns
         if force or not out.exists():
             if log:
-                log(f"compiling {SOURCE.name} with {cxx} (~45 s, ~3 GB of memory)")
-            tmp = BUILD / f".{out.name}.{os.getpid()}"
-            run = subprocess.run([cxx, str(SOURCE), "-o", str(tmp), *flags], capture_output=True, text=True)
-            if run.returncode != 0:
-                tmp.unlink(missing_ok=True)
-                raise NativeBuildError(f"compiling {SOURCE.name} with {cxx} failed:\n{run.stderr[-3000:]}")
-            os.replace(tmp, out)
+                log(f"compiling {', '.join(s.name for s in SOURCES)} with {cxx} (~90 s, ~3 GB of "
+                    "memory each)")
+            _compile(cxx, flags, out)
         rec = {"library": out.name, "source": digest, "pinocchio": pin_version, "compiler": version}
         tmp = BUILD / f".record.{os.getpid()}"
         tmp.write_text(json.dumps(rec, indent=1) + "\n")
@@ -142,6 +161,30 @@ def build(force=False, log=None):
             if old != out:
                 old.unlink(missing_ok=True)
     return out
+
+
+def _compile(cxx, flags, out):
+    """Each source to an object file, all at once (each instantiates its own Pinocchio
+    algorithms; ~90 s wall on two cores), then one link."""
+    import tempfile
+    with tempfile.TemporaryDirectory(dir=BUILD, prefix=".objects.") as tmpdir:
+        objs = [Path(tmpdir) / f"{src.stem}.o" for src in SOURCES]
+        runs = [subprocess.Popen([cxx, "-c", str(src), "-o", str(obj), *flags], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True) for src, obj in zip(SOURCES, objs)]
+        failed = []
+        for src, run in zip(SOURCES, runs):
+            _, err = run.communicate()
+            if run.returncode != 0:
+                failed.append(f"{src.name}:\n{err[-3000:]}")
+        if failed:
+            raise NativeBuildError(f"compiling with {cxx} failed: " + "\n".join(failed))
+        tmp = BUILD / f".{out.name}.{os.getpid()}"
+        run = subprocess.run([cxx, *map(str, objs), "-o", str(tmp), *LINK_FLAGS], capture_output=True,
+                             text=True)
+        if run.returncode != 0:
+            tmp.unlink(missing_ok=True)
+            raise NativeBuildError(f"linking {out.name} with {cxx} failed:\n{run.stderr[-3000:]}")
+        os.replace(tmp, out)
 
 
 # --- loading ------------------------------------------------------------------------------------
@@ -188,10 +231,12 @@ def _declare(lib):
     p = ctypes.c_void_p   # addresses are passed as ints (pre-computed once)
     lib.rd_error.restype = ctypes.c_char_p
     lib.rd_create.restype = vp
-    lib.rd_create.argtypes = [i, p, p, p, p, p, p, p, i, p, p, p, p, d, d, i]
+    lib.rd_create.argtypes = [i, p, p, p, p, p, p, p, i, p, p, p, p, d, d, i, i]
     lib.rd_set_friction.argtypes = [vp, p, p, p, d]
     lib.rd_set_flexible.argtypes = [vp, p, p, p]
     lib.rd_add_frame.argtypes = [vp, i, p]
+    lib.rd_set_contact.argtypes = [vp, i, p, p, d, d, d]
+    lib.rd_set_springs.argtypes = [vp, p, p, p, p, p, p, p, i, i]
     lib.rd_bind.argtypes = [vp, p, p, p, p, p, p]
     lib.rd_advance.argtypes = [vp, i, i, d]
     lib.rd_poses.argtypes = [vp, i]
@@ -225,20 +270,42 @@ def model_arrays(model):
         np.array(model.gravity.linear, dtype=float)
 
 
+#: the single arm's compliant surface (rifi_contact.cpp): the tool frame (a pin.Frame), the unit
+#: normal (3), n . p_surface, the contact stiffness k and damping c
+ContactSpec = namedtuple("ContactSpec", "frame normal offset k c")
+#: the dual arm's grasp springs (rifi_springs.cpp): the tool frames and the rod's grasp frames
+#: (pin.Frames; grasp None when the rod is clamped), the fixed grasp poses in world (two pin.SE3,
+#: clamped), K and C (12 each), end_force (the sensor spring alone: its force is end_force's)
+SpringSpec = namedtuple("SpringSpec", "tool grasp fixed K C end_force")
+
+
+def _frames12(frames):
+    return np.concatenate([_se3(f.placement) for f in frames])
+
+
 class Dynamics:
     """One plant's handle on the native loop, with its buffers bound once.
 
-    model, cmodels: the pin.Model and the CONTACT_6D constraint models (LOCAL) with Baumgarte
-    (kp, kd); frames: the pin.Frames whose world poses poses() returns; friction: a
+    model: the pin.Model; cmodels: CONTACT_6D constraint models (LOCAL; at most 2) with
+    Baumgarte (kp, kd), integrated by constraint dynamics (the dual rigid grasp, the weld);
+    frames: the pin.Frames whose world poses poses() returns; friction: a
     plant.robot_model.Friction (on the links, or on the motors with flexible) or None;
-    flexible: a plant.flexible_joints.FlexibleJoints or None; free: the rod is a free flyer.
+    flexible: a plant.flexible_joints.FlexibleJoints or None; free: the rod is a free flyer; na:
+    the actuated joints (the first na of v; tau has na values); contact: a ContactSpec (the
+    compliant surface, no constraints) or None; springs: a SpringSpec (the grasp springs, no
+    constraints) or None.
 
     state[k] (k = 0, 1): [q, v, theta, w]; q[k], v[k], theta[k], w[k] are views of it. advance(k,
-    n, h) integrates from state[k] into state[1 - k]; out = [wrenches (12), drift, lambda (12)].
+    n, h) integrates from state[k] into state[1 - k]; out (N_OUT) after it:
+
+    * constraints: [wrench of constraint 0 (6), of constraint 1 (6), drift, lambda_c (6 each)];
+    * contact: [wrench on the surface (6), 0 (6), in_contact (1.0 or 0.0), fn];
+    * springs: [wrenches on the rod (12), drift at the new q, the springs' forces w (12)].
     """
 
-    def __init__(self, model, cmodels, kp, kd, frames, friction=None, flexible=None, free=True):
-        self._args = (model, cmodels, kp, kd, frames, friction, flexible, free)
+    def __init__(self, model, cmodels, kp, kd, frames, friction=None, flexible=None, free=True, na=12,
+                 contact=None, springs=None):
+        self._args = (model, cmodels, kp, kd, frames, friction, flexible, free, na, contact, springs)
         lib = load()
         if lib is None:
             raise NativeUnsupported("the native library is not built (make build)")
@@ -246,12 +313,12 @@ class Dynamics:
         nj, parent, types, axis, place, inert, arm, grav = arrays = model_arrays(model)
         c1 = np.array([c.joint1_id for c in cmodels], dtype=np.intc)
         c2 = np.array([c.joint2_id for c in cmodels], dtype=np.intc)
-        p1 = np.concatenate([_se3(c.joint1_placement) for c in cmodels])
-        p2 = np.concatenate([_se3(c.joint2_placement) for c in cmodels])
+        p1 = np.concatenate([_se3(c.joint1_placement) for c in cmodels] or [np.zeros(0)])
+        p2 = np.concatenate([_se3(c.joint2_placement) for c in cmodels] or [np.zeros(0)])
         self._keep = (arrays, c1, c2, p1, p2)
         h = lib.rd_create(nj, _addr(parent), _addr(types), _addr(axis), _addr(place), _addr(inert),
                           _addr(arm), _addr(grav), len(cmodels), _addr(c1), _addr(p1), _addr(c2),
-                          _addr(p2), float(kp), float(kd), int(bool(free)))
+                          _addr(p2), float(kp), float(kd), int(bool(free)), int(na))
         if not h:
             raise PlantError(f"native dynamics: {lib.rd_error().decode()}")
         self._h = h
@@ -264,14 +331,20 @@ class Dynamics:
         for f in frames:
             M = _se3(f.placement)   # referenced until the call returns (rd_add_frame copies it)
             lib.rd_add_frame(h, int(f.parentJoint), _addr(M))
+        if contact is not None:
+            self._check(lib.rd_set_contact(h, int(contact.frame.parentJoint), _addr(_se3(contact.frame.placement)),
+                                           _addr(np.ascontiguousarray(contact.normal, dtype=float)),
+                                           float(contact.offset), float(contact.k), float(contact.c)))
+        if springs is not None:
+            self._set_springs(springs)
         nq, nv = model.nq, model.nv
-        self.nq, self.nv, self.n_frames = nq, nv, len(frames)
-        self.state = (np.zeros(nq + nv + STATE_EXTRA), np.zeros(nq + nv + STATE_EXTRA))
+        self.nq, self.nv, self.na, self.n_frames = nq, nv, na, len(frames)
+        self.state = (np.zeros(nq + nv + 2 * na), np.zeros(nq + nv + 2 * na))
         self.q = tuple(s[:nq] for s in self.state)
         self.v = tuple(s[nq:nq + nv] for s in self.state)
-        self.theta = tuple(s[nq + nv:nq + nv + 12] for s in self.state)
-        self.w = tuple(s[nq + nv + 12:] for s in self.state)
-        self.tau = np.zeros(12)
+        self.theta = tuple(s[nq + nv:nq + nv + na] for s in self.state)
+        self.w = tuple(s[nq + nv + na:] for s in self.state)
+        self.tau = np.zeros(na)
         self.out = np.zeros(N_OUT)
         self.poses_out = np.zeros(7 * len(frames))
         self.qpose = np.zeros(nq)
@@ -279,6 +352,22 @@ class Dynamics:
                     _addr(self.poses_out), _addr(self.qpose))
         self._advance = lib.rd_advance
         self._poses = lib.rd_poses
+
+    def _set_springs(self, sp):
+        tool = np.array([f.parentJoint for f in sp.tool], dtype=np.intc)
+        free = sp.grasp is not None
+        grasp = np.array([f.parentJoint for f in sp.grasp] if free else [0, 0], dtype=np.intc)
+        gplace = _frames12(sp.grasp) if free else np.zeros(24)
+        fixed = np.concatenate([_se3(M) for M in sp.fixed])
+        K, C = (np.ascontiguousarray(x, dtype=float) for x in (sp.K, sp.C))
+        self._check(self._lib.rd_set_springs(self._h, _addr(tool), _addr(_frames12(sp.tool)), _addr(grasp),
+                                             _addr(gplace), _addr(fixed), _addr(K), _addr(C), int(free),
+                                             int(bool(sp.end_force))))
+
+    def _check(self, rc):
+        if rc < 0:
+            raise PlantError(f"native dynamics: {self._lib.rd_error().decode()}")
+        return rc
 
     def slot(self, q, v, theta=None, w=None):
         """k such that (q, v, theta, w) are state[k]'s views; else they are copied into state[0]."""
