@@ -16,3 +16,13 @@ def fmus_built():
     A test file that runs FMUs says `pytestmark = pytest.mark.usefixtures("fmus_built")`."""
     import build_fmus
     build_fmus.build_all(log=lambda *a: None)
+
+
+@pytest.fixture(scope="session")
+def native_built():
+    """The plants' compiled sub-step loops (plant/native), built if they are not (cached; ~90 s
+    the first time). A machine without g++ fails here: `make` installs it, and a missing
+    library would leave the native tests comparing the Python loop with itself."""
+    from plant import native
+    native.build()
+    native._LIB.clear()     # a plant made before the build looked the library up as missing

@@ -45,15 +45,7 @@ TOL = {"state": 1e-12, "wrench": 1e-10, "poses": 1e-12}
 SPRING_TOL = {"state": 1e-11, "drift": 1e-13, "poses": 1e-13}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def built():
-    """The library, built if it is not (cached: ~90 s only the first time)."""
-    try:
-        native.build()
-    except native.NativeBuildError as e:
-        pytest.skip(f"the native loop cannot be built here: {e}")
-    native._LIB.clear()     # a plant made before the build looked it up as missing
-    yield
+pytestmark = pytest.mark.usefixtures("native_built")
 
 
 def _plant(monkeypatch, scenario, module, cls, values, use_native):

@@ -48,15 +48,7 @@ TOL = {"state": 1e-12, "poses": 1e-12, "drift": 1e-12, "wrench": 1e-10}
 FLOOR_FACTOR = 10.0
 
 
-@pytest.fixture(scope="module", autouse=True)
-def built():
-    """The library, built if it is not (cached: ~90 s only the first time)."""
-    try:
-        native.build()
-    except native.NativeBuildError as e:
-        pytest.skip(f"the native loop cannot be built here: {e}")
-    native._LIB.clear()     # a plant made before the build looked it up as missing
-    yield
+pytestmark = pytest.mark.usefixtures("native_built")
 
 
 def make(monkeypatch, scenario, values, use_native):
