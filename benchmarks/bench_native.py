@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.cosim_measure import CLOCK  # noqa: E402
+from benchmarks.cosim_measure import CLOCK, machine_reference  # noqa: E402
 
 SET = tomllib.loads((ROOT / "scenarios" / "experimental_sets.toml").read_text())["dual"]["set"]
 SURFACE = {"plant.contact_model": "compliant"}
@@ -113,6 +113,9 @@ def bisection(key=BISECTION):
 
 
 def main(rounds=9):
+    ref = statistics.median(machine_reference() for _ in range(rounds))
+    print(f"reference workload (benchmarks/cosim_measure.py): {ref * 1e3:.3f} ms; each figure is "
+          "printed native beside Python, measured in this run")
     for use_native in (True, False):
         p = plant("dual_arm_motion", {}, use_native)
         per_step(p, 200)
