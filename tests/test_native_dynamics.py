@@ -226,6 +226,20 @@ def test_a_missing_library_is_the_python_loop_and_never_a_build(monkeypatch, tmp
     assert not list(tmp_path.iterdir())      # nothing was compiled
 
 
+def test_a_library_the_loader_refuses_is_the_python_loop(monkeypatch, tmp_path):
+    """An FMU carried to a machine whose C++ runtime the library does not load on runs the
+    Python loop (here: a file that is no shared object)."""
+    bad = tmp_path / "rifi_dynamics-bad.so"
+    bad.write_bytes(b"not an ELF file")
+    monkeypatch.setattr(native, "library_path", lambda: bad)
+    monkeypatch.setattr(native, "_LIB", [])
+    assert native.load() is None and not native.available()
+    p = DualArmObject(DualArmObjectParams())
+    assert p._native is None
+    p.advance(p.tau_held[:6], p.tau_held[6:], DT)       # the Python loop steps it
+    assert np.isfinite(p.q).all()
+
+
 def test_a_missing_compiler_says_what_to_install(monkeypatch):
     monkeypatch.setenv("CXX", "no-such-g++")
     with pytest.raises(native.NativeBuildError, match=r"no C\+\+ compiler \('no-such-g\+\+', \$CXX\).*g\+\+"):

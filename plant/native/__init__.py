@@ -203,15 +203,21 @@ def library_path():
 
 
 def load():
-    """The loaded library (ctypes), or None if it is not built or was built for another Pinocchio
-    than the one this process runs (its numbers would not be the Python loop's)."""
+    """The loaded library (ctypes), or None if it is not built, cannot be loaded here (an FMU
+    carried to a machine whose C++ runtime is older than the build machine's: the dynamic
+    loader refuses it) or was built for another Pinocchio than the one this process runs (its
+    numbers would not be the Python loop's). None: the Python loop runs."""
     if _LIB:
         return _LIB[0]
     lib = None
     path = library_path()
     if path is not None:
         import pinocchio as pin
-        lib = ctypes.CDLL(str(path))
+        try:
+            lib = ctypes.CDLL(str(path))
+        except OSError:
+            _LIB.append(None)
+            return None
         lib.rd_version.restype = ctypes.c_char_p
         if lib.rd_version().decode() != pin.__version__:
             lib = None
