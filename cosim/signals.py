@@ -92,6 +92,23 @@ class StopSignals:
     def hold(self):
         self.holding = True
 
+    @contextlib.contextmanager
+    def deferred(self):
+        """A signal during the block acts right after it, as if it had come then (the block
+        is not interrupted); with hold() already on, it stays held."""
+        if self.holding:
+            yield
+            return
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+            if self.pending and self.armed and not self.in_hook:
+                signum = self.pending.pop(0)
+                self.received.remove(signum)     # counted again by __call__
+                self(signum, None)
+
     def take_pending(self):
         taken, self.pending[:] = list(self.pending), []
         return taken

@@ -544,3 +544,20 @@ def test_a_signal_to_the_whole_process_group_of_a_dask_sweep(tmp_path, sig):
             break
         assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, (delay, err)
         assert p.returncode in (128 + sig, -sig), (delay, p.returncode, err)
+
+
+def test_a_signal_in_a_deferred_block_acts_right_after_it():
+    """StopSignals.deferred (rifi's import of _decimal, which a signal inside its init would
+    leave to be initialised twice): the block runs to its end, then the signal raises."""
+    from cosim.signals import StopSignals
+    stop = StopSignals().install()
+    done = []
+    try:
+        with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+            with stop.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)            # the handler has run by now: it only recorded
+                done.append(True)
+        assert done == [True] and stop.received == [signal.SIGTERM] and stop.raised
+    finally:
+        stop.uninstall()
