@@ -328,13 +328,13 @@ def main(argv=None):
     command, started, console = None, False, argv is None
     try:
         stop.install()                  # the very first thing
+        if console:                     # registered first, so run last: see its docstring
+            atexit.register(stop.end_by_late_signal)
         with stop.deferred():
             # CPython's _decimal (pyarrow, dask and the statistics module import it) cannot be
             # imported again after a signal struck inside its init: the second init prints
             # libmpdec's "mpd_setminalloc: ignoring request ..." on stderr. ~2 ms, imported whole.
             import decimal  # noqa: F401
-        if console:                     # registered first, so run last: see its docstring
-            atexit.register(stop.end_by_late_signal)
         argv = sys.argv[1:] if argv is None else list(argv)
         command = _command_of(argv)
         known = command in EXTENSIONS or command in ("build", "run", "theory")

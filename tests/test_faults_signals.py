@@ -137,12 +137,19 @@ def previous(tmp_path):
 
 
 # --------------------------------------------------------------------------- signals
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
-def test_a_signal_at_start_up_is_one_line_and_writes_nothing(previous, sig):
+@pytest.mark.parametrize("sigs", [(signal.SIGINT,), (signal.SIGTERM,), (signal.SIGHUP,),
+                                  (signal.SIGTERM, signal.SIGTERM)])
+def test_a_signal_at_start_up_is_one_line_and_writes_nothing(previous, sigs):
+    """As soon as the handler is installed. Two SIGTERMs 3 ms apart: the second is held while
+    the first's KeyboardInterrupt unwinds, and the exit handler that ends the process with the
+    first one's status must already be registered (else the default action ends it, -15)."""
     out, before = previous
     p = start("run", SINGLE, "-o", out, "--quiet")
     wait_handler(p)
-    p.send_signal(sig)
+    for sig in sigs:
+        p.send_signal(sig)
+        time.sleep(0.003)
+    sig = sigs[0]
     _, err = p.communicate(timeout=60)
     assert p.returncode == 128 + sig, err
     line = one_line(err)
