@@ -105,9 +105,7 @@ class StopSignals:
         finally:
             self.holding = False
             if self.pending and self.armed and not self.in_hook:
-                signum = self.pending.pop(0)
-                self.received.remove(signum)     # counted again by __call__
-                self(signum, None)
+                self._raise(self.pending.pop(0))   # received keeps the order they came in
 
     def take_pending(self):
         taken, self.pending[:] = list(self.pending), []
@@ -121,6 +119,10 @@ class StopSignals:
         if self.holding or not self.armed or self.in_hook:
             self.pending.append(signum)
             return
+        self._raise(signum)
+
+    def _raise(self, signum):
+        """The one KeyboardInterrupt of the first signal that acts (named: 'SIGTERM')."""
         self.armed, self.raised = False, True
         raise KeyboardInterrupt(signal.Signals(signum).name)
 

@@ -568,3 +568,15 @@ def test_a_signal_in_a_deferred_block_acts_right_after_it():
         assert done == [True] and stop.received == [signal.SIGTERM] and stop.raised
     finally:
         stop.uninstall()
+    stop = StopSignals().install()       # two: the first raises, the order kept (its status)
+    try:
+        with pytest.raises(KeyboardInterrupt, match="SIGINT"):
+            with stop.deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)
+        assert stop.received == [signal.SIGINT, signal.SIGTERM] and stop.first == signal.SIGINT
+        assert stop.pending == [signal.SIGTERM]
+    finally:
+        stop.uninstall()

@@ -287,10 +287,11 @@ def test_a_stored_model_value_is_checked_in_the_run():
     import cosim.reproduce.experiments as X
     from cosim.reproduce.findings import failures, findings
     from cosim.reproduce.report import render_report
+    from cosim.studies import explain_dual as D
     cases = {c.key: c for c in X.experimental_set_cases()}
     for key, param in (("E2_kappa_set", "kappa"), ("E2_diagonal_set", "scale")):
         chk = cases[key].stored["recheck"]
-        assert chk["param"] == param and chk["rtol"] == X.MODEL_RTOL and chk["delta"] == X.MODEL_DELTA["dual"]
+        assert chk["param"] == param and chk["rtol"] == D.RTOL and chk["delta"] == D.DELTA["dual"]
     assert cases["E1_kappa_set"].stored is None            # the single set is bisected on the FMUs
     # stored rows with a check run first: they are the longest jobs
     check = {"model": 0.8401, "rtol": 0.02, "param": "kappa", "lo": 0.8228, "hi": 0.8409, "seconds": 12.0}

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.studies import explain
+from cosim.studies import explain, explain_dual
 from cosim.studies.bound import DEFAULT_HORIZON, BoundSpec
 from cosim.helpers import toml_value
 from cosim.scenario import SCENARIO_DIR
@@ -390,10 +390,6 @@ EXPERIMENTAL_SETS = SCENARIOS / "experimental_sets.toml"
 #: probes cost minutes (a dual-arm probe is ~0.4 s at 1 ms and scales with 1/substep), so the
 #: row takes the FMU bisection `rifi explain-bounds ... --verify` stored with the set ("fmu")
 RERUN_SUBSTEP = 1e-4
-#: the bisection tolerance of a set's stored model values and the finite-difference step of
-#: its exact linearisation (cosim.studies.explain_dual: RTOL, DELTA)
-MODEL_RTOL = 2e-2
-MODEL_DELTA = {"single": 1e-8, "dual": 1e-7}
 
 
 def experimental_sets(path=EXPERIMENTAL_SETS) -> dict:
@@ -423,8 +419,9 @@ def experimental_set_cases(path=EXPERIMENTAL_SETS, horizon: float = DEFAULT_HORI
         keep = (fmu is not None and float(ov.get("plant.substep", 1.0)) < RERUN_SUBSTEP)
         source = f"`{entry.get('command', '?')}` ({entry.get('date', '?')}), not rerun here"
         # the model values are checked in the run (runner._recheck): the exact linearisation's
-        # radius on each side of the stored bound, two linearisations instead of a bisection
-        check = {"rtol": float(entry.get("model_rtol", MODEL_RTOL)), "delta": MODEL_DELTA[name]}
+        # radius on each side of the stored bound, at the search's bisection tolerance and
+        # finite-difference step; two linearisations instead of a bisection
+        check = {"rtol": explain_dual.RTOL, "delta": explain_dual.DELTA[name]}
         stored = ({"kappa": {"bound": fmu["kappa"], "model": model.get("kappa"), "source": source,
                              "recheck": {**check, "param": "kappa"}},
                    "diagonal": {"bound": fmu["scale"], "model": model.get("scale"), "source": source,
