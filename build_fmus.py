@@ -32,7 +32,7 @@ except ImportError:          # Windows: no lock, builds must not run concurrentl
 
 from fmus import MODELS
 from fmus._bundle import (DATA_SUFFIXES, DISTRIBUTIONS, DOCS, LOADER, MACHINERY,  # noqa: F401 - re-exported
-                          PLATFORM, BuildError, build_models, compile_dynamics, compile_loader, guid,
+                          PLATFORM, NATIVES, BuildError, build_models, compile_dynamics, compile_loader, guid,
                           private_package, python_info, requirements, source_hash)
 
 ROOT = Path(__file__).resolve().parent
@@ -117,8 +117,9 @@ def _build_locked(dest: Path, force, validate, log, models, python, robots=None)
     manifest = _read_manifest(dest)
     models = list(MODELS) if models is None else list(models)
     robots = robots or {}
-    if any("plant" in MODELS[m][2] for m in models):
-        compile_dynamics(log)   # before the hashes: the library is an input of the plant's FMUs
+    packages = sorted({pkg for m in models for pkg in MODELS[m][2] if pkg in NATIVES})
+    if packages:   # before the hashes: a compiled library is an input of the FMUs that bundle it
+        compile_dynamics(log, packages)
     hashes = {m: source_hash(m, python, robots) for m in models}
     stale = [m for m in models
              if force or manifest.get(m, {}).get("hash") != hashes[m] or not (dest / f"{m}.fmu").exists()]

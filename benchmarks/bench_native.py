@@ -1,5 +1,10 @@
-"""The plants' steps with plant.native's compiled loops against their Python loops
-(RIFI_NATIVE=0), in this process's CPU time, medians of 9 rounds:
+"""The plants' steps with plant.native's compiled loops, and the controller's sample with
+controllers.native's compiled law, against their Python code (RIFI_NATIVE=0), in this
+process's CPU time, medians of 9 rounds:
+
+* scenarios/dual_arm_motion.toml's two controllers during the motion: us per sample of both
+  arms' ee_pose_list (the peer's share_ee_pose), evaluate_flat and commit, what the FMUs' reads
+  and doSteps cost (the inputs of one sample of the closed loop, replayed);
 
 * scenarios/dual_arm_motion.toml's plant (rigid joints, 2 sub-steps of 2.5 ms): us per macro
   step of advance + outputs_flat + link_poses_flat, what the FMU's doStep and its reads cost;
@@ -54,6 +59,43 @@ def plant(scenario, values, use_native):
     if use_native and p._native is None:
         sys.exit("plant.native is not built: make build")
     return p
+
+
+def controllers(use_native):
+    """dual_arm_motion's two ArmControllers 100 samples into the motion, and the inputs the
+    closed loop gave them there (cosim.theory.linearise_dual.DualLoop)."""
+    from cosim.scenario import Scenario
+    from cosim.theory.linearise_dual import _Q1, _Q2, _W1, _W2, DualLoop
+    os.environ["RIFI_NATIVE"] = "1" if use_native else "0"
+    loop = DualLoop(Scenario.load(ROOT / "scenarios" / "dual_arm_motion.toml"))
+    if use_native and loop.ctrls[0]._fast is None:
+        sys.exit("controllers.native is not built: make build")
+    for _ in range(100):
+        loop.apply_events()
+        loop.sample()
+        loop.advance()
+    y = loop.plant.outputs_flat()
+    own = [y[_Q1] + y[_W1], y[_Q2] + y[_W2]]
+    inputs = [(own[i][:6], own[i][6:], own[1 - i][6:], own[1 - i][:6], loop.setpoint[i].tolist(),
+               loop.xi[i].tolist()) for i in range(2)]
+    return loop.ctrls, inputs
+
+
+def per_sample(ctrls, inputs, samples):
+    """CPU us of one sample of both controllers, each state put back after."""
+    states = [c.get_state() for c in ctrls]
+    t = CLOCK()
+    for _ in range(samples):
+        for i, c in enumerate(ctrls):
+            q, w, pw, pq, sp, xi = inputs[i]
+            pose = ctrls[1 - i].ee_pose_list(pq)
+            c.evaluate_flat(q, w, pw, pose, list(sp), xi)
+        for c in ctrls:
+            c.commit()
+    us = (CLOCK() - t) / samples * 1e6
+    for c, s in zip(ctrls, states):
+        c.set_state(s)
+    return us
 
 
 def per_step(p, steps, poses=True, dt=0.005):
@@ -116,6 +158,12 @@ def main(rounds=9):
     ref = statistics.median(machine_reference() for _ in range(rounds))
     print(f"reference workload (benchmarks/cosim_measure.py): {ref * 1e3:.3f} ms; each figure is "
           "printed native beside Python, measured in this run")
+    for use_native in (True, False):
+        ctrls, inputs = controllers(use_native)
+        per_sample(ctrls, inputs, 200)
+        us = statistics.median(per_sample(ctrls, inputs, 3000) for _ in range(rounds))
+        print(f"dual_arm_motion controllers, {'native' if use_native else 'Python'}: {us:.1f} us a "
+              "sample of both (ee_pose_list + evaluate_flat + commit)")
     for use_native in (True, False):
         p = plant("dual_arm_motion", {}, use_native)
         per_step(p, 200)

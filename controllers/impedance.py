@@ -204,7 +204,15 @@ class ArmController(ArmControllerSetup):
     # --- kinematics -----------------------------------------------------------------------
     def ee_pose(self, q):
         """Tool pose in world (7-vector) from q with the nominal kinematics (share_ee_pose)."""
-        return _pose(self._kin(_float_list("q", q, 6))[3])
+        return np.array(self.ee_pose_list(q))
+
+    def ee_pose_list(self, q):
+        """:meth:`ee_pose` as a list of 7 floats (the FMU's share_ee_pose; the compiled law's
+        kinematics when it runs, the same placement to the bit)."""
+        q = _float_list("q", q, 6)
+        if self._fast is not None:
+            return self._fast.ee_pose(q)
+        return _pose(self._kin(q)[3]).tolist()
 
     def _kin(self, q):
         """(q array, qd, H_hat, oMf, J, Jdot qd) at this sample for q (6 floats): eq. 8 and
@@ -218,6 +226,7 @@ class ArmController(ArmControllerSetup):
         if c is not None and c[0] == self._k and c[1] == q:
             return c[2]
         qa = np.array(q, dtype=float)
+        self._history_to_python()
         qd, H_hat = self._tde.velocity_and_estimate(qa)    # eq. 8
         m, d, fid = self._model, self._data, self._fid
         pin.forwardKinematics(m, d, qa, qd, self._zero6)
@@ -288,6 +297,10 @@ class ArmController(ArmControllerSetup):
                 raise ControllerError("peer (PeerData) is required in mode='dual', got None")
             f_peer = _vec("peer.wrench", peer.wrench, 6).tolist()
             x_peer = _vec("peer.ee_pose", peer.ee_pose, 7).tolist()[:3]
+        if self._fast_on:
+            out = self._law_fast(q, f, f_peer, x_peer, setpoint, xi)
+            if out is not None:
+                return self._diagnostics_fast(*out)
         r = self._law(q, f, f_peer, x_peer, setpoint, xi)
         tau = r.tau
         desired_pose = np.array(r.desired_pose)
@@ -342,12 +355,58 @@ class ArmController(ArmControllerSetup):
                     _DUAL_INPUTS, (q, wrench, setpoint, xi, peer_wrench, peer_ee_pose))
         else:
             q, f, setpoint, xi = _input_lists(_SINGLE_INPUTS, (q, wrench, setpoint, xi))
+        if self._fast_on:
+            out = self._law_fast(q, f, f_peer, x_peer, setpoint, xi)
+            if out is not None:
+                return out[0], out[1]
         r = self._law(q, f, f_peer, x_peer, setpoint, xi)
         # one list of floats in table order (the FMU writes it with one slice assignment),
         # built in one expression (no intermediate lists)
         return r.tau.tolist(), [*r.internal_wrench, *r.internal_wrench_desired, *r.xi_measured,
                                 *r.desired_pose, *r.position_error, r.orientation_error,
                                 *r.H_hat.tolist(), *r.force_error]
+
+    def _law_fast(self, q, f, f_peer, x_peer, setpoint, xi):
+        """The law at sample k by the compiled law (controllers/native: the kappa form with the
+        ratios, a diagonal D_bar), from checked inputs as for :meth:`_law`: (tau, diagnostics
+        in evaluate_flat's order, the trajectory's sample), or None where it does not cover
+        the sample: the first one (the trajectory starts at the measured pose; eq. 8 has no
+        history yet) or a J near singular (the Python law then raises the error).
+
+        Stores the pending sample for commit()."""
+        if self._traj is None or not self._history_to_native():
+            return None
+        traj = self._trajectory(self._k * self._params.sample_period, None, setpoint)
+        row = self._samples(traj)     # obj_pose, ee_pos, R_d, twist_d, accel_d
+        out = self._fast.law(q, f, f_peer, x_peer, xi, *row)
+        if out is None:
+            return None
+        self._pending = (q, out[0], traj, setpoint, True)
+        return out[0], out[1], row
+
+    def _diagnostics_fast(self, tau, d, row):
+        """evaluate()'s (tau, diagnostics) from the compiled law's lists."""
+        tau_demand, ee_pose = self._fast.extras()
+        desired_pose = np.array(d[18:25])
+        tau = np.array(tau)
+        tau_demand = np.array(tau_demand)
+        return tau, {
+            "ee_pose": np.array(ee_pose),
+            "internal_wrench": np.array(d[0:6]),
+            "internal_wrench_desired": np.array(d[6:12]),
+            "xi_measured": np.array(d[12:18]),
+            "desired_pose": desired_pose,
+            "position_error": np.array(d[25:28]),
+            "orientation_error": np.float64(d[28]),
+            "H_hat": np.array(d[29:35]),
+            "force_error": np.array(d[35:41]),
+            "tau_demand": tau_demand,
+            "saturated": tau != tau_demand,
+            "desired_ee_pose": (rt_to_pose(np.array(row[1]), row[2]) if self._dual
+                                else desired_pose.copy()),
+            "sample": np.int64(self._k),
+            "time": np.float64(self._k * self._params.sample_period),
+        }
 
     def _law(self, q, f, f_peer, x_peer, setpoint, xi):
         """The law at sample k from checked inputs, lists of floats (f_peer, x_peer None in
@@ -415,7 +474,7 @@ class ArmController(ArmControllerSetup):
         tau_demand = (p.D_bar * u if self._D_diag else p.D_bar.dot(u)) + H_hat      # eq. 19 / 24
         tau = _clip(tau_demand, self._neg_tau_max, p.tau_max)                      # saturation
 
-        self._pending = (q, tau, traj, setpoint)
+        self._pending = (q, tau, traj, setpoint, False)
         r0, r1, r2 = rot_err
         return LawOutput(tau, tau_demand, f_I, f_Id, xi_meas, obj_pose, ee_pos, R_d, pos_err,
                          math.sqrt(r0 * r0 + r1 * r1 + r2 * r2), H_hat, df, oMf, t)

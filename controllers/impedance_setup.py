@@ -16,6 +16,7 @@ import numpy as np
 
 from controllers.errors import ControllerError
 from controllers.impedance_params import TUNABLE, ControllerParams, ControllerState, field_equal
+from controllers.native import make_law
 from controllers.tde import TimeDelayEstimator
 from controllers.trajectory import RigidGrasp
 from plant.robot import Arm
@@ -59,6 +60,12 @@ class ArmControllerSetup:
         self._tde = TimeDelayEstimator(params.D_bar, params.sample_period, params.tau_initial)
         self._D_diag = params.D_bar.ndim == 1
         self._Dbar_inv = 1.0 / params.D_bar if self._D_diag else np.linalg.inv(params.D_bar)
+        # the compiled law (controllers/native), where it covers this arm (a diagonal D_bar), else
+        # None; _fast_on: it covers the current form of M too (set by _set_impedance)
+        self._fast = (make_law(self._model, self._model.frames[self._fid], self._dual,
+                               params.arm_index, params.sample_period, self._grasp, self._det_pass,
+                               SINGULAR_TOL) if self._D_diag else None)
+        self._hist_native = False   # the history of eq. 8 is the compiled law's (not self._tde's)
         self._set_impedance(params)
         self._k = 0
         self._traj = None
@@ -99,6 +106,10 @@ class ArmControllerSetup:
         self._b_n = np.full(6, float(p.b_ratio))
         self._B = p.B_full
         self._K = p.K_full
+        self._fast_on = (self._fast is not None and self._form == "kappa" and self._ratios)
+        if self._fast_on:
+            self._fast.set_gains(float(p.b_ratio), float(p.k_ratio), self._tde._Dh2, self._Dik,
+                                 p.D_bar, p.tau_max)
 
     def set_params(self, params):
         """Change tunable parameters (TUNABLE) between samples; histories are kept."""
@@ -124,14 +135,36 @@ class ArmControllerSetup:
         pend = self._pending
         if pend is None:
             raise ControllerError("commit() needs a preceding evaluate() at this sample")
-        q, tau, self._traj, self._last_sp = pend
-        self._tde.update(q, tau, own=True)   # both arrays are this sample's, nobody else's
+        q, tau, self._traj, self._last_sp, native = pend
+        if native and self._hist_native:
+            self._fast.commit()              # the compiled law keeps the history
+        else:
+            self._history_to_python()
+            # own: both arrays are this sample's, nobody else's
+            self._tde.update(np.array(q, dtype=float), np.array(tau, dtype=float), own=True)
         self._k += 1
         self._pending = None
+
+    def _history_to_python(self):
+        """The history of eq. 8 back in self._tde if the compiled law holds it."""
+        if self._hist_native:
+            self._tde.set_history(*self._fast.history())
+            self._hist_native = False
+
+    def _history_to_native(self):
+        """The history of eq. 8 handed to the compiled law; False if there is none yet."""
+        if not self._hist_native:
+            hist = self._tde.history()
+            if hist is None:
+                return False
+            self._fast.set_history(*hist)
+            self._hist_native = True
+        return True
 
     # --- state ----------------------------------------------------------------------------
     def get_state(self):
         """Deep copy of all state: parameters, TDE history, trajectory, set-point, counter."""
+        self._history_to_python()
         return ControllerState(self._params, self._k, self._tde.get_state(),
                                copy.deepcopy(self._traj), None if self._last_sp is None
                                else np.array(self._last_sp), copy.deepcopy(self._pending))
@@ -143,6 +176,7 @@ class ArmControllerSetup:
         self.set_params(state.params)
         self._k = int(state.sample)
         self._tde.set_state(state.tde)
+        self._hist_native = False
         self._kin_cache = None
         self._traj = copy.deepcopy(state.trajectory)
         self._last_sp = None if state.last_setpoint is None else np.asarray(

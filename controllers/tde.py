@@ -168,6 +168,17 @@ class TimeDelayEstimator:
         q1 = self._q1
         self._c = self._q2 - (q1 + q1)   # q_{k-2} - 2 q_{k-1} (2 q is q + q exactly)
 
+    def history(self):
+        """(q_{k-1}, q_{k-2}, c, tau_{k-1}) as they are (c = q_{k-2} - 2 q_{k-1}), or None before
+        the first update: what the compiled law (controllers/native) takes over."""
+        if self._c is None:
+            return None
+        return self._q1, self._q2, self._c, self._tau1
+
+    def set_history(self, q1, q2, c, tau1):
+        """The history handed back by the compiled law (sequences of n floats each)."""
+        self._q1, self._q2, self._c, self._tau1 = (np.array(x, dtype=float) for x in (q1, q2, c, tau1))
+
     def get_state(self):
         """A copy of the whole history."""
         c = (lambda a: None if a is None else a.copy())

@@ -18,8 +18,9 @@ pythonfmu 0.7.0 from a staging folder that holds:
 * ``resources/requirements.txt`` (the third-party packages the bundled code imports) and
   ``rifi_build.json``: model, source hash, GUID (uuid5 of the hash: same sources, same GUID);
 * in the bundled ``plant/native/build/``, the plant's compiled sub-step loop (plant/native:
-  ``rifi_dynamics-<key>.so`` and its record, found beside the bundled package at run time) when
-  :func:`compile_dynamics` could build it; without it the plant runs its Python loop.
+  ``rifi_dynamics-<key>.so`` and its record, found beside the bundled package at run time), and
+  in ``controllers/native/build/`` the compiled impedance law (controllers/native), when
+  :func:`compile_dynamics` could build them; without them the Python code runs.
 
 pythonfmu's zip is then completed (:func:`build_models`, ``_finish``):
 
@@ -59,7 +60,7 @@ from pathlib import Path
 
 from fmus import MODELS
 
-__all__ = ["BuildError", "ROOT", "MACHINERY", "LOADER", "DOCS", "DISTRIBUTIONS", "DATA_SUFFIXES",
+__all__ = ["BuildError", "ROOT", "MACHINERY", "LOADER", "DOCS", "DISTRIBUTIONS", "DATA_SUFFIXES", "NATIVES",
            "PLATFORM", "python_info", "source_hash", "private_package", "guid", "requirements",
            "compile_loader", "compile_dynamics", "native_record", "build_models"]
 
@@ -98,7 +99,7 @@ def _py_files(package: str) -> list[Path]:
 
 
 #: data files the bundled packages read at run time (the robots: plant/robots/NAME.urdf + .toml;
-#: plant/native/*.cpp and *.hpp, whose hash the native library's record is checked against)
+#: */native/*.cpp and *.hpp, whose hash the compiled libraries' records are checked against)
 DATA_SUFFIXES = (".urdf", ".toml", ".cpp", ".hpp")
 
 
@@ -142,9 +143,10 @@ def source_hash(model: str, python: dict | None = None, robots: dict | None = No
     h.update(json.dumps(python, sort_keys=True).encode() + b"\0")
     for f in _inputs(model):
         h.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes() + b"\0")
-    if "plant" in MODELS[model][2]:     # the native library it bundles (or none)
-        rec = native_record()
-        h.update(f"native {rec['library'] if rec else 'none'}".encode() + b"\0")
+    for pkg in MODELS[model][2]:        # the compiled libraries it bundles (or none)
+        if pkg in NATIVES:
+            rec = native_record(pkg)
+            h.update(f"native {pkg} {rec['library'] if rec else 'none'}".encode() + b"\0")
     if robots and "plant" in MODELS[model][2]:
         for name in sorted(robots):       # the user's robots, by the name the FMU gives them
             urdf = Path(robots[name])
@@ -206,49 +208,61 @@ def compile_loader(python: dict, where: Path) -> Path:
     return out
 
 
-def _native():
+#: the compiled parts of the bundled packages: package -> the module that builds and loads it
+NATIVES = {"plant": "plant.native", "controllers": "controllers.native"}
+
+
+def _native(package="plant"):
+    import importlib
     sys.path.insert(0, str(ROOT))
     try:
-        from plant import native
+        return importlib.import_module(NATIVES[package])
     finally:
         sys.path.remove(str(ROOT))
-    return native
 
 
-def compile_dynamics(log=print) -> Path | None:
-    """The plants' native sub-step loops (plant/native/*.cpp) built into
-    plant/native/build/ (cached by content; ~90 s the first time), or None with a warning that
-    says what is missing (no g++, no headers): the FMUs then run the plant's Python loop."""
-    native = _native()
-    try:
-        return native.build(log=log)
-    except native.NativeBuildError as e:
-        print(f"warning: the FMUs will run the plant's Python loop: {e}", file=sys.stderr)
-        return None
+def compile_dynamics(log=print, packages=tuple(NATIVES)) -> dict:
+    """The compiled parts of ``packages`` (plant/native: the plants' sub-step loops;
+    controllers/native: the impedance law), built into their build/ folders (cached by content;
+    ~90 s and ~50 s the first time, the two at once), {package: path or None}. None comes with a
+    warning that says what is missing (no g++, no headers): those FMUs then run the Python code."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(pkg):
+        native = _native(pkg)
+        try:
+            return native.build(log=log)
+        except native.NativeBuildError as e:
+            print(f"warning: the FMUs will run {pkg}'s Python code: {e}", file=sys.stderr)
+            return None
+
+    with ThreadPoolExecutor(max_workers=len(packages) or 1) as pool:   # the compilers' processes
+        return dict(zip(packages, pool.map(one, packages)))
 
 
-def native_record() -> dict | None:
-    """The record of the native library built from the current plant/native source, or None."""
-    return _native().record()
+def native_record(package="plant") -> dict | None:
+    """The record of ``package``'s compiled library built from its current sources, or None."""
+    return _native(package).record()
 
 
-def _copy_native(private: Path) -> None:
-    """The current native library and its record into the bundled plant/native/build/."""
-    native = _native()
-    rec = native.record()
+def _copy_native(private: Path, package: str) -> None:
+    """The current compiled library of ``package`` and its record into the bundled
+    PACKAGE/native/build/."""
+    lib = _native(package).LIBRARY
+    rec = lib.record()
     if rec is None:
         return
-    dest = private / "plant" / "native" / native.BUILD.name
+    dest = private / package / "native" / lib.BUILD.name
     dest.mkdir(parents=True, exist_ok=True)
-    for name in (rec["library"], native.RECORD.name):
-        shutil.copy2(native.BUILD / name, dest / name)
+    for name in (rec["library"], lib.RECORD.name):
+        shutil.copy2(lib.BUILD / name, dest / name)
 
 
 def _ignore_in_bundle(folder, names):
-    """What the bundled packages leave out: caches, tests, plant/native's build folder (the
+    """What the bundled packages leave out: caches, tests, the native build folders (the
     current library alone is copied, _copy_native)."""
     out = {n for n in names if n in ("__pycache__", "tests") or n.endswith(".pyc")}
-    if Path(folder).resolve() == ROOT / "plant" / "native" and "build" in names:
+    if "build" in names and any(Path(folder).resolve() == ROOT / pkg / "native" for pkg in NATIVES):
         out.add("build")
     return out
 
@@ -289,8 +303,9 @@ def _stage(model: str, where: Path, python: dict, robots: dict | None = None) ->
         shutil.copy2(ROOT / m, private / m)
     for pkg in packages:
         shutil.copytree(ROOT / pkg, private / pkg, ignore=_ignore_in_bundle)
-    if "plant" in packages:
-        _copy_native(private)
+    for pkg in packages:
+        if pkg in NATIVES:
+            _copy_native(private, pkg)
     if robots and "plant" in packages:
         for name, urdf in sorted(robots.items()):
             urdf = Path(urdf)

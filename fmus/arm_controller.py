@@ -200,7 +200,7 @@ class ArmController(TableSlave):
         rv = self._rv
         if group == "share":
             rv[self._share_w] = rv[self._in[1]]
-            rv[self._share_p] = law.ee_pose(rv[self._in[0]]).tolist()
+            rv[self._share_p] = law.ee_pose_list(rv[self._in[0]])
             return
         i_q, i_w, i_pw, i_pp, i_xi, i_sp = self._in
         # the lists as they are: evaluate_flat() converts and checks every input once and

@@ -26,3 +26,12 @@ def native_built():
     from plant import native
     native.build()
     native._LIB.clear()     # a plant made before the build looked the library up as missing
+
+
+@pytest.fixture(scope="session")
+def native_law_built():
+    """The compiled impedance law (controllers/native), built if it is not (cached; ~50 s the
+    first time); as native_built, a machine that cannot build it fails here."""
+    from controllers import native
+    native.build()
+    native._MODULE.clear()  # a controller made before the build looked the law up as missing

@@ -296,7 +296,7 @@ from cosim.sim.master import run
 from cosim.scenario import Scenario
 sc = Scenario.load(sys.argv[2]).with_values({"stop_time": 0.2})
 targets = [("/controllers/", 3), ("/plant/", 5), ("/controllers/", 200),
-           ("/plant/", 300), ("/controllers/", 1000)]      # inside an FMU's resources/rifi_*/
+           ("/plant/", 300), ("/controllers/", 400)]       # inside an FMU's resources/rifi_*/
 statuses = []
 for where, nth in targets:
     count = [0]

@@ -219,7 +219,7 @@ def test_the_python_loop_runs_where_native_does_not_cover(monkeypatch):
 
 
 def test_a_missing_library_is_the_python_loop_and_never_a_build(monkeypatch, tmp_path):
-    monkeypatch.setattr(native, "RECORD", tmp_path / "rifi_dynamics.json")
+    monkeypatch.setattr(native.LIBRARY, "RECORD", tmp_path / "rifi_dynamics.json")
     monkeypatch.setattr(native, "_LIB", [])
     assert native.record() is None and native.library_path() is None and not native.available()
     assert DualArmObject(DualArmObjectParams())._native is None

@@ -95,7 +95,7 @@ class DualLoop(LoopBase):
         # the master reads it) before the law of the arm that receives it
         self.out = []
         for i in range(2):
-            pose = self.ctrls[1 - i].ee_pose(peer[i][:6]).tolist()
+            pose = self.ctrls[1 - i].ee_pose_list(peer[i][:6])
             self.out.append(self.ctrls[i].evaluate_flat(
                 own[i][:6], own[i][6:], peer[i][6:], pose,
                 self.setpoint[i].tolist(), self.xi[i].tolist()))                # eq. 19

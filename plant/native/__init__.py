@@ -8,14 +8,10 @@ holds the model, the C API and the constraint loop, rifi_contact.cpp the complia
 rifi_springs.cpp the grasp springs, rifi_plant.hpp what they share. Every other case runs the
 plants' Python loops (which stay the reference).
 
-Building (:func:`build`): g++ (or $CXX) on the three sources (in parallel, then linked into one
-library) with Pinocchio's, Eigen's and Boost's headers from the cmeel wheels
-(``cmeel.prefix/include`` beside a sys.path entry, where pin, cmeel-eigen and cmeel-boost install
-them); header-only, nothing of libpinocchio is linked. The library is cached in ``build/``
-beside this file under a content key (the sources and the header, the compiler and its version,
-the flags, the headers' Pinocchio version), with ``rifi_dynamics.json`` naming the current one;
-a file lock serialises concurrent builders. ``make build`` (build_fmus.py) builds it, and the
-FMUs that bundle ``plant`` carry it in their ``plant/native/build/``.
+Building (:func:`build`, plant/native/builder.py): g++ on the three sources in parallel, linked
+into one library, header-only Pinocchio; cached in ``build/`` beside this file under a content
+key, with ``rifi_dynamics.json`` naming the current one. ``make build`` (build_fmus.py) builds it,
+and the FMUs that bundle ``plant`` carry it in their ``plant/native/build/``.
 
 Loading (:func:`load`, :func:`available`) never compiles: a hot path only ever finds the library
 built for these sources and for the Pinocchio it runs with, or falls back to the Python loop.
@@ -23,39 +19,27 @@ built for these sources and for the Pinocchio it runs with, or falls back to the
 """
 
 import ctypes
-import hashlib
-import json
 import os
-import shutil
-import subprocess
-import sys
 from collections import namedtuple
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import PlantError
+from .builder import NativeBuildError, NativeLibrary
 
-__all__ = ["NativeBuildError", "NativeUnsupported", "SOURCE", "SOURCES", "HEADERS", "BUILD", "FLAGS",
-           "build", "record", "library_path", "load", "available", "enabled", "Dynamics", "ContactSpec",
-           "SpringSpec"]
+__all__ = ["NativeBuildError", "NativeUnsupported", "LIBRARY", "SOURCE", "SOURCES", "HEADERS",
+           "BUILD", "build", "record", "library_path", "load", "available", "enabled", "Dynamics",
+           "ContactSpec", "SpringSpec"]
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "rifi_dynamics.cpp"
-#: the translation units compiled into the one library, and the header they share (all of them
+#: the translation units compiled into the one library, and the headers they share (all of them
 #: in the content key; fmus/_bundle.py bundles both suffixes)
 SOURCES = (SOURCE, HERE / "rifi_contact.cpp", HERE / "rifi_springs.cpp")
-HEADERS = (HERE / "rifi_plant.hpp",)
+HEADERS = (HERE / "rifi_plant.hpp", HERE / "rifi_model.hpp")
 BUILD = HERE / "build"
-RECORD = BUILD / "rifi_dynamics.json"
-#: -O3: ~20 % faster than -O2 (5.6 against 7.0 us a sub-step), the same numbers; -ffp-contract=off:
-#: no fused multiply-add, the Python loop's roundings; the BOOST_* limits are
-#: the compile definitions Pinocchio's CMake target exports (pinocchioTargets.cmake)
-FLAGS = ("-O3", "-fPIC", "-std=c++17", "-DNDEBUG", "-ffp-contract=off",
-         "-fvisibility=hidden", "-Wno-deprecated-declarations",
-         "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
-         "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12")
-LINK_FLAGS = ("-shared", "-s")
+LIBRARY = NativeLibrary(SOURCES, HEADERS, BUILD, "rifi_dynamics")
 N_OUT = 25         # the out buffer: see Dynamics
 #: pin joint short names -> rifi_dynamics.cpp's type codes (plant/robot_model.py's joints + the rod)
 JOINT_CODES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2,
@@ -63,128 +47,21 @@ JOINT_CODES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2,
                "JointModelPZ": 6, "JointModelPrismaticUnaligned": 7, "JointModelFreeFlyer": 8}
 
 
-class NativeBuildError(PlantError):
-    """The native library cannot be built here; the message names what is missing."""
-
-
 class NativeUnsupported(PlantError):
     """A model the native loop does not cover (the Python loop runs it)."""
 
 
-# --- building -----------------------------------------------------------------------------------
-def _source_digest():
-    """sha256 of the sources and the header (names and contents), None if one is missing."""
-    h = hashlib.sha256()
-    try:
-        for f in (*SOURCES, *HEADERS):
-            h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
-    except OSError:
-        return None
-    return h.hexdigest()
-
-
-def include_dirs():
-    """[prefix/include, prefix/include/eigen3] of the cmeel prefix with Pinocchio's, Boost's and
-    Eigen's headers; NativeBuildError naming the missing ones."""
-    prefixes = [Path(p) / "cmeel.prefix" / "include" for p in sys.path if p]
-    need = {"pinocchio/multibody.hpp": "pinocchio's C++ headers (the pin wheel: pip install pin)",
-            "boost/variant.hpp": "Boost's headers (cmeel-boost, a dependency of pin)",
-            "eigen3/Eigen/Core": "Eigen's headers (pip install cmeel-eigen)"}
-    for inc in prefixes:
-        if all((inc / f).exists() for f in need):
-            return [inc, inc / "eigen3"]
-    found = [i for i in prefixes if i.is_dir()]
-    missing = [why for f, why in need.items() if not any((i / f).exists() for i in found)]
-    what = "; ".join(missing) or "one prefix with all of them"
-    where = ", ".join(map(str, found)) or "no cmeel.prefix/include on sys.path"
-    raise NativeBuildError(f"cannot build {SOURCE.name}: missing {what} (searched {where})")
-
-
-def compiler():
-    """(path, version line) of the C++ compiler: $CXX, g++ or c++; NativeBuildError if none."""
-    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
-    path = shutil.which(cxx) if cxx else None
-    if not path:
-        raise NativeBuildError(f"no C++ compiler{f' ({cxx!r}, $CXX)' if cxx else ''}: {SOURCE.name} needs "
-                               "g++ (Debian: apt-get install g++) or set CXX; the plant runs its "
-                               "Python loop without it")
-    run = subprocess.run([path, "--version"], capture_output=True, text=True)
-    return path, (run.stdout.splitlines() or [""])[0]
-
-
-def _headers_version(inc):
-    for line in (inc / "pinocchio" / "config.hpp").read_text().splitlines():
-        if line.split()[:3] == ["#", "define", "PINOCCHIO_VERSION"] or \
-                line.split()[:2] == ["#define", "PINOCCHIO_VERSION"]:
-            return line.split()[-1].strip('"')
-    return "unknown"
-
-
-def record():
-    """The build record (rifi_dynamics.json) if it names a library of the current source that
-    exists, else None (no compiler or pinocchio needed: what the FMU bundler copies)."""
-    try:
-        rec = json.loads(RECORD.read_text())
-    except (OSError, ValueError):
-        return None
-    digest = _source_digest()
-    if digest is None or rec.get("source") != digest or not (BUILD / rec.get("library", "")).is_file():
-        return None
-    return rec
-
-
+# --- building (plant/native/builder.py) ---------------------------------------------------------
 def build(force=False, log=None):
     """Compile the sources into build/ unless the library of these sources, compiler, flags and
     headers is there; return its path. NativeBuildError if g++ or the headers are absent."""
-    inc = include_dirs()
-    cxx, version = compiler()
-    flags = [*FLAGS, *(f"-I{i}" for i in inc)]
-    pin_version = _headers_version(inc[0])
-    digest = _source_digest()
-    key = hashlib.sha256(json.dumps([digest, cxx, version, flags, LINK_FLAGS, pin_version]).encode()
-                         ).hexdigest()[:16]
-    out = BUILD / f"rifi_dynamics-{key}.so"
-    BUILD.mkdir(parents=True, exist_ok=True)
-    import fcntl
-    with open(BUILD / ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)        # concurrent builders take turns
-        if force or not out.exists():
-            if log:
-                log(f"compiling {', '.join(s.name for s in SOURCES)} with {cxx} (~90 s, ~3 GB of "
-                    "memory each)")
-            _compile(cxx, flags, out)
-        rec = {"library": out.name, "source": digest, "pinocchio": pin_version, "compiler": version}
-        tmp = BUILD / f".record.{os.getpid()}"
-        tmp.write_text(json.dumps(rec, indent=1) + "\n")
-        os.replace(tmp, RECORD)
-        for old in BUILD.glob("rifi_dynamics-*.so"):   # earlier builds (a loaded one stays mapped)
-            if old != out:
-                old.unlink(missing_ok=True)
-    return out
+    return LIBRARY.build(force, log)
 
 
-def _compile(cxx, flags, out):
-    """Each source to an object file, all at once (each instantiates its own Pinocchio
-    algorithms; ~90 s wall on two cores), then one link."""
-    import tempfile
-    with tempfile.TemporaryDirectory(dir=BUILD, prefix=".objects.") as tmpdir:
-        objs = [Path(tmpdir) / f"{src.stem}.o" for src in SOURCES]
-        runs = [subprocess.Popen([cxx, "-c", str(src), "-o", str(obj), *flags], stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True) for src, obj in zip(SOURCES, objs)]
-        failed = []
-        for src, run in zip(SOURCES, runs):
-            _, err = run.communicate()
-            if run.returncode != 0:
-                failed.append(f"{src.name}:\n{err[-3000:]}")
-        if failed:
-            raise NativeBuildError(f"compiling with {cxx} failed: " + "\n".join(failed))
-        tmp = BUILD / f".{out.name}.{os.getpid()}"
-        run = subprocess.run([cxx, *map(str, objs), "-o", str(tmp), *LINK_FLAGS], capture_output=True,
-                             text=True)
-        if run.returncode != 0:
-            tmp.unlink(missing_ok=True)
-            raise NativeBuildError(f"linking {out.name} with {cxx} failed:\n{run.stderr[-3000:]}")
-        os.replace(tmp, out)
+def record():
+    """The build record (rifi_dynamics.json) if it names a library of the current sources that
+    exists, else None (no compiler or pinocchio needed: what the FMU bundler copies)."""
+    return LIBRARY.record()
 
 
 # --- loading ------------------------------------------------------------------------------------
@@ -197,9 +74,8 @@ def enabled():
 
 
 def library_path():
-    """The built library of this source, or None (never compiles)."""
-    rec = record()
-    return None if rec is None else BUILD / rec["library"]
+    """The built library of these sources, or None (never compiles)."""
+    return LIBRARY.library_path()
 
 
 def load():

@@ -151,8 +151,7 @@ RD_API const char *rd_error() { return last_error.c_str(); }
 // row-major), the armature (nv), gravity (3), nc CONTACT_6D constraints (at most 2), LOCAL,
 // with Baumgarte gains (kp, kd) (plant/dual_model.py rigid_constraints, the weld of
 // plant/surface_contact.py), and na, the actuated joints (the first na of v: 12 for two arms, 6
-// for one). The inertias are set as they are, not appended to a zero body, so that they are the
-// Python model's to the bit.
+// for one). The bodies: rifi_model.hpp add_bodies.
 RD_API void *rd_create(int nj, const int *parent, const int *type, const double *axis,
                        const double *place, const double *inertia, const double *armature,
                        const double *gravity, int nc, const int *cj1, const double *cp1,
@@ -165,28 +164,9 @@ RD_API void *rd_create(int nj, const int *parent, const int *type, const double 
   }
   Plant *p = new Plant();
   pin::Model &m = p->model;
-  for (int i = 0; i < nj; i++) {
-    const pin::SE3 M = se3(place + 12 * i);
-    const Eigen::Vector3d ax(axis[3 * i], axis[3 * i + 1], axis[3 * i + 2]);
-    const std::string name = "j" + std::to_string(i + 1);
-    pin::JointIndex id;
-    switch (type[i]) {
-      case 0: id = m.addJoint(parent[i], pin::JointModelRX(), M, name); break;
-      case 1: id = m.addJoint(parent[i], pin::JointModelRY(), M, name); break;
-      case 2: id = m.addJoint(parent[i], pin::JointModelRZ(), M, name); break;
-      case 3: id = m.addJoint(parent[i], pin::JointModelRevoluteUnaligned(ax), M, name); break;
-      case 4: id = m.addJoint(parent[i], pin::JointModelPX(), M, name); break;
-      case 5: id = m.addJoint(parent[i], pin::JointModelPY(), M, name); break;
-      case 6: id = m.addJoint(parent[i], pin::JointModelPZ(), M, name); break;
-      case 7: id = m.addJoint(parent[i], pin::JointModelPrismaticUnaligned(ax), M, name); break;
-      case 8: id = m.addJoint(parent[i], pin::JointModelFreeFlyer(), M, name); break;
-      default: delete p; last_error = "unknown joint type code " + std::to_string(type[i]); return nullptr;
-    }
-    const double *I = inertia + 13 * i;
-    Eigen::Matrix3d In;
-    for (int r = 0; r < 3; r++)
-      for (int s = 0; s < 3; s++) In(r, s) = I[4 + 3 * r + s];
-    m.inertias[id] = pin::Inertia(I[0], Eigen::Vector3d(I[1], I[2], I[3]), In);
+  if (!add_bodies(m, nj, parent, type, axis, place, inertia, last_error)) {
+    delete p;
+    return nullptr;
   }
   for (int i = 0; i < m.nv; i++) m.armature[i] = armature[i];
   m.gravity.linear(Eigen::Vector3d(gravity[0], gravity[1], gravity[2]));

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <pinocchio/multibody.hpp>
+#include "rifi_model.hpp"
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
 
 #include <Eigen/LU>
@@ -19,7 +20,6 @@
 #include <string>
 #include <vector>
 
-namespace pin = pinocchio;
 typedef Eigen::VectorXd Vec;
 typedef Eigen::MatrixXd Mat;
 typedef Eigen::Matrix<double, 6, Eigen::Dynamic> Mat6x;
@@ -82,14 +82,6 @@ struct Plant {
 static const int kOut = 25;
 
 extern thread_local std::string last_error;
-
-// A pin::SE3 from 12 doubles: 9 of R row-major, then 3 of p (plant/native/__init__.py _se3).
-inline pin::SE3 se3(const double *x) {
-  Eigen::Matrix3d R;
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++) R(i, j) = x[3 * i + j];
-  return pin::SE3(R, Eigen::Vector3d(x[9], x[10], x[11]));
-}
 
 // F(x) of Friction.__call__: (visc x + mid t) + half |t|, t = tanh(x * (1 / v0)), in that order.
 inline double friction_of(const Plant &p, int j, double x) {
