@@ -275,8 +275,13 @@ static PyObject *law_ee_pose(LawObject *self, PyObject *q) {
   double x[7];
   if (!read(q, x, 6, "q")) return nullptr;
   for (int i = 0; i < 6; i++) self->qv[i] = x[i];
-  pin::forwardKinematics(*self->model, *self->data, self->qv);
-  pose7(pin::updateFramePlacement(*self->model, *self->data, self->fid), x);
+  try {
+    pin::forwardKinematics(*self->model, *self->data, self->qv);
+    pose7(pin::updateFramePlacement(*self->model, *self->data, self->fid), x);
+  } catch (const std::exception &e) {
+    PyErr_SetString(PyExc_RuntimeError, e.what());
+    return nullptr;
+  }
   return list_of(x, 7);
 }
 
@@ -288,7 +293,7 @@ static PyObject *law_ee_pose(LawObject *self, PyObject *q) {
 // singular (the Python law then raises the error that says so). f_peer and x_peer are ignored in
 // single mode (of x_peer the first 3 numbers are read). The trajectory's sample (desired_pose 7,
 // ee_pos 3, R_d 9, twist_d 6, accel_d 6) comes from controllers/trajectory.py.
-static PyObject *law_law(LawObject *self, PyObject *const *a, Py_ssize_t n) {
+static PyObject *law_compute(LawObject *self, PyObject *const *a, Py_ssize_t n) {
   if (n != 10) {
     PyErr_SetString(PyExc_TypeError, "law takes 10 arguments");
     return nullptr;
@@ -472,6 +477,16 @@ static PyObject *law_law(LawObject *self, PyObject *const *a, Py_ssize_t n) {
   PyTuple_SET_ITEM(res, 0, t);
   PyTuple_SET_ITEM(res, 1, g);
   return res;
+}
+
+// No C++ exception crosses into the interpreter (Pinocchio checks sizes by throwing).
+static PyObject *law_law(LawObject *self, PyObject *const *a, Py_ssize_t n) {
+  try {
+    return law_compute(self, a, n);
+  } catch (const std::exception &e) {
+    PyErr_SetString(PyExc_RuntimeError, e.what());
+    return nullptr;
+  }
 }
 
 // extras() -> (tau_demand, ee_pose) of the last law(): what evaluate() reports beside.
