@@ -13,14 +13,18 @@ encoding ([log] encoding, docs/logs.md):
 
 * "protobuf" (the default): Foxglove's published protobuf schemas, rifi's topics with their
   .proto descriptors embedded (cosim/log/protobuf.py); the template's holes are filled with
-  the values' 8 bytes, no number formatted.  Foxglove and Rerun read it.
+  the values' 8 bytes, no number formatted.  The template holds each message's MCAP record
+  header too: a batch is the chunk's records, one buffer made by numpy (the messages' own
+  bytes are cut out of it only for the tap, or for Writer.add_message).  Foxglove and Rerun
+  read it.
 * "json": jsonschema schemas; a bytes %-template (faster than json.dumps) whose numbers are
   formatted at once, exactly (round trip of every float64: orjson when it is installed, else
   '%.17g').  Foxglove reads it; Rerun sees its channels but no content.
 
-In the dual-arm benchmark (dual_arm_motion, in process) protobuf costs about 24 us a step
-and 1.8 kB a step (LZ4), JSON about 46 us and 3.4 kB (benchmarks/bench_cosim.py --json:
-step_us_log_protobuf, step_us_log_json, bytes_per_step_*).
+In the dual-arm benchmark (dual_arm_motion, in process) protobuf costs about a third of
+JSON's CPU a step (23 us against 63 us on a host where the protobuf log cost 34 us before
+its records template) and 1.8 kB a step (LZ4) against 3.4 kB (benchmarks/bench_cosim.py
+--json: step_us_log_protobuf, step_us_log_json, bytes_per_step_*).
 
 A ``tap`` (cosim.live.server.LiveTap: ``rifi run --live``) is handed every channel as it is
 registered and every message as it is written, the same bytes, to serve them while the run
@@ -124,11 +128,16 @@ class McapLogger:
         # newlines between the messages: JSON text here never holds one
         self._template = "\n".join(fmt for _, fmt, _ in messages).encode()
         self._args = _getter([where(x) for _, _, idx in messages for x in idx])
-        # the used slots of the steps not yet written (see step()) and their log times
-        self._rows = np.empty((self.BATCH, u))
-        self._times = []
+        self._batch_rows(u)
         self._append = _ChunkAppender.of(self.writer)
         self._events = self._channel("/events", "foxglove.Log")
+
+    def _batch_rows(self, u):
+        """The used slots of the steps not yet written (step(): row by row), and their times."""
+        self._rows = np.empty((self.BATCH, u))
+        self._row = list(self._rows)
+        self._top = int(self._used.max()) if len(self._used) else -1
+        self._times = []
 
     def _channel(self, topic, schema_name, schema_data=None):
         """Register a topic's schema and channel in the log's encoding (a foxglove.* schema:
@@ -156,11 +165,10 @@ class McapLogger:
                                         pb.topic_schema(t.schema_name, t.fields)) for t in topics]
         if tf:
             self._channels.append(self._channel("/tf", "foxglove.FrameTransforms"))
-        self._proto = pb.step_encoder(topics, tf, slots, tokens)
+        self._proto = pb.step_encoder(topics, tf, slots, tokens, self._channels)
         self._used = np.array(tokens.used, dtype=np.intp)
         self._derived = [(kind, np.array(ps, dtype=np.intp)) for kind, ps in tokens.derived]
-        self._rows = np.empty((self.BATCH, len(tokens.used)))
-        self._times = []
+        self._batch_rows(len(tokens.used))
         self._append = _ChunkAppender.of(self.writer)
 
     def _topic_message(self, t, slots, tokens):
@@ -238,7 +246,9 @@ class McapLogger:
         call; non-finite values are written as null either way.
         """
         n = len(self._times)
-        V.take(self._used, out=self._rows[n])
+        if n == 0 and len(V) <= self._top:      # take(mode="clip") would not say it
+            raise IndexError(f"a step of {len(V)} values; the log reads slot {self._top}")
+        V.take(self._used, out=self._row[n], mode="clip")   # 'raise' would buffer the copy
         self._times.append(t_ns)
         if n + 1 == self.BATCH:
             self.flush()
@@ -262,22 +272,30 @@ class McapLogger:
 
     def _write(self, times):
         n = len(times)
-        if self._proto is not None:
-            datas = self._proto.encode_rows(self._rows[:n], self._derived, times)
+        batch = None if self._proto is None else \
+            self._proto.encode_rows(self._rows[:n], self._derived, times)
+        datas = None                    # the messages' own bytes, made only where needed
+        if batch is not None and self._append is not None:
+            # the batch is the chunk's MESSAGE records already (their headers are in the
+            # step's template): one write
+            self._append.add_records(batch.buffer, batch.starts, times, self._channels)
         else:
-            datas = self._write_json(times)
-        m = len(self._channels)
-        cids = self._channels * n
-        tt = [t for t in times for _ in range(m)]
-        if self._append is None:
-            add_message = self.writer.add_message
-            for cid, t, data in zip(cids, tt, datas):
-                add_message(cid, t, data, t)
-        else:
-            self._append.add_messages(datas, cids, tt, times, self._channels)
-        self.n_messages += n * m
+            datas = self._write_json(times) if batch is None else batch.messages()
+            cids, tt = self._ids_times(times)
+            if self._append is None:
+                add_message = self.writer.add_message
+                for cid, t, data in zip(cids, tt, datas):
+                    add_message(cid, t, data, t)
+            else:
+                self._append.add_messages(datas, cids, tt, times, self._channels)
+        self.n_messages += n * len(self._channels)
         if self.tap is not None:
-            self.tap.messages(cids, tt, datas)
+            self.tap.messages(*self._ids_times(times), batch.messages() if datas is None else datas)
+
+    def _ids_times(self, times):
+        """The channel and the log time of each message of the steps at ``times``."""
+        m = len(self._channels)
+        return self._channels * len(times), [t for t in times for _ in range(m)]
 
     def _write_json(self, times):
         n = len(times)

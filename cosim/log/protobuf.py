@@ -11,9 +11,11 @@
 
 The messages of a step have a fixed layout but for /tf's time stamps: every field is written,
 zeros included (proto3 decoders read an explicit zero as the default), so a step's messages are
-one byte template in which the values' 8 bytes sit at known offsets.  :class:`StepEncoder`
-fills the templates of a batch of steps with a few numpy operations (no number is formatted):
-float64 values are copied bit for bit, NaN and infinities included.
+one byte template (a stamp length) in which the values' 8 bytes sit at known offsets.
+:class:`StepEncoder` fills the templates of a batch of steps with a few numpy operations,
+whatever the number of values (no number is formatted): float64 values are copied bit for bit,
+NaN and infinities included.  For the logger the template holds each message's MCAP record
+header too: a batch is the records of the writer's chunk, in one buffer.
 
 Decoding (cosim.review.load, the tests) goes through google's protobuf runtime and the
 descriptor the file embeds: :func:`decode` returns the JSON encoding's dict (a Timestamp or
@@ -23,12 +25,16 @@ Duration as ``{"sec", "nsec"}``, as Foxglove's JSON schemas have them).
 from __future__ import annotations
 
 from functools import lru_cache
+from itertools import groupby
+from typing import NamedTuple
 
 import numpy as np
 
+from cosim.log.chunk_appender import HEADER, header_prefix
+
 __all__ = ["ENCODINGS", "FOXGLOVE_NAMES", "foxglove_schema", "topic_schema", "message_class",
            "message_dict", "decode", "decoder", "to_dict", "from_dict", "encode_dict", "stamp",
-           "Node", "StepEncoder", "step_encoder", "field_node", "tf_node"]
+           "stamp_runs", "Node", "Batch", "StepEncoder", "step_encoder", "field_node", "tf_node"]
 
 #: the log's message encodings ([log] encoding) and their MCAP schema encodings
 ENCODINGS = {"json": "jsonschema", "protobuf": "protobuf"}
@@ -209,6 +215,8 @@ def encode_dict(schema_name, data: bytes, d: dict) -> bytes:
 # -- the fixed layout of a step's messages ---------------------------------------------------------
 def _varint(v) -> bytes:
     """Protobuf's base-128 varint of an integer (a negative one as its 64-bit two's complement)."""
+    if 0 <= v < 0x80:
+        return bytes((v,))
     if v < 0:
         v += 1 << 64
     out = bytearray()
@@ -222,39 +230,72 @@ def _varint(v) -> bytes:
             return bytes(out)
 
 
+# a varint of a value below 2**(7 k) has k bytes (a negative int64, taken as 64 bits: 10)
+_VARINT_LIMITS = np.array([1 << 7 * k for k in range(1, 10)], dtype=np.uint64)
+_VARINT_SHIFTS = np.arange(0, 70, 7, dtype=np.uint64)      # its bytes' bits
+
+
+def stamp_runs(times) -> list:
+    """The google.protobuf.Timestamp bodies (seconds and nanos both written) of times (ns), a
+    batch at once: [(start, stop, bodies (stop - start, length) uint8)], runs of steps whose
+    varints have the same lengths (a batch has one or two: the nanos' length changes at
+    2.1 ms, 268 ms, 1 s)."""
+    if not len(times):
+        return []
+    v = np.stack(np.divmod(np.array(times, dtype=np.int64), 1_000_000_000), axis=-1)
+    v = v.view(np.uint64)           # (steps, 2): seconds (< 0: 64-bit two's complement), nanos
+    k = 1 + np.searchsorted(_VARINT_LIMITS, v, side="right")          # their varints' lengths
+    # every byte of both (10 bytes each: 7 bits and the continuation bit; the last byte of a
+    # varint has none, cleared below)
+    b = (v[..., None] >> _VARINT_SHIFTS).astype(np.uint8) | 0x80
+    cuts = [0, *(np.flatnonzero((k[1:] != k[:-1]).any(axis=1)) + 1).tolist(), len(v)]
+    runs = []
+    for start, stop in zip(cuts, cuts[1:]):
+        ks, kn = k[start].tolist()
+        S = np.empty((stop - start, 2 + ks + kn), np.uint8)
+        S[:, 0], S[:, 1 + ks] = 0x08, 0x10                  # field 1 (seconds), field 2 (nanos)
+        S[:, 1:1 + ks], S[:, 2 + ks:] = b[start:stop, 0, :ks], b[start:stop, 1, :kn]
+        S[:, [ks, -1]] &= 0x7F                               # the varints' last bytes
+        runs.append((start, stop, S))
+    return runs
+
+
 def stamp(t_ns) -> bytes:
-    """The body of a google.protobuf.Timestamp of t_ns >= 0 (seconds, nanos: both written)."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    return b"\x08" + _varint(sec) + b"\x10" + _varint(nsec)
+    """The body of a google.protobuf.Timestamp of t_ns (seconds, nanos: both written)."""
+    return stamp_runs([int(t_ns)])[0][2].tobytes()
 
 
 class Node:
     """A piece of a message's layout: 'const' bytes, an 'f64' value (column ref), a 'bool'
     (column ref), the step's 'stamp', or a 'len' field (its number and children)."""
 
-    __slots__ = ("kind", "value", "children")
+    __slots__ = ("kind", "value", "children", "_laid")
 
     def __init__(self, kind, value=None, children=()):
         self.kind, self.value, self.children = kind, value, list(children)
+        self._laid = None
 
-    def size(self, ls):
-        if self.kind == "const":
-            return len(self.value)
-        if self.kind == "len":
-            body = sum(c.size(ls) for c in self.children)
-            return len(_varint(self.value << 3 | 2)) + len(_varint(body)) + body
-        return {"f64": 8, "bool": 1, "stamp": ls}[self.kind]
-
-    def flat(self, ls, out):
-        """Append (kind, value) pieces, the length prefixes resolved for stamp length ls."""
+    def flat(self, ls, out) -> int:
+        """Append (kind, value) pieces, the length prefixes resolved for stamp length ls;
+        returns their size (bytes).  A 'len' field's children are laid out first (each node
+        visited once), then its prefix; one without a stamp inside is laid out once, for any
+        ls (an encoder lays out /tf again for every stamp length, not its vectors)."""
         if self.kind != "len":
             out.append((self.kind, self.value))
-            return out
-        body = sum(c.size(ls) for c in self.children)
-        out.append(("const", _varint(self.value << 3 | 2) + _varint(body)))
-        for c in self.children:
-            c.flat(ls, out)
-        return out
+            return len(self.value) if self.kind == "const" else _WIDTHS.get(self.kind, ls)
+        laid = self._laid
+        if laid is None:
+            body = []
+            size = sum([c.flat(ls, body) for c in self.children])
+            prefix = _varint(self.value << 3 | 2) + _varint(size)
+            laid = [("const", prefix), *body], len(prefix) + size
+            if all(kind != "stamp" for kind, _ in body):
+                self._laid = laid
+        out += laid[0]
+        return laid[1]
+
+
+_WIDTHS = {"f64": 8, "bool": 1}     # and a 'stamp': its length
 
 
 def field_node(number, kind, refs):
@@ -282,11 +323,12 @@ def tf_node(frames):
     return items
 
 
-def step_encoder(topics, tf, slots, tokens):
+def step_encoder(topics, tf, slots, tokens, channels=None):
     """The StepEncoder of a log's step: one message per topic (cosim.log.mcap.layout's topics,
     in order), then /tf (its (frame, signal, offset) rows) if any.  ``tokens`` (the logger's
     cosim.log.mcap token table) gives each slot its column, in order of first use; a norm is a
-    derived column, after the used slots."""
+    derived column, after the used slots.  channels: the messages' MCAP channel ids (see
+    :class:`StepEncoder`)."""
     nodes = []
     for t in topics:
         msg = []
@@ -305,7 +347,7 @@ def step_encoder(topics, tf, slots, tokens):
     u = len(tokens.used)
     for msg in nodes:                       # derived refs -> their columns after the used slots
         _resolve(msg, u)
-    return StepEncoder(nodes)
+    return StepEncoder(nodes, channels)
 
 
 def _resolve(nodes, u):
@@ -315,98 +357,153 @@ def _resolve(nodes, u):
         _resolve(n.children, u)
 
 
+class Batch(NamedTuple):
+    """The messages of a batch of steps in one buffer, step after step, in the encoder's
+    order (with its channels, as MCAP MESSAGE records: header, then data); starts (steps,
+    messages): where each record starts in buffer (it ends where the next one starts)."""
+
+    buffer: np.ndarray      # uint8
+    starts: np.ndarray
+    header: int             # bytes of a record before its data: HEADER with channels, else 0
+
+    def messages(self) -> list:
+        """The messages' data (bytes), step by step."""
+        buf = self.buffer.tobytes()
+        starts = self.starts.ravel().tolist()
+        return [buf[a + self.header:b] for a, b in zip(starts, starts[1:] + [len(buf)])]
+
+
+class _Layout(NamedTuple):
+    """A step's template for one stamp length (StepEncoder._compile)."""
+
+    template: np.ndarray    # uint8, the step's bytes but for its holes
+    words: list             # 8-byte holes: [(phase p, words from p on, word indices, columns)]
+    bdst: np.ndarray        # bool holes: byte offset, column
+    bcol: np.ndarray
+    sdst: np.ndarray        # stamp holes: byte offset, byte of the stamp
+    ssrc: np.ndarray
+    starts: np.ndarray      # (messages,) where each record starts in a step
+
+
 class StepEncoder:
-    """The messages of one step as one template; :meth:`encode` fills it for a batch.
+    """The messages of one step as one template; :meth:`encode_rows` fills it for a batch.
 
     messages: one list of top-level :class:`Node` s a message; a node's column ref is an int
-    (a column of the batch's value matrix X)."""
+    (a column of the batch's value matrix X).  channels: None, or each message's MCAP channel
+    id: each message is then preceded by its MESSAGE record's header (chunk_appender's
+    header_prefix, then the log and publish time: the step's time).  The 8-byte holes
+    (doubles, times) are filled by their offset modulo 8, each phase one assignment of uint64
+    words; the bools in one, the stamps' bytes in one."""
 
-    def __init__(self, messages):
+    def __init__(self, messages, channels=None):
         self.messages = messages
-        self.stamped = any(self._has_stamp(n) for m in messages for n in m)
-        self._compiled = {}
+        self.channels = None if channels is None else list(channels)
+        self._stamped = [any(self._has_stamp(n) for n in m) for m in messages]
+        self.stamped = any(self._stamped)
+        self._parts, self._compiled = {}, {}
 
     def _has_stamp(self, node):
         return node.kind == "stamp" or any(self._has_stamp(c) for c in node.children)
 
-    def _compile(self, ls):
-        """(template, f64 dst/src byte indices, bool dst/cols, stamp dst/src, message bounds)."""
-        tpl, fdst, fsrc, bdst, bcol, sdst, ssrc, bounds = bytearray(), [], [], [], [], [], [], []
-        for m in self.messages:
-            start = len(tpl)
-            pieces = []
-            for n in m:
-                n.flat(ls, pieces)
-            for kind, v in pieces:
-                o = len(tpl)
-                if kind == "const":
-                    tpl += v
-                elif kind == "f64":
-                    fdst += range(o, o + 8)
-                    fsrc += range(8 * v, 8 * v + 8)
-                    tpl += bytes(8)
-                elif kind == "bool":
-                    bdst.append(o)
-                    bcol.append(v)
-                    tpl += b"\x00"
-                else:
-                    sdst += range(o, o + ls)
-                    ssrc += range(ls)
-                    tpl += bytes(ls)
-            bounds.append((start, len(tpl)))
-        arr = np.frombuffer(bytes(tpl), dtype=np.uint8)
-        ix = [np.array(x, dtype=np.intp) for x in (fdst, fsrc, bdst, bcol, sdst, ssrc)]
-        return (arr, *ix, bounds)
+    def _part(self, j, ls):
+        """Message j's part of a step's template (its record, with channels) for stamp length
+        ls: (bytes; the offsets and columns of its 8-byte holes, doubles and times (column -1:
+        the step's time, the last column of _fill's matrix); of its bools; where its stamps
+        start)."""
+        pieces = []
+        size = sum([n.flat(ls, pieces) for n in self.messages[j]])
+        tpl, wdst, wsrc, bdst, bcol, sdst = bytearray(), [], [], [], [], []
+        if self.channels is not None:
+            tpl += header_prefix(self.channels[j], size)
+            wdst += (len(tpl), len(tpl) + 8)               # log time, publish time
+            wsrc += (-1, -1)
+            tpl += bytes(16)
+        for kind, v in pieces:
+            o = len(tpl)
+            if kind == "const":
+                tpl += v
+            elif kind == "f64":
+                wdst.append(o)
+                wsrc.append(v)
+                tpl += bytes(8)
+            elif kind == "bool":
+                bdst.append(o)
+                bcol.append(v)
+                tpl += b"\x00"
+            else:
+                sdst.append(o)
+                tpl += bytes(ls)
+        return (bytes(tpl), *(np.array(x, dtype=np.intp) for x in (wdst, wsrc, bdst, bcol, sdst)))
+
+    def _compile(self, ls) -> _Layout:
+        """The template of a step whose stamps have ls bytes: its messages' parts one after
+        another (those without a stamp laid out once, whatever ls)."""
+        keys = [(j, ls if stamped else 0) for j, stamped in enumerate(self._stamped)]
+        parts = [self._parts.get(k) or self._parts.setdefault(k, self._part(*k)) for k in keys]
+        tpls, wdst, wsrc, bdst, bcol, sdst = zip(*parts)
+        at = np.cumsum([0] + [len(t) for t in tpls])        # where each part starts
+        L = int(at[-1])
+
+        def shifted(holes):             # the parts' offsets, from the step's start
+            return np.concatenate(holes) + np.repeat(at[:-1], [len(h) for h in holes])
+        wdst, wsrc, sdst = shifted(wdst), np.concatenate(wsrc), shifted(sdst)
+        # a step's bytes from p on as (L - p) // 8 uint64 words: a hole at o = 8 q + p is word q
+        phase = wdst % 8
+        words = [(p, (L - p) // 8, wdst[phase == p] // 8, wsrc[phase == p])
+                 for p in range(8) if (phase == p).any()]
+        return _Layout(np.frombuffer(b"".join(tpls), dtype=np.uint8), words, shifted(bdst),
+                       np.concatenate(bcol), (sdst[:, None] + np.arange(ls)).ravel(),
+                       np.tile(np.arange(ls), len(sdst)), at[:-1])
 
     def encode(self, X, stamps=None) -> list:
         """The messages (bytes) of the steps of X (n, columns) float64, step by step in the
         order of ``messages``; stamps: each step's :func:`stamp` (when a message has one)."""
-        n = len(X)
-        if not self.stamped:
-            return self._fill(X, None, self._get(0))
-        by_len = {}
-        for i, s in enumerate(stamps):
-            by_len.setdefault(len(s), []).append(i)
-        if len(by_len) == 1:
-            ls = next(iter(by_len))
-            return self._fill(X, np.frombuffer(b"".join(stamps), np.uint8).reshape(n, ls),
-                              self._get(ls))
-        out = [None] * n
-        m = len(self.messages)
-        for ls, rows in by_len.items():
-            S = np.frombuffer(b"".join(stamps[i] for i in rows), np.uint8).reshape(len(rows), ls)
-            datas = self._fill(X[rows], S, self._get(ls))
-            for j, i in enumerate(rows):
-                out[i] = datas[j * m:(j + 1) * m]
-        return [d for step in out for d in step]
+        n, c = np.shape(X)
+        Xt = np.empty((n, c + 1))
+        Xt[:, :c] = X
+        runs, a = [], 0
+        for ls, same in groupby(stamps if self.stamped else [], key=len):
+            same = list(same)
+            runs.append((a, a + len(same), np.frombuffer(b"".join(same), np.uint8).reshape(-1, ls)))
+            a += len(same)
+        return self._fill(Xt, None, runs if self.stamped else [(0, n, None)]).messages()
 
-    def encode_rows(self, rows, derived, times) -> list:
+    def encode_rows(self, rows, derived, times) -> Batch:
         """The messages of a batch: rows (n, used slots) and the logger's derived fields
-        [(kind 'norm', positions in the row)], times (ns) for the stamps."""
-        X = rows
-        if derived:
-            X = np.concatenate([rows] + [np.sqrt(np.square(rows[:, ps]).sum(axis=1))[:, None]
-                                         for _kind, ps in derived], axis=1)
-        return self.encode(X, [stamp(t) for t in times] if self.stamped else None)
+        [(kind 'norm', positions in the row)], times (ns) for the stamps and the records."""
+        n, u = rows.shape
+        X = np.empty((n, u + len(derived) + 1))
+        X[:, :u] = rows
+        for i, (_kind, ps) in enumerate(derived):
+            X[:, u + i] = np.sqrt(np.square(rows[:, ps]).sum(axis=1))
+        return self._fill(X, times, stamp_runs(times) if self.stamped else [(0, n, None)])
 
     def _get(self, ls):
-        c = self._compiled.get(ls)
-        if c is None:
+        if (c := self._compiled.get(ls)) is None:
             c = self._compiled[ls] = self._compile(ls)
         return c
 
-    @staticmethod
-    def _fill(X, S, compiled):
-        tpl, fdst, fsrc, bdst, bcol, sdst, ssrc, bounds = compiled
-        n, L = len(X), len(tpl)
-        out = np.empty((n, L), dtype=np.uint8)
-        out[:] = tpl
-        X = np.ascontiguousarray(X, dtype=np.float64)
-        if len(fdst):
-            out[:, fdst] = X.view(np.uint8).reshape(n, -1)[:, fsrc]
-        if len(bdst):
-            out[:, bdst] = X[:, bcol] != 0
-        if S is not None and len(sdst):
-            out[:, sdst] = S[:, ssrc]
-        buf = out.tobytes()
-        return [buf[r + a:r + b] for r in range(0, n * L, L) for a, b in bounds]
+    def _fill(self, X, times, runs) -> Batch:
+        """The batch of X (n, columns + 1) float64, its last column free: it takes the times
+        (ns, as uint64; None: 0); runs: stamp_runs' (start, stop, stamps) or [(0, n, None)]."""
+        U = X.view(np.uint64)               # the doubles' bits, copied as they are (NaN too)
+        U[:, -1] = 0 if times is None else np.array(times, dtype=np.uint64)
+        layouts = [self._get(0 if S is None else S.shape[1]) for _, _, S in runs]
+        n, m = len(X), len(self.messages)
+        buf = np.empty(sum((b - a) * len(lay.template) for (a, b, _), lay in zip(runs, layouts)),
+                       dtype=np.uint8)
+        starts = np.empty((n, m), dtype=np.intp)
+        base = 0
+        for (a, b, S), lay in zip(runs, layouts):
+            L = len(lay.template)
+            out = buf[base:base + (b - a) * L].reshape(b - a, L)
+            out[:] = lay.template
+            for p, nw, dst, src in lay.words:       # an unaligned uint64 view: fine for numpy
+                out[:, p:p + 8 * nw].view(np.uint64)[:, dst] = U[a:b, src]
+            if len(lay.bdst):
+                out[:, lay.bdst] = X[a:b, lay.bcol] != 0
+            if len(lay.sdst):
+                out[:, lay.sdst] = S[:, lay.ssrc]
+            starts[a:b] = (base + L * np.arange(b - a))[:, None] + lay.starts
+            base += (b - a) * L
+        return Batch(buf, starts, 0 if self.channels is None else HEADER)
