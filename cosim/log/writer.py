@@ -266,8 +266,28 @@ def _listen(tap, result):
     return True
 
 
+#: glibc's mallopt parameters M_TRIM_THRESHOLD and M_MMAP_THRESHOLD, and what the writer sets them
+#: to: the chunk being written (~1 MB) and LZ4's buffers are allocated and freed at every chunk;
+#: with glibc's defaults (128 kB) each is a fresh mmap, or the freed top of the heap is handed
+#: back, and every page of the next one is a page fault again (~3 us each on the benchmark's
+#: host: a few us a step). 64 MB keeps them in the heap.
+MALLOPT = {-1: 64 << 20, -3: 64 << 20}
+
+
+def _keep_heap():
+    """The writer's allocations kept in its heap (MALLOPT); nothing where glibc is absent."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None)
+        for param, value in MALLOPT.items():
+            libc.mallopt(param, value)
+    except (OSError, AttributeError):   # not glibc: its own allocator's defaults
+        pass
+
+
 def _writer(conn, result, claim, scenario, slots, compression, parent, live=None):
     """The writer process's loop.  Returns its exit status."""
+    _keep_heap()
     state = _watch_parent(parent)
     tap = None
     if live is not None:
