@@ -214,3 +214,24 @@ print(len(mods), all(m._MODULE and m._MODULE[0] is not None for m in mods), mods
     assert run.returncode == 0, run.stderr
     n, used, where = run.stdout.split()
     assert n == "1" and used == "True" and str(ROOT) not in where, run.stdout
+
+
+def test_the_law_reads_arrays_of_any_layout():
+    """The trajectory's rotation may be a strided view (a transpose): the law reads it in C
+    order, as the Python law's numpy does."""
+    ctrl = ArmController(ControllerParams(tool=BALL_TIP_TOOL))
+    for _ in range(3):
+        ctrl.step(SURFACE_Q0, np.zeros(6))
+    row = list(ctrl._samples(ctrl._traj))
+    q = SURFACE_Q0.tolist()
+    args = (q, [1.0] * 6, None, None, [0.0] * 6)
+    R = np.asarray(row[2])
+    Rt = np.ascontiguousarray(R.T).T                     # R's numbers, Fortran order
+    assert not Rt.flags.c_contiguous
+    ctrl._history_to_native()
+    a = ctrl._fast.law(*args, row[0], row[1], R, row[3], row[4])
+    b = ctrl._fast.law(*args, row[0], row[1], Rt, row[3], row[4])
+    c = ctrl._fast.law(*args, row[0], row[1], R.ravel().tolist(), row[3], row[4])
+    assert a == b == c
+    with pytest.raises(ValueError, match="R_d"):
+        ctrl._fast.law(*args, row[0], row[1], [0.0] * 8, row[3], row[4])

@@ -88,10 +88,19 @@ static bool read(PyObject *o, double *out, Py_ssize_t n, const char *name) {
     }
     return true;
   }
+  // a float64 buffer of n numbers, C order, however strided (a transposed rotation matrix)
   Py_buffer view;
-  if (PyObject_GetBuffer(o, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) == 0) {
-    const bool ok = view.format && std::string(view.format) == "d" && view.len == n * 8;
-    if (ok) std::memcpy(out, view.buf, n * sizeof(double));
+  if (PyObject_GetBuffer(o, &view, PyBUF_RECORDS_RO) == 0) {
+    bool ok = view.format && std::string(view.format) == "d" && view.len == n * 8 &&
+              view.ndim >= 1 && view.ndim <= 2;
+    if (ok) {
+      const Py_ssize_t rows = view.ndim == 2 ? view.shape[0] : 1;
+      const Py_ssize_t cols = view.shape[view.ndim - 1];
+      const Py_ssize_t rs = view.ndim == 2 ? view.strides[0] : 0, cs = view.strides[view.ndim - 1];
+      for (Py_ssize_t r = 0; r < rows; r++)
+        for (Py_ssize_t c = 0; c < cols; c++)
+          std::memcpy(out + r * cols + c, (const char *)view.buf + r * rs + c * cs, sizeof(double));
+    }
     PyBuffer_Release(&view);
     if (ok) return true;
   }
