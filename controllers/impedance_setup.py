@@ -169,6 +169,21 @@ class ArmControllerSetup:
                                copy.deepcopy(self._traj), None if self._last_sp is None
                                else np.array(self._last_sp), copy.deepcopy(self._pending))
 
+    def tde_state(self):
+        """A copy of the history of eq. 8 alone (controllers.tde.TDEState): get_state()'s
+        ``tde`` without copying the rest (the exact linearisation reads it at every probe)."""
+        self._history_to_python()
+        return self._tde.get_state()
+
+    def set_tde_state(self, tde):
+        """Replace the history of eq. 8 (a TDEState) and drop the pending sample; the rest of
+        the state (parameters, sample count, trajectory, set-point) stays as it is: set_state()
+        with only ``tde`` and ``pending`` changed, without rebuilding the trajectory's samples."""
+        self._tde.set_state(tde)
+        self._hist_native = False
+        self._kin_cache = None
+        self._pending = None
+
     def set_state(self, state):
         """Restore a state from get_state() (of a controller with the same fixed parameters)."""
         if not isinstance(state, ControllerState):

@@ -147,6 +147,28 @@ def test_state_round_trip():
     np.testing.assert_array_equal(np.array(a), np.array(c))
 
 
+def test_set_tde_state_is_set_state_with_only_the_history_changed():
+    """What the exact linearisation does at every probe: the history of eq. 8 replaced, the
+    pending sample dropped, the rest (trajectory, set-point, sample count) kept; the same run
+    as set_state() with that state, during a motion."""
+    import dataclasses
+    qs = [SURFACE_Q0 + 1e-3 * rng.normal(size=6) for _ in range(30)]
+    a, b = (ArmController(params(motion_duration=0.1)) for _ in range(2))
+    goal = a.ee_pose(SURFACE_Q0) + np.r_[0.02, 0, 0, 0, 0, 0, 0]
+    for c in (a, b):
+        run_history(c, qs[:10], setpoint=goal)
+        c.evaluate(qs[10], np.ones(6), None, goal)          # a pending sample, dropped below
+    tde = a.tde_state()
+    full = a.get_state().tde
+    assert all(np.array_equal(getattr(tde, n), getattr(full, n)) for n in ("q_prev", "q_prev2", "tau_prev"))
+    moved = dataclasses.replace(tde, q_prev=tde.q_prev + 1e-4, tau_prev=tde.tau_prev - 0.5)
+    a.set_tde_state(moved)
+    b.set_state(dataclasses.replace(b.get_state(), tde=moved, pending=None))
+    assert not a.evaluated and not b.evaluated and a.sample == b.sample == 10
+    np.testing.assert_array_equal(run_history(a, qs[10:], setpoint=goal),
+                                  run_history(b, qs[10:], setpoint=goal))
+
+
 def test_set_params_tunable_only():
     ctrl = ArmController(params())
     run_history(ctrl, [SURFACE_Q0] * 3)

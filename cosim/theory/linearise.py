@@ -206,7 +206,7 @@ class LoopBase:
         fts, wm = _as_list(ps["ft"]), _as_list(ps["wrench_meas"])
         d["wrench"] = np.concatenate([f["y"] if f["y"] is not None else w for f, w in zip(fts, wm)])
         for a, c in zip(self.arms, self.ctrls):
-            t = c.get_state().tde
+            t = c.tde_state()
             d[f"{a}.q_prev"], d[f"{a}.q_prev2"], d[f"{a}.tau_prev"] = t.q_prev, t.q_prev2, t.tau_prev
         for name, (line, _) in self.lines.items():
             for j, u in enumerate(line.items):
@@ -228,10 +228,9 @@ class LoopBase:
         ps["wrench_meas"] = wm if isinstance(ps["wrench_meas"], list) else wm[0]
         self.plant.set_state(ps)
         for a, c in zip(self.arms, self.ctrls):
-            cs = c.get_state()
-            tde = dataclasses.replace(cs.tde, q_prev=d[f"{a}.q_prev"].copy(), q_prev2=d[f"{a}.q_prev2"].copy(),
-                                      tau_prev=d[f"{a}.tau_prev"].copy())
-            c.set_state(dataclasses.replace(cs, tde=tde, pending=None))
+            c.set_tde_state(dataclasses.replace(c.tde_state(), q_prev=d[f"{a}.q_prev"].copy(),
+                                                q_prev2=d[f"{a}.q_prev2"].copy(),
+                                                tau_prev=d[f"{a}.tau_prev"].copy()))
         for name, (line, _) in self.lines.items():
             line.items = [d[f"{name}[{j}]"].copy() for j in range(len(line.items))]
 
