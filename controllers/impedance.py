@@ -56,20 +56,27 @@ In dual mode ``xi_measured`` is J_o2^T f_I2 = -J_o1^T f_I1 in object axes (eq. 1
 FMU use: ``evaluate`` may be called any number of times per sample (lazy outputs); the
 sample is advanced by ``commit`` (doStep). ``evaluate_flat`` is ``evaluate`` with the FMU's
 lists in and out (tau and the output diagnostics in table order, no dict, no arrays per
-output); both run the same ``_law``, so the numbers are the same to the bit.
+output); both run the same law, so the numbers are the same to the bit.
 ``ee_pose(q)`` gives share_ee_pose without an evaluation; ``set_params`` changes the
 tunable parameters (TUNABLE) between samples.
+
+The compiled law (controllers/native, ``_law_fast``) takes the samples it covers: the kappa
+form with the ratios and a diagonal D_bar (the default), from the second sample on; ``_law``
+here takes every other sample and is the reference (tests/test_native_law.py: the same numbers
+to rounding). The history of eq. 8 is kept by whichever ran last (impedance_setup's
+_history_to_python / _history_to_native move it).
 
 The parameters and their checks (ControllerParams, make_D_bar, PeerData, ControllerState,
 SECTION_V_D_BAR, TUNABLE) are in controllers/impedance_params.py, the set-up and the buffers kept
 between samples (the TDE's history, the trajectory, the pending sample, commit, set_params,
 get_state / set_state) in controllers/impedance_setup.py; this module re-exports their names.
 
-Cost per sample on the development machine: dual-arm evaluate ~35 us during a motion
-(~60 us with the inputs as arrays and eqs. 14-17 building arrays, ~85 us before the
-6-vector algebra of eqs. 9, 11, 18 moved to Python floats). Pinocchio kinematics
-~3 us and one LAPACK LU ~1 us; the rest is Python/numpy call overhead, about 0.5-1 us per
-numpy call on a 6-vector, which is why the hot path keeps their number small.
+Cost per sample on the development machine: dual-arm evaluate_flat ~3.6 us with the compiled
+law (of which the C++ call ~2 us), ~20-35 us with this module's during a motion (~60 us with
+the inputs as arrays and eqs. 14-17 building arrays, ~85 us before the 6-vector algebra of
+eqs. 9, 11, 18 moved to Python floats). Pinocchio kinematics ~3 us and one LAPACK LU ~1 us;
+the rest is Python/numpy call overhead, about 0.5-1 us per numpy call on a 6-vector, which is
+why the Python path keeps their number small.
 """
 
 import dataclasses
