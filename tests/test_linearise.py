@@ -67,3 +67,23 @@ def test_flexible_joints_tend_to_the_rigid_radius():
     names = [g[0] for g in loop.groups()]
     assert "theta" in names and "w" in names
     assert L.linearise(loop, delta=1e-8).radius == pytest.approx(rigid, rel=2e-3)
+
+
+@pytest.mark.parametrize("scenario, values", [
+    ("single_arm_step.toml", ROW),
+    ("single_arm_step_delay.toml", {}),
+    ("dual_arm_step.toml", {"plant.grasp_model": "compliant", "plant.grasp_stiffness": 1e6}),
+    ("dual_arm_step_delay.toml", {})])
+def test_the_chain_rule_jacobian_is_the_direct_one(scenario, values):
+    """jacobian() takes the controllers' history columns by the chain rule through the torques;
+    jacobian_direct() steps the whole loop for every column. At the fixed point the two differ
+    by no more than the direct differences at delta and 2 delta differ from each other (their
+    own accuracy: measured 4e-13 to 3e-5 against 6e-9 to 2e-5; the dual set's flexible joints
+    1.5e-5 against 1.8e-5), and the spectral radii agree to 1e-5."""
+    loop = build_loop(Scenario.load(SCENARIOS / scenario).with_values(values))
+    x, _ = L.operating_point(loop, loop.pack(), None, 1e-8)
+    A, B, C = L.jacobian(loop, x, 1e-8), L.jacobian_direct(loop, x, 1e-8), L.jacobian_direct(loop, x, 2e-8)
+    assert L.relative_difference(A, B) <= 2.0 * L.relative_difference(B, C) + 1e-11
+    r = [np.abs(np.linalg.eigvals(M)).max() for M in (A, B)]
+    assert abs(r[0] - r[1]) <= 1e-5 * r[1]
+    assert np.isfinite(A).all() and A.shape == (x.size, x.size)

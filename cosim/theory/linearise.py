@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopBase", "Loop", "History", "Linearisation", "jacobian", "operating_point",
+__all__ = ["LoopBase", "Loop", "History", "Linearisation", "jacobian", "jacobian_direct", "operating_point",
            "choose_step", "linearise", "relative_difference", "adapter_values", "DELTAS"]
 
 #: Relative step sizes tried for the central differences (per state group scale, see LoopBase.scales).
@@ -264,6 +264,32 @@ class LoopBase:
         self.step()
         return self.pack()
 
+    # --- the chain rule through the torques (jacobian) -------------------------------------------
+    def history_columns(self):
+        """[(q_{k-1}, q_{k-2}, tau_{k-1}) positions in x] of each arm's estimator history."""
+        at, i = {}, 0
+        for n, size, _ in self.groups():
+            at[n] = np.arange(i, i + size)
+            i += size
+        return [(at[f"{a}.q_prev"], at[f"{a}.q_prev2"], at[f"{a}.tau_prev"]) for a in self.arms]
+
+    def torques(self, x):
+        """The controllers' torques at state x (6 an arm, in arm order): the sample alone."""
+        self.unpack(x)
+        return np.concatenate([np.asarray(tau, dtype=float) for tau, _ in self.sample()])
+
+    def F_torques(self, x, tau):
+        """F(x) with the controllers' torques set to tau (6 an arm) at their outputs: what the
+        torque lines and the plant receive, and what each estimator keeps as tau_{k-1}."""
+        self.unpack(x)
+        out = self.sample()
+        self.out = [(tau[6 * i:6 * i + 6].tolist(), d) for i, (_, d) in enumerate(out)]
+        self.advance()
+        y = self.pack()
+        for i, (_, _, tau_prev) in enumerate(self.history_columns()):
+            y[tau_prev] = tau[6 * i:6 * i + 6]
+        return y
+
 
 def _as_list(v):
     return v if isinstance(v, list) else [v]
@@ -327,7 +353,47 @@ class Loop(LoopBase):
 
 
 def jacobian(loop, x, delta):
-    """Central differences dF/dx at x, step delta * scale per state."""
+    """Central differences dF/dx at x, step delta * scale per state.
+
+    The columns of the controllers' history of eq. 8 (q_{k-1}, q_{k-2}, tau_{k-1} of each arm)
+    by the chain rule: the history reaches the rest of the step only through the torques tau(x)
+    the controllers compute from it, and through the shift q_{k-2}' = q_{k-1}. So
+    dF/dx_c = dF/dtau . dtau/dx_c + the shift, where dF/dtau (the step with the torques set at
+    the controllers' outputs, LoopBase.F_torques) takes one central difference per torque and
+    dtau/dx_c one of the controllers alone (no plant step). The plant steps of a Jacobian go
+    from 2 n to 2 (n - 18 arms + 6 arms): with the dual arm's flexible joints 216 to 168.
+    Both are central differences of the same map with the same steps: they agree to the
+    differences' own accuracy (tests/test_linearise.py)."""
+    h = delta * loop.scales()
+    A = np.empty((x.size, x.size))
+    hist = loop.history_columns()
+    ctrl = np.concatenate([np.r_[a, b, c] for a, b, c in hist])
+    for i in np.setdiff1d(np.arange(x.size), ctrl):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h[i]
+        xm[i] -= h[i]
+        A[:, i] = (loop.F(xp) - loop.F(xm)) / (2.0 * h[i])
+    tau_at = np.concatenate([c for _, _, c in hist])       # tau_{k-1}: the torques' scale
+    t0, ht = loop.torques(x), h[tau_at]
+    dF_dtau = np.empty((x.size, t0.size))
+    for j in range(t0.size):
+        tp, tm = t0.copy(), t0.copy()
+        tp[j] += ht[j]
+        tm[j] -= ht[j]
+        dF_dtau[:, j] = (loop.F_torques(x, tp) - loop.F_torques(x, tm)) / (2.0 * ht[j])
+    for i in ctrl:
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h[i]
+        xm[i] -= h[i]
+        A[:, i] = dF_dtau @ ((loop.torques(xp) - loop.torques(xm)) / (2.0 * h[i]))
+    for q_prev, q_prev2, _ in hist:                        # q_{k-2}' = q_{k-1}
+        A[q_prev2, q_prev] += 1.0
+    return A
+
+
+def jacobian_direct(loop, x, delta):
+    """Central differences dF/dx at x over every state, the controllers' history too (what
+    :func:`jacobian` computes by the chain rule; the tests compare the two)."""
     h = delta * loop.scales()
     A = np.empty((x.size, x.size))
     for i in range(x.size):
