@@ -369,26 +369,25 @@ def jacobian(loop, x, delta):
     hist = loop.history_columns()
     ctrl = np.concatenate([np.r_[a, b, c] for a, b, c in hist])
     for i in np.setdiff1d(np.arange(x.size), ctrl):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h[i]
-        xm[i] -= h[i]
-        A[:, i] = (loop.F(xp) - loop.F(xm)) / (2.0 * h[i])
+        A[:, i] = _central(loop.F, x, i, h[i])
     tau_at = np.concatenate([c for _, _, c in hist])       # tau_{k-1}: the torques' scale
     t0, ht = loop.torques(x), h[tau_at]
     dF_dtau = np.empty((x.size, t0.size))
     for j in range(t0.size):
-        tp, tm = t0.copy(), t0.copy()
-        tp[j] += ht[j]
-        tm[j] -= ht[j]
-        dF_dtau[:, j] = (loop.F_torques(x, tp) - loop.F_torques(x, tm)) / (2.0 * ht[j])
+        dF_dtau[:, j] = _central(lambda t: loop.F_torques(x, t), t0, j, ht[j])
     for i in ctrl:
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h[i]
-        xm[i] -= h[i]
-        A[:, i] = dF_dtau @ ((loop.torques(xp) - loop.torques(xm)) / (2.0 * h[i]))
+        A[:, i] = dF_dtau @ _central(loop.torques, x, i, h[i])
     for q_prev, q_prev2, _ in hist:                        # q_{k-2}' = q_{k-1}
         A[q_prev2, q_prev] += 1.0
     return A
+
+
+def _central(f, x, i, h):
+    """(f(x + h e_i) - f(x - h e_i)) / 2 h."""
+    xp, xm = x.copy(), x.copy()
+    xp[i] += h
+    xm[i] -= h
+    return (f(xp) - f(xm)) / (2.0 * h)
 
 
 def jacobian_direct(loop, x, delta):
@@ -397,10 +396,7 @@ def jacobian_direct(loop, x, delta):
     h = delta * loop.scales()
     A = np.empty((x.size, x.size))
     for i in range(x.size):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h[i]
-        xm[i] -= h[i]
-        A[:, i] = (loop.F(xp) - loop.F(xm)) / (2.0 * h[i])
+        A[:, i] = _central(loop.F, x, i, h[i])
     return A
 
 
