@@ -24,7 +24,7 @@ import pytest
 
 from controllers import native
 from controllers.errors import ControllerError
-from controllers.impedance import ArmController, ControllerParams
+from controllers.impedance import ArmController, ControllerParams, PeerData
 from plant.dual_arm_object import DualArmObject, DualArmObjectParams
 from plant.layout import (BALL_TIP_TOOL, BASE1, BASE2, GRASP1, GRASP2, GRASP_TOOL, OBJECT_POSE_42,
                           SURFACE_Q0)
@@ -99,7 +99,6 @@ def test_dual_arms_sample_by_sample(monkeypatch):
             tau_r, d_r = ref.evaluate_flat(*args)
             close(tau, tau_r, 1e-12, f"arm {i + 1} tau at sample {k}")
             close(d, d_r, 1e-12, f"arm {i + 1} diagnostics at sample {k}")
-            from controllers.impedance import PeerData
             tau_e, diag = fast.evaluate(qs[i], f[i], PeerData(f[1 - i], ee[1 - i]), sp, xi)
             assert tau_e.tolist() == tau and diag["H_hat"].tolist() == d[29:35]
             assert fast._pending[4] == (k > 0)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.native import enabled, model_arrays
+from plant.native import enabled, model_arrays, se3_array
 from plant.native.builder import NativeBuildError, NativeLibrary
 
 __all__ = ["LIBRARY", "NativeBuildError", "build", "record", "load", "available", "enabled",
@@ -76,10 +76,6 @@ def available():
     return enabled() and load() is not None
 
 
-def _se3_12(M):
-    return np.concatenate([M.rotation.reshape(-1), M.translation])
-
-
 def make_law(model, frame, dual, arm_index, sample_period, grasp, det_pass, tol):
     """A compiled law (rifi_law.cpp's Law) for the arm's pin.Model and tool frame (a pin.Frame),
     or None when it is not available or does not cover the model (plant.native.model_arrays)."""
@@ -93,6 +89,6 @@ def make_law(model, frame, dual, arm_index, sample_period, grasp, det_pass, tol)
     if model.nq != 6 or model.nv != 6:
         return None
     return load().Law(nj, parent, types, axis, place, inert, int(frame.parentJoint),
-                      _se3_12(frame.placement), bool(dual), int(arm_index), float(sample_period),
+                      se3_array(frame.placement), bool(dual), int(arm_index), float(sample_period),
                       np.ascontiguousarray(grasp.p_g, dtype=float),
                       np.ascontiguousarray(grasp.R_g, dtype=float), float(det_pass), float(tol))

@@ -114,6 +114,7 @@ class LoopBase:
         self.setpoint = [np.asarray(sc.value(f"{a}.setpoint"), dtype=float) for a in self.arms]
         self.lines = {}
         self._groups = None
+        self._history = None   # history_columns(), once the groups are known
         self.y = None       # the plant's outputs at t_k (None: read them at the next sample)
         self.out = None     # [(tau, diagnostics)] per arm of the last sample (the FMUs' lists)
 
@@ -267,11 +268,14 @@ class LoopBase:
     # --- the chain rule through the torques (jacobian) -------------------------------------------
     def history_columns(self):
         """[(q_{k-1}, q_{k-2}, tau_{k-1}) positions in x] of each arm's estimator history."""
-        at, i = {}, 0
-        for n, size, _ in self.groups():
-            at[n] = np.arange(i, i + size)
-            i += size
-        return [(at[f"{a}.q_prev"], at[f"{a}.q_prev2"], at[f"{a}.tau_prev"]) for a in self.arms]
+        if self._history is None:
+            at, i = {}, 0
+            for n, size, _ in self.groups():
+                at[n] = np.arange(i, i + size)
+                i += size
+            self._history = [(at[f"{a}.q_prev"], at[f"{a}.q_prev2"], at[f"{a}.tau_prev"])
+                             for a in self.arms]
+        return self._history
 
     def torques(self, x):
         """The controllers' torques at state x (6 an arm, in arm order): the sample alone."""

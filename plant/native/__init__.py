@@ -29,7 +29,7 @@ from ..errors import PlantError
 from .builder import NativeBuildError, NativeLibrary
 
 __all__ = ["NativeBuildError", "NativeUnsupported", "LIBRARY", "SOURCE", "SOURCES", "HEADERS",
-           "BUILD", "build", "record", "library_path", "load", "available", "enabled", "Dynamics",
+           "BUILD", "build", "record", "library_path", "load", "available", "enabled", "se3_array", "Dynamics",
            "ContactSpec", "SpringSpec"]
 
 HERE = Path(__file__).resolve().parent
@@ -129,7 +129,8 @@ def _addr(a):
     return a.ctypes.data
 
 
-def _se3(M):
+def se3_array(M):
+    """A pin.SE3 as the 12 doubles the C++ side reads (rifi_model.hpp se3: R row-major, then p)."""
     return np.concatenate([M.rotation.reshape(-1), M.translation])
 
 
@@ -145,7 +146,7 @@ def model_arrays(model):
     for k, n in enumerate(names):
         if n.endswith("Unaligned"):
             axis[3 * k:3 * k + 3] = model.joints[k + 1].extract().axis
-    place = np.concatenate([_se3(model.jointPlacements[i]) for i in range(1, nj + 1)])
+    place = np.concatenate([se3_array(model.jointPlacements[i]) for i in range(1, nj + 1)])
     inert = np.concatenate([np.r_[Y.mass, Y.lever, Y.inertia.reshape(-1)]
                             for Y in (model.inertias[i] for i in range(1, nj + 1))])
     return nj, parent, types, axis, place, inert, np.array(model.armature, dtype=float), \
@@ -162,7 +163,7 @@ SpringSpec = namedtuple("SpringSpec", "tool grasp fixed K C end_force")
 
 
 def _frames12(frames):
-    return np.concatenate([_se3(f.placement) for f in frames])
+    return np.concatenate([se3_array(f.placement) for f in frames])
 
 
 class Dynamics:
@@ -195,8 +196,8 @@ class Dynamics:
         nj, parent, types, axis, place, inert, arm, grav = arrays = model_arrays(model)
         c1 = np.array([c.joint1_id for c in cmodels], dtype=np.intc)
         c2 = np.array([c.joint2_id for c in cmodels], dtype=np.intc)
-        p1 = np.concatenate([_se3(c.joint1_placement) for c in cmodels] or [np.zeros(0)])
-        p2 = np.concatenate([_se3(c.joint2_placement) for c in cmodels] or [np.zeros(0)])
+        p1 = np.concatenate([se3_array(c.joint1_placement) for c in cmodels] or [np.zeros(0)])
+        p2 = np.concatenate([se3_array(c.joint2_placement) for c in cmodels] or [np.zeros(0)])
         self._keep = (arrays, c1, c2, p1, p2)
         h = lib.rd_create(nj, _addr(parent), _addr(types), _addr(axis), _addr(place), _addr(inert),
                           _addr(arm), _addr(grav), len(cmodels), _addr(c1), _addr(p1), _addr(c2),
@@ -211,10 +212,10 @@ class Dynamics:
             fx = [np.ascontiguousarray(x, dtype=float) for x in (flexible.K, flexible.D, flexible.Binv)]
             lib.rd_set_flexible(h, *map(_addr, fx))
         for f in frames:
-            M = _se3(f.placement)   # referenced until the call returns (rd_add_frame copies it)
+            M = se3_array(f.placement)   # referenced until the call returns (rd_add_frame copies it)
             lib.rd_add_frame(h, int(f.parentJoint), _addr(M))
         if contact is not None:
-            self._check(lib.rd_set_contact(h, int(contact.frame.parentJoint), _addr(_se3(contact.frame.placement)),
+            self._check(lib.rd_set_contact(h, int(contact.frame.parentJoint), _addr(se3_array(contact.frame.placement)),
                                            _addr(np.ascontiguousarray(contact.normal, dtype=float)),
                                            float(contact.offset), float(contact.k), float(contact.c)))
         if springs is not None:
@@ -240,7 +241,7 @@ class Dynamics:
         free = sp.grasp is not None
         grasp = np.array([f.parentJoint for f in sp.grasp] if free else [0, 0], dtype=np.intc)
         gplace = _frames12(sp.grasp) if free else np.zeros(24)
-        fixed = np.concatenate([_se3(M) for M in sp.fixed])
+        fixed = np.concatenate([se3_array(M) for M in sp.fixed])
         K, C = (np.ascontiguousarray(x, dtype=float) for x in (sp.K, sp.C))
         self._check(self._lib.rd_set_springs(self._h, _addr(tool), _addr(_frames12(sp.tool)), _addr(grasp),
                                              _addr(gplace), _addr(fixed), _addr(K), _addr(C), int(free),
