@@ -31,10 +31,13 @@ and ``step_us_master_rest``; ``step_us_fmi_project`` is FMI minus pythonfmu. ``s
 the simulating process's CPU time in the loop with the log writer process minus without a
 log (CPU time, not wall time: the writer runs on the other core, and a wall-clock difference
 of two loops measures the machine's load as much as the log; ``step_us_log_wall`` is that
-difference); ``step_us_writer``: the writer process's own CPU time a step, its set-up and
-finish excluded (minus a one-step run's). ``step_us_simulator``: the simulating process's
-CPU time a step of a logged run (`rifi run`); ``step_us_total``: that plus the writer's, both
-processes. ``*_over_reference`` divide by the reference workload timed at the start and end
+difference); ``step_us_writer``: the writer process's own CPU time a step (its last word,
+RunResult.writer_cpu_time), its set-up and finish excluded (minus a one-step run's).
+``step_us_simulator``: the simulating process's CPU time a step of a logged run (`rifi run`);
+``step_us_total``: that plus the writer's, both processes.  The writer is forked by the log
+writers' zygote (cosim/log/zygote.py); ``step_us_log_forked``, ``step_us_writer_forked`` and
+``step_us_total_forked`` are the same with the writer forked from the simulating process
+(RIFI_WRITER=fork), side by side: the copy-on-write page faults that costs both processes. ``*_over_reference`` divide by the reference workload timed at the start and end
 of the same round.
 
 The in-process reference path (:func:`run_inprocess`, benchmarks/cosim_paths.py with the
@@ -49,7 +52,9 @@ their figures and report, the study throughput, the JSON line.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -64,8 +69,7 @@ from benchmarks.cosim_paths import (PythonfmuFloor, path_times, run_adapters_dir
                                     run_inprocess)
 from benchmarks.cosim_costs import (encoding_costs, live_costs, startup_split,  # noqa: E402
                                     whole_process)
-from benchmarks.cosim_measure import (children_cpu, machine_reference, medians,  # noqa: E402
-                                      quartiles)
+from benchmarks.cosim_measure import machine_reference, medians, quartiles  # noqa: E402
 from cosim.sim.master import Master  # noqa: E402
 from cosim.log.mcap import layout  # noqa: E402
 from cosim.scenario import Scenario  # noqa: E402
@@ -89,7 +93,6 @@ def main(argv=None):
                          "(points per second; about a minute of the run)")
     args = ap.parse_args(argv)
     if args.json:                      # the report goes nowhere, the JSON line to stdout
-        import contextlib
         import io
         with contextlib.redirect_stdout(io.StringIO()):
             figures = _main(args)
@@ -131,7 +134,8 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
     'floor' a step)."""
     rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "cpu_loop_mcap", "fmu_raw_loop",
                             "fmu_no_tf_loop", "fmu_mcap_proc_loop", "cpu_loop_mcap_proc",
-                            "writer_cpu", "writer_cpu_short", "whole_process", "fmu_nolog_loop",
+                            "writer_cpu", "writer_cpu_short", "cpu_loop_mcap_fork",
+                            "writer_cpu_fork", "whole_process", "fmu_nolog_loop",
                             "cpu_loop_nolog", "inproc", "direct", "relayed", "floor",
                             "reference")}
     for _ in range(max(args.repeat, 5)):
@@ -141,16 +145,19 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
         rows["fmu_mcap_loop"].append(r.loop_time)
         rows["cpu_loop_mcap"].append(r.loop_cpu_time)
         rows["fmu_mcap_total"].append(r.wall_time)
-        w0 = children_cpu()
         r = master.run(args.out, log_process=True)          # the writer process (rifi run)
-        rows["writer_cpu"].append(children_cpu() - w0)
         assert r.ok, r.message
+        rows["writer_cpu"].append(r.writer_cpu_time)
         rows["fmu_mcap_proc_loop"].append(r.loop_time)
         rows["cpu_loop_mcap_proc"].append(r.loop_cpu_time)
-        w0 = children_cpu()
         r = master_short.run(args.out, log_process=True)
-        rows["writer_cpu_short"].append(children_cpu() - w0)
         assert r.ok, r.message
+        rows["writer_cpu_short"].append(r.writer_cpu_time)
+        with writer_forked():                               # the writer forked from here
+            r = master.run(args.out, log_process=True)
+        assert r.ok, r.message
+        rows["cpu_loop_mcap_fork"].append(r.loop_cpu_time)
+        rows["writer_cpu_fork"].append(r.writer_cpu_time)
         rows["whole_process"].append(whole_process(args.scenario, args.out))
         r = master_raw.run(args.out)
         assert r.ok, r.message
@@ -198,6 +205,8 @@ def _per_round(sc, rows):
         M, F = r["inproc"] * us, (r["cpu_loop_nolog"] - r["inproc"]) * us
         F_ad, F_py = (r["direct"] - r["inproc"]) * us, (r["relayed"] - r["direct"]) * us
         writer = (r["writer_cpu"] - r["writer_cpu_short"]) / (n - n_short) * 1e6
+        # forked from this process: the same short run's set-up taken off (a fork's own is ~1 ms)
+        writer_fork = (r["writer_cpu_fork"] - r["writer_cpu_short"]) / (n - n_short) * 1e6
         simulator = r["cpu_loop_mcap_proc"] * us
         ref_us = r["reference"] * 1e6
         fig = {
@@ -210,6 +219,9 @@ def _per_round(sc, rows):
             "step_us_log_in_process": (r["cpu_loop_mcap"] - r["cpu_loop_nolog"]) * us,
             "step_us_writer": writer, "step_us_simulator": simulator,
             "step_us_total": simulator + writer,
+            "step_us_log_forked": (r["cpu_loop_mcap_fork"] - r["cpu_loop_nolog"]) * us,
+            "step_us_writer_forked": writer_fork,
+            "step_us_total_forked": r["cpu_loop_mcap_fork"] * us + writer_fork,
             "models_over_reference": M / ref_us, "simulator_over_reference": simulator / ref_us,
             "total_over_reference": (simulator + writer) / ref_us,
             "rtf_fmu_mcap": sim / r["fmu_mcap_proc_loop"],
@@ -260,6 +272,10 @@ def _print_split(args, sc, rows, f):
           f"(its set-up and finish excluded: minus a one-step run's)")
     print(f"  CPU per step of a logged run (rifi run): the simulating process "
           f"{m('step_us_simulator')} us, with the writer process {m('step_us_total')} us")
+    print(f"  the writer forked from the simulator instead of the zygote (RIFI_WRITER=fork, "
+          f"the copy-on-write faults it costs): the log in the simulating process "
+          f"{m('step_us_log_forked')} us, the writer {m('step_us_writer_forked')} us, both "
+          f"processes {m('step_us_total_forked')} us a step")
     print(f"  machine reference workload {m('reference_ms', '.2f')} ms (timed at the start and "
           f"end of every round: a slower reference means a loaded host); over it: models "
           f"{m('models_over_reference', '.4f')}, simulating process "
@@ -289,6 +305,20 @@ def _print_split(args, sc, rows, f):
           f"<= 0.020: {verdict('total_over_reference', 0.020)}")
     print(f"  whole process `rifi run {Path(args.scenario).name} -o X.mcap`: "
           f"{m('whole_process_s', '.2f')} s")
+
+
+@contextlib.contextmanager
+def writer_forked():
+    """Runs in the block fork their writer from this process (RIFI_WRITER=fork)."""
+    old = os.environ.get("RIFI_WRITER")
+    os.environ["RIFI_WRITER"] = "fork"
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["RIFI_WRITER"]
+        else:
+            os.environ["RIFI_WRITER"] = old
 
 
 def study_throughput(sweep_repeat=3, branch_repeat=3):

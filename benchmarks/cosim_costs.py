@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from benchmarks.cosim_measure import children_cpu, medians, paired
+from benchmarks.cosim_measure import medians, paired
 from cosim.sim.master import Master
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,10 +40,9 @@ def encoding_costs(sc, repeat=5, out="/tmp/rifi_bench_encoding.mcap"):
             assert r.ok, r.message
             rows[e].append(r.loop_cpu_time)
             rows[f"b_{e}"].append(os.path.getsize(out) * 1e-6)    # "us" of _paired: bytes
-            w0 = children_cpu()
             r = m.run(out, history=False, log_process=True)
-            rows[f"w_{e}"].append(children_cpu() - w0)
             assert r.ok, r.message
+            rows[f"w_{e}"].append(r.writer_cpu_time)
     fig = {}
     for e in masters:
         for name, key, base in ((f"step_us_log_{e}", e, "none"),
@@ -113,10 +112,9 @@ def live_costs(sc, repeat=5, out="/tmp/rifi_bench_live.mcap"):
     for _ in range(repeat):
         for key, live in (("", None), ("_live", LiveOptions(port=0)),
                           ("_client", LiveOptions(port=0, on_listen=with_client))):
-            w0 = children_cpu()
             r = master.run(out, history=False, log_process=True, live=live)
             assert r.ok, r.message
-            rows["w" + key].append(children_cpu() - w0)
+            rows["w" + key].append(r.writer_cpu_time)
             rows["cpu" + key].append(r.loop_cpu_time)
             rows["wall" + key].append(r.loop_time)
         c = clients.pop()
@@ -154,6 +152,8 @@ import json, sys, time
 t0 = time.perf_counter()
 sys.path.insert(0, {root!r})
 import cosim.cli as cli
+from cosim.log import zygote
+zygote.start()                   # where `rifi run` starts it: before the scenario is loaded
 from cosim.options import load_scenario
 from cosim.sim.master import Master
 t1 = time.perf_counter()

@@ -37,15 +37,6 @@ def machine_reference():
     return CLOCK() - t
 
 
-def children_cpu():
-    """CPU seconds (user + system) of this process's children that have ended: read before
-    and after a run with ``log_process=True``, the difference is its writer process's CPU
-    (forked, reaped by the run's finish)."""
-    import resource
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
-
-
 def quartiles(v):
     """(q1, median, q3) of one figure's rounds (statistics.quantiles, inclusive method)."""
     if len(v) < 2:

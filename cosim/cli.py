@@ -135,6 +135,9 @@ def _cmd_run(args):
     from cosim.options import load_scenario
     from cosim.sim.master import Master
     from cosim.sim.output import check_target
+    if not args.no_log:     # the log writers' zygote imports beside the scenario's loading
+        from cosim.log import zygote
+        zygote.start()
     sc = _engine(load_scenario(args.scenario, args.set), args, "run")
     master = Master(sc)                        # algebraic loops are refused here
     out = None

@@ -439,6 +439,12 @@ class Claim:
         self.stream = os.fdopen(fd, "r+b", closefd=False)
         self.committed = False
 
+    @property
+    def fd(self):
+        """The locked ``.partial``'s descriptor (None once released): the log writers' zygote
+        passes it on to the writer process."""
+        return self._fd
+
     def commit(self):
         """Rename the finished ``.partial`` onto the target (atomic), then drop the lock."""
         self.stream.flush()

@@ -280,7 +280,9 @@ def test_sigkill_of_a_run_leaves_no_writer_and_a_lost_log(tmp_path):
     wait_stepping(out, p)
     kids = children(p.pid)
     try:
-        assert len(kids) == 1, [cmdline(k) for k in kids]     # the log writer process
+        # the log writers' zygote (cosim/log/zygote.py) and the writer it forked
+        assert len(kids) == 2 and any("cosim.log.zygote_main" in cmdline(k) for k in kids), \
+            [cmdline(k) for k in kids]
         os.kill(p.pid, signal.SIGKILL)
         p.communicate(timeout=30)
         assert not wait_gone(kids)

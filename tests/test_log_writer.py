@@ -1,5 +1,8 @@
-"""The writer process (cosim/log/writer.py) writes the file the in-process logger writes."""
+"""The writer process (cosim/log/writer.py) writes the file the in-process logger writes,
+forked from the zygote (cosim/log/zygote.py) or from the simulator (RIFI_WRITER=fork)."""
 
+import os
+import resource
 import sys
 from pathlib import Path
 
@@ -26,9 +29,19 @@ def _read(path):
     return msgs, meta, att
 
 
+@pytest.fixture(params=["zygote", "fork"])
+def writer_from(request, monkeypatch):
+    """Each test on both ways of starting the writer."""
+    if request.param == "fork":
+        monkeypatch.setenv("RIFI_WRITER", "fork")
+    else:
+        monkeypatch.delenv("RIFI_WRITER", raising=False)
+    return request.param
+
+
 @pytest.mark.parametrize("name, stop", [("dual_arm_motion.toml", 0.8),
                                         ("single_arm_step.toml", 0.6)])
-def test_writer_process_file_equals_in_process_file(tmp_path, name, stop):
+def test_writer_process_file_equals_in_process_file(tmp_path, name, stop, writer_from):
     sc = Scenario.load(ROOT / "scenarios" / name).with_values({"stop_time": stop})
     a, b = tmp_path / "in.mcap", tmp_path / "proc.mcap"
     ra = run(sc, a, history=False)
@@ -42,9 +55,10 @@ def test_writer_process_file_equals_in_process_file(tmp_path, name, stop):
             assert meta_a[k] == meta_b[k], k
     assert [x[:2] for x in att_a] == [x[:2] for x in att_b]
     assert not Path(str(b) + ".partial").exists()
+    assert 0 < rb.writer_cpu_time < rb.wall_time + 5 and ra.writer_cpu_time is None
 
 
-def test_a_failed_run_is_finished_by_the_writer(tmp_path):
+def test_a_failed_run_is_finished_by_the_writer(tmp_path, writer_from):
     sc = Scenario.load(ROOT / "scenarios" / "single_arm_step.toml").with_values(
         {"stop_time": 1.0, "arm1.kappa": 0.3})
     out = tmp_path / "d.mcap"
@@ -52,3 +66,71 @@ def test_a_failed_run_is_finished_by_the_writer(tmp_path):
     assert r.status == "diverged"
     _, meta, _ = _read(out)
     assert meta["run"]["status"] == "diverged" and meta["run"]["message"] == r.message
+
+
+def _writer_parent_and_loop_faults(sc, out, log_process):
+    """(the writer's parent pid, None without one; minor page faults of this process from
+    the first point to the last)."""
+    from cosim.log import writer
+    seen, marks = {}, []
+    made = writer.ProcessLogger.__init__
+
+    def spy(self, *a, **k):
+        made(self, *a, **k)
+        seen["pid"] = self.pid
+
+    def cb(k, t):
+        if k in (0, sc.n_steps):
+            marks.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt)
+        if k == 0 and "pid" in seen:
+            with open(f"/proc/{seen['pid']}/stat") as f:
+                stat = f.read()
+            seen["ppid"] = int(stat[stat.rindex(")") + 2:].split()[1])
+    writer.ProcessLogger.__init__ = spy
+    try:
+        r = run(sc, out if log_process else None, history=False, log_process=log_process,
+                callback=cb)
+    finally:
+        writer.ProcessLogger.__init__ = made
+    assert r.ok
+    return seen.get("ppid"), marks[1] - marks[0]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
+def test_the_writer_shares_no_memory_with_the_simulator(tmp_path, monkeypatch):
+    """The writer is the zygote's child, not the simulator's, and the simulating loop pays no
+    copy-on-write page faults for it; a writer forked from the simulator costs the loop a
+    fault for each page it writes (hundreds in this run)."""
+    from cosim.log import zygote
+    monkeypatch.delenv("RIFI_WRITER", raising=False)
+    sc = Scenario.load(ROOT / "scenarios" / "dual_arm_motion.toml").with_values(
+        {"stop_time": 1.0})
+    run(sc, tmp_path / "warm.mcap", history=False, log_process=True)      # imports, zygote
+    _, none = _writer_parent_and_loop_faults(sc, None, False)
+    ppid, zyg = _writer_parent_and_loop_faults(sc, tmp_path / "z.mcap", True)
+    assert ppid == zygote.start().proc.pid != os.getpid()
+    monkeypatch.setenv("RIFI_WRITER", "fork")
+    ppid_f, forked = _writer_parent_and_loop_faults(sc, tmp_path / "f.mcap", True)
+    assert ppid_f == os.getpid()
+    # measured: 2-5 extra faults from the zygote, ~400-900 from a fork of this process
+    assert zyg - none < 100 < forked - none, (none, zyg, forked)
+
+
+def test_the_zygote_ends_with_its_simulator(tmp_path):
+    """A process that starts a zygote and exits: the zygote does not outlive it."""
+    import subprocess
+    import time
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from cosim.log import zygote; "
+            "z = zygote.start(); print(z.proc.pid, flush=True)")
+    p = subprocess.run([sys.executable, "-c", code, str(ROOT)], capture_output=True,
+                       text=True, timeout=60)
+    pid = int(p.stdout.split()[0])
+    deadline = time.time() + 10
+    while time.time() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"the zygote {pid} outlived its simulator")

@@ -3,9 +3,15 @@
 :class:`ProcessLogger` has the interface of :class:`cosim.log.mcap.McapLogger` (metadata,
 attach, step, flush, event, finish, n_messages).  The simulating process keeps only the
 values: each step's V is copied into a batch, and a full batch (100 steps) goes down a pipe
-as raw float64 bytes.  A process forked before the FMUs start builds the real McapLogger on
-the run's claimed ``.partial`` (cosim/sim/output.py), encodes and writes; so the file is the one
-McapLogger writes in process, message for message.
+as raw float64 bytes.  A writer process, started before the FMUs start, builds the real
+McapLogger on the run's claimed ``.partial`` (cosim/sim/output.py), encodes and writes; so the
+file is the one McapLogger writes in process, message for message.
+
+The writer is forked by this process's zygote (cosim/log/zygote.py: a small fresh process
+started once), so that it shares no memory with the simulator, and its job (the file, the
+scenario, the slots) is the pipe's first message; where the zygote cannot run (or with
+RIFI_WRITER=fork) it is forked from the simulator itself, which then pays a copy-on-write
+page fault for each page it writes while the writer lives.
 
 The writer also finishes the file when the simulator dies: on end-of-file of the pipe with
 no ``finish`` (the parent was killed, even by SIGKILL) it writes the steps it has, an event
@@ -26,15 +32,17 @@ its batches at least every LIVE_FLUSH_S of wall time, and the writer writes (and
 batch as it comes.  The server ends with the writer: when the file is finished, however the
 run ended.
 
-os.fork, not multiprocessing: it starts in ~1 ms with the modules already imported, and it
-works inside daemonic processes (a Dask worker, a multiprocessing pool), where
-multiprocessing refuses to start children.  The child never returns into the parent's code:
-it leaves by os._exit, so no atexit handler of the parent (FMUs, temporary folders) runs
-in it.
+os.fork, not multiprocessing: from the zygote it starts in ~1 ms with the modules already
+imported, and the zygote and the fork work inside daemonic processes (a Dask worker, a
+multiprocessing pool), where multiprocessing refuses to start children.  A forked child never
+returns into its parent's code: it leaves by os._exit, so no atexit handler of the parent
+(FMUs, temporary folders) runs in it.  The writer's last word carries its CPU time
+(RunResult.writer_cpu_time).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import os
 import signal
@@ -58,37 +66,51 @@ class ProcessLogger:
         r, w = os.pipe()
         rr, rw = os.pipe()
         _widen(w)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        parent = os.getpid()
-        pid = os.fork()
-        if pid == 0:                                    # the writer
-            code = 1
+        from cosim.log import zygote
+        zyg = zygote.get()
+        self._request = self._pid = None
+        if zyg is not None:
             try:
-                os.close(w)
-                os.close(rr)
-                code = _writer(Connection(r), Connection(rw), claim, scenario, slots,
-                               compression, parent, live)
-            except BaseException:  # noqa: BLE001 - never back into the parent's code
-                pass
-            finally:
-                os._exit(code)
-        os.close(r)
-        os.close(rw)
-        self.pid = pid
-        self._conn = Connection(w, readable=False)
+                self._request = zyg.fork([r, rw, claim.fd])
+            except OSError:                     # the zygote has gone: fork it from here
+                self._request = None
+        if self._request is not None:
+            os.close(r)
+            os.close(rw)
+            self._conn = Connection(w, readable=False)
+            # the writer's first message: what it writes (it shares no memory with this process)
+            # (the live options without their callback, which is the simulator's)
+            self._conn.send(("job", os.path.abspath(claim.target), scenario, slots, compression,
+                             None if live is None else dataclasses.replace(live, on_listen=None)))
+        else:
+            self._pid = _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live)
+            self._conn = Connection(w, readable=False)
         self._result = Connection(rr, writable=False)
         self._rows = np.empty((BATCH, n_slots))
         self._times = []
         self.n_messages = 0
         self.error = None
         self.errno = None
+        self.cpu_time = None                # the writer's CPU seconds, from its last word
         self._finished = False
         self.live_port = None               # where the live server listens (with live)
         self._every = 0.0                   # with live: flush at least this often (s)
         self._next = 0.0
         if live is not None:
             self._start_live(live)
+
+    @property
+    def pid(self):
+        """The writer process's pid (None: the zygote ended before it answered)."""
+        return self._pid if self._request is None else self._request.pid
+
+    def _wait(self):
+        """Until the writer has ended: reaped when it is this process's child, else watched
+        (the zygote reaps it)."""
+        if self._request is None:
+            _reap(self._pid)
+        elif self.pid is not None:
+            _wait_gone(self.pid)
 
     def _start_live(self, live):
         """The writer's first word: the live server's port, or why it could not listen
@@ -108,7 +130,7 @@ class ProcessLogger:
                     pass
             self._conn.close()
             self._result.close()
-            _reap(self.pid)
+            self._wait()
             self._finished = True
             if isinstance(word, tuple) and word[:1] != ("live",) and len(word) > 1:
                 self.error = word[1]              # the writer failed first (a full disk)
@@ -138,6 +160,7 @@ class ProcessLogger:
                 report = self._result.recv()
                 self.n_messages, self.error = report[0], report[1]
                 self.errno = report[2] if len(report) > 2 else None
+                self.cpu_time = report[3] if len(report) > 3 else None
                 return
         except (EOFError, OSError):
             pass
@@ -190,9 +213,89 @@ class ProcessLogger:
         finally:
             self._conn.close()
             self._result.close()
-            _reap(self.pid)
+            self._wait()
         if self.error:
             raise self._failure()
+
+
+def _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live):
+    """The writer forked from this process (when there is no zygote): its pid."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    parent = os.getpid()
+    pid = os.fork()
+    if pid == 0:                                    # the writer
+        code = 1
+        try:
+            os.close(w)
+            os.close(rr)
+            code = _writer(Connection(r), Connection(rw), claim, scenario, slots,
+                           compression, parent, live)
+        except BaseException:  # noqa: BLE001 - never back into the parent's code
+            pass
+        finally:
+            os._exit(code)
+    os.close(r)
+    os.close(rw)
+    return pid
+
+
+def writer_main(r, rw, claim_fd, parent):
+    """A writer forked by the zygote (cosim/log/zygote.py), on the descriptors the simulator
+    passed: its job is the pipe's first message.  Its parent is the zygote, which ends only
+    after the simulator has.  Returns its exit status."""
+    from cosim.output import Claim
+    state = _watch_parent(parent)
+    conn, result = Connection(r), Connection(rw)
+    try:
+        if state["gone"] and not conn.poll(0):
+            raise _ParentGone
+        state["waiting"] = True
+        try:
+            job = conn.recv()
+        finally:
+            state["waiting"] = False
+    except (EOFError, OSError, _ParentGone):    # the simulator died before it said what
+        return 1
+    _, target, scenario, slots, compression, live = job
+    return _writer(conn, result, Claim(target, claim_fd), scenario, slots, compression,
+                   parent, live, state)
+
+
+def _wait_gone(pid, timeout=30.0):
+    """Wait until the process pid (not a child of this one) has ended."""
+    import select
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return
+    except (OSError, AttributeError):           # no pidfd here: poll
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return
+            except PermissionError:
+                pass
+            time.sleep(0.005)
+        return
+    try:
+        while True:
+            try:
+                select.select([fd], [], [], timeout)
+                return
+            except InterruptedError:
+                continue
+    finally:
+        os.close(fd)
+
+
+def _cpu_seconds():
+    """This process's CPU time (user + system), counted from its fork."""
+    import resource
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 #: bytes of pipe buffer asked for: the writer spends its first ~60 ms importing mcap and opening
@@ -285,10 +388,11 @@ def _keep_heap():
         pass
 
 
-def _writer(conn, result, claim, scenario, slots, compression, parent, live=None):
-    """The writer process's loop.  Returns its exit status."""
+def _writer(conn, result, claim, scenario, slots, compression, parent, live=None, state=None):
+    """The writer process's loop (state: _watch_parent's, when the caller has set it up).
+    Returns its exit status."""
     _keep_heap()
-    state = _watch_parent(parent)
+    state = state or _watch_parent(parent)
     tap = None
     if live is not None:
         try:
@@ -337,7 +441,7 @@ def _writer(conn, result, claim, scenario, slots, compression, parent, live=None
             elif kind == "finish":
                 logger.finish()
                 claim.commit()
-                result.send((logger.n_messages, None))
+                result.send((logger.n_messages, None, None, _cpu_seconds()))
                 return 0
     except Exception as e:  # noqa: BLE001 - reported to the simulator, the .partial kept
         code = getattr(e, "errno", None)

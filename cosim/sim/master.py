@@ -72,6 +72,7 @@ class RunResult:
     wall_time: float = 0.0
     loop_time: float = 0.0
     loop_cpu_time: float = 0.0    # this process's CPU time in the loop (a log writer process's is not)
+    writer_cpu_time: float | None = None   # the log writer process's CPU time (log_process)
     guids: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
     n_messages: int = 0
@@ -428,6 +429,7 @@ def _run_deferred(master, out, stop_flag, *, progress, theory, log, callback, hi
                      out=claim.target if claim is not None and claim.committed else None,
                      wall_time=_time.perf_counter() - wall0, loop_time=end.loop_time,
                      loop_cpu_time=loop_cpu,
+                     writer_cpu_time=getattr(watch.logger, "cpu_time", None),
                      guids={n: i.model.guid for n, i in sc.instances.items()},
                      events=watch.events_done,
                      n_messages=watch.logger.n_messages if watch.logger is not None else 0,

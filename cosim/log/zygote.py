@@ -1,0 +1,125 @@
+"""The log writers' zygote: a small, fresh process that forks each run's writer process.
+
+Why not fork the writer from the simulator (cosim/log/writer.py's other way): a forked child
+shares every page of the simulator's memory copy-on-write, and every page the simulator then
+writes (Python writes a page whenever it touches an object's reference count, or allocates
+into a pool) costs it a page fault and a copy while the writer lives.  On the benchmark's
+host that was ~900 faults and ~9 ms of the simulating process's CPU in a 501-point loop of
+dual_arm_motion (measured: a child forked at k = 0 that only sleeps costs the loop the same).
+A writer forked from this zygote shares nothing with the simulator.
+
+The zygote is started once per simulating process (:func:`start`; `rifi run` starts it
+before it loads the scenario, so that its imports run beside the simulator's on the other
+core), with ``python -m cosim.log.zygote_main FD PARENT`` (that module is the zygote's side, this
+one the simulator's): FD one end of a Unix socket pair, PARENT the simulator's pid.  It
+imports what a writer needs, then for each request (one byte and three descriptors: the
+data pipe's read end, the result pipe's write end, the claimed ``.partial``) it forks a
+writer (:func:`cosim.log.writer.writer_main`) and answers its pid.
+It ignores SIGINT, SIGTERM and SIGHUP (a Ctrl-C to the process group is the simulator's: it
+ends the run, then tells its writer to finish) and dies with the simulator (the kernel's
+parent-death signal, SIGKILL; elsewhere a watchdog) or when the socket closes.  Its writers
+see their parent, the zygote, die after it: they then finish the log as ``lost``, as when
+the simulator itself was their parent.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+__all__ = ["Zygote", "start", "get"]
+
+#: how the zygote answers a request: the writer's pid
+PID = struct.Struct("<i")
+_ZYGOTE = None          # this process's zygote (Zygote), or None
+
+
+class Zygote:
+    """The simulator's end: ask for a writer (:meth:`fork`), read its pid when needed."""
+
+    def __init__(self):
+        mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        root = str(Path(__file__).resolve().parents[2])       # the folder holding cosim/
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "cosim.log.zygote_main", str(theirs.fileno()),
+                 str(os.getpid())], pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, env=env, close_fds=True)
+        finally:
+            theirs.close()
+        self.owner = os.getpid()
+        self.sock = mine
+        self._waiting = []              # requests whose pid is not read yet, oldest first
+
+    def alive(self):
+        return self.owner == os.getpid() and self.proc.poll() is None
+
+    def fork(self, fds):
+        """A writer for these three descriptors: a :class:`Request` (its ``pid`` read on
+        demand, so that the simulator never waits for the zygote's imports).  Raises OSError
+        when the zygote has gone."""
+        socket.send_fds(self.sock, [b"w"], list(fds))
+        req = Request(self)
+        self._waiting.append(req)
+        return req
+
+    def _read_pid(self):
+        data = b""
+        while len(data) < PID.size:
+            more = self.sock.recv(PID.size - len(data))
+            if not more:
+                raise OSError("the log writers' zygote has ended")
+            data += more
+        self._waiting.pop(0).answer = PID.unpack(data)[0]
+
+    def close(self):
+        self.sock.close()
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+class Request:
+    """One writer asked of the zygote."""
+
+    def __init__(self, zygote):
+        self._zygote = zygote
+        self.answer = None
+
+    @property
+    def pid(self):
+        """The writer's pid (None when the zygote ended without answering)."""
+        try:
+            while self.answer is None:
+                self._zygote._read_pid()
+        except OSError:
+            return None
+        return self.answer
+
+
+def start():
+    """This process's zygote, started now if it is not running; None when it cannot start
+    (the writer is then forked from the simulator)."""
+    global _ZYGOTE
+    if _ZYGOTE is not None and _ZYGOTE.alive():
+        return _ZYGOTE
+    try:
+        _ZYGOTE = Zygote()
+    except OSError:
+        _ZYGOTE = None
+    return _ZYGOTE
+
+
+def get():
+    """The zygote to fork this run's writer from, or None: RIFI_WRITER=fork asks for the
+    writer forked from the simulator (the benchmark times both)."""
+    if os.environ.get("RIFI_WRITER") == "fork":
+        return None
+    return start()

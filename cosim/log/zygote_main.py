@@ -1,0 +1,116 @@
+"""The log writers' zygote process (cosim/log/zygote.py is the simulator's side and says why):
+``python -m cosim.log.zygote_main FD PARENT``."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+
+from cosim.log.zygote import PID
+
+class _Gone(Exception):
+    """The simulator died while the zygote waited for a request."""
+
+
+def _die_with(parent):
+    """Ignore the terminal's stop signals (a Ctrl-C to the process group is the simulator's);
+    note the simulator's death (the kernel's parent-death signal, SIGTERM; elsewhere a
+    watchdog).  The zygote does not die at once: it first forks a writer for every request
+    already sent (a simulator that died in its first steps, before the zygote had imported
+    what writers need, still gets its log finished as lost), then ends.  Returns the state
+    the loop reads."""
+    state = {"waiting": False, "gone": False}
+
+    def on_signal(signum, frame):
+        if os.getppid() != parent:          # reparented: the simulator has died
+            state["gone"] = True
+            if state["waiting"]:
+                raise _Gone
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, on_signal)
+    from cosim.signals import set_parent_death_signal, start_parent_watchdog
+    if not set_parent_death_signal(signal.SIGTERM):
+        start_parent_watchdog(parent, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    if os.getppid() != parent:              # the simulator died before the signal was set
+        state["gone"] = True
+    return state
+
+
+#: what a writer imports on its way (McapLogger's layout, schemas and scene; the scenario it
+#: unpickles), imported once here so that no writer imports it again: without them a writer
+#: forked from here spent ~0.13 s of set-up a run importing (measured, dual_arm_motion)
+PRELOAD = ("cosim.log.mcap", "cosim.log.records", "cosim.log.protobuf", "cosim.log.foxglove",
+           "cosim.log.writer", "cosim.scenario", "cosim.rig", "plant.robot",
+           "plant.dual_arm_object", "google.protobuf.descriptor_pb2", "foxglove")
+
+
+def _preload():
+    """Import PRELOAD (what is missing is imported by the writer that needs it) and parse the
+    default robot (plant.robot caches it); returns cosim.log.writer."""
+    import importlib
+    for name in PRELOAD:
+        try:
+            importlib.import_module(name)
+        except Exception:  # noqa: BLE001 - a writer that needs it reports the failure
+            pass
+    try:
+        from cosim.rig import DEFAULT_ROBOT
+        from plant.robot import load_robot
+        load_robot(DEFAULT_ROBOT)
+    except Exception:  # noqa: BLE001 - likewise
+        pass
+    from cosim.log import writer
+    return writer
+
+
+def main(argv):
+    fd, parent = int(argv[0]), int(argv[1])
+    state = _die_with(parent)
+    sock = socket.socket(fileno=fd)
+    writer = _preload()
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)          # the writers reap themselves
+    me = os.getpid()
+    while True:
+        try:
+            if state["gone"]:                 # only what is already sent, then end
+                sock.setblocking(False)
+            state["waiting"] = True
+            try:
+                msg, fds, _, _ = socket.recv_fds(sock, 1, 3)
+            finally:
+                state["waiting"] = False
+        except _Gone:                       # from now on only what is already sent
+            continue
+        except OSError:                     # nothing more to read (BlockingIOError)
+            return 0
+        if not msg:                                       # the simulator closed the socket
+            return 0
+        if len(fds) != 3:
+            for f in fds:
+                os.close(f)
+            continue
+        pid = os.fork()
+        if pid == 0:
+            code = 1
+            try:
+                sock.close()
+                for sig in (signal.SIGCHLD, signal.SIGTERM):
+                    signal.signal(sig, signal.SIG_DFL)
+                code = writer.writer_main(*fds, parent=me)
+            except BaseException:  # noqa: BLE001 - never back into the zygote's loop
+                pass
+            finally:
+                os._exit(code)
+        for f in fds:
+            os.close(f)
+        try:
+            sock.sendall(PID.pack(pid))
+        except OSError:
+            pass                              # the simulator has gone: drain, then end
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
