@@ -135,7 +135,8 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
     rows = {k: [] for k in ("fmu_mcap_loop", "fmu_mcap_total", "cpu_loop_mcap", "fmu_raw_loop",
                             "fmu_no_tf_loop", "fmu_mcap_proc_loop", "cpu_loop_mcap_proc",
                             "writer_cpu", "writer_cpu_short", "cpu_loop_mcap_fork",
-                            "writer_cpu_fork", "whole_process", "fmu_nolog_loop",
+                            "writer_cpu_fork", "writer_cpu_fork_short", "whole_process",
+                            "fmu_nolog_loop",
                             "cpu_loop_nolog", "inproc", "direct", "relayed", "floor",
                             "reference")}
     for _ in range(max(args.repeat, 5)):
@@ -155,9 +156,12 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
         rows["writer_cpu_short"].append(r.writer_cpu_time)
         with writer_forked():                               # the writer forked from here
             r = master.run(args.out, log_process=True)
-        assert r.ok, r.message
-        rows["cpu_loop_mcap_fork"].append(r.loop_cpu_time)
-        rows["writer_cpu_fork"].append(r.writer_cpu_time)
+            assert r.ok, r.message
+            rows["cpu_loop_mcap_fork"].append(r.loop_cpu_time)
+            rows["writer_cpu_fork"].append(r.writer_cpu_time)
+            r = master_short.run(args.out, log_process=True)
+            assert r.ok, r.message
+            rows["writer_cpu_fork_short"].append(r.writer_cpu_time)
         rows["whole_process"].append(whole_process(args.scenario, args.out))
         r = master_raw.run(args.out)
         assert r.ok, r.message
@@ -205,8 +209,8 @@ def _per_round(sc, rows):
         M, F = r["inproc"] * us, (r["cpu_loop_nolog"] - r["inproc"]) * us
         F_ad, F_py = (r["direct"] - r["inproc"]) * us, (r["relayed"] - r["direct"]) * us
         writer = (r["writer_cpu"] - r["writer_cpu_short"]) / (n - n_short) * 1e6
-        # forked from this process: the same short run's set-up taken off (a fork's own is ~1 ms)
-        writer_fork = (r["writer_cpu_fork"] - r["writer_cpu_short"]) / (n - n_short) * 1e6
+        # forked from this process: a forked one-step run's set-up taken off
+        writer_fork = (r["writer_cpu_fork"] - r["writer_cpu_fork_short"]) / (n - n_short) * 1e6
         simulator = r["cpu_loop_mcap_proc"] * us
         ref_us = r["reference"] * 1e6
         fig = {

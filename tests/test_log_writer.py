@@ -134,3 +134,24 @@ def test_the_zygote_ends_with_its_simulator(tmp_path):
         time.sleep(0.05)
     else:
         pytest.fail(f"the zygote {pid} outlived its simulator")
+
+
+@pytest.mark.parametrize("zygote_code", ["import sys; sys.exit(3)",
+                                         "import sys, time; time.sleep(0.3); sys.exit(3)"])
+def test_a_zygote_that_ends_without_a_writer_loses_nothing(tmp_path, monkeypatch, zygote_code):
+    """A zygote that cannot fork the writer (here it exits at once, or after the run has sent
+    its first messages): the writer is forked from the simulator, everything sent again, and
+    the file is the one of a writer process that had no zygote."""
+    from cosim.log import zygote
+    monkeypatch.delenv("RIFI_WRITER", raising=False)
+    monkeypatch.setattr(zygote, "_ZYGOTE", None)
+    monkeypatch.setattr(zygote, "_BROKEN", [])
+    monkeypatch.setattr(zygote, "_CODE", zygote_code + "  # {root}")
+    sc = Scenario.load(ROOT / "scenarios" / "single_arm_step.toml").with_values(
+        {"stop_time": 1.5})
+    a, b = tmp_path / "in.mcap", tmp_path / "proc.mcap"
+    ra = run(sc, a, history=False)
+    rb = run(sc, b, history=False, log_process=True)
+    assert rb.ok and rb.out == b and rb.n_messages == ra.n_messages, rb.message
+    assert _read(a)[0] == _read(b)[0]
+    assert zygote._BROKEN and zygote.get() is None            # the next run forks at once

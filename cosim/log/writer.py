@@ -11,7 +11,9 @@ The writer is forked by this process's zygote (cosim/log/zygote.py: a small fres
 started once), so that it shares no memory with the simulator, and its job (the file, the
 scenario, the slots) is the pipe's first message; where the zygote cannot run (or with
 RIFI_WRITER=fork) it is forked from the simulator itself, which then pays a copy-on-write
-page fault for each page it writes while the writer lives.
+page fault for each page it writes while the writer lives.  What is sent before the zygote
+says it has forked the writer is kept, and sent again to a writer forked from here if the
+zygote ends without one.  The writer's side is cosim/log/writer_process.py.
 
 The writer also finishes the file when the simulator dies: on end-of-file of the pipe with
 no ``finish`` (the parent was killed, even by SIGKILL) it writes the steps it has, an event
@@ -43,7 +45,6 @@ returns into its parent's code: it leaves by os._exit, so no atexit handler of t
 from __future__ import annotations
 
 import dataclasses
-import errno
 import os
 import signal
 import sys
@@ -51,6 +52,8 @@ import time
 from multiprocessing.connection import Connection
 
 import numpy as np
+
+from cosim.log.writer_process import run_writer
 
 __all__ = ["ProcessLogger"]
 
@@ -63,29 +66,13 @@ class ProcessLogger:
     commits = True      # the writer renames the finished file into place (Claim.commit)
 
     def __init__(self, claim, scenario, slots, n_slots, compression="lz4", live=None):
-        r, w = os.pipe()
-        rr, rw = os.pipe()
-        _widen(w)
-        from cosim.log import zygote
-        zyg = zygote.get()
+        self._start = (claim, scenario, slots, compression, live)
         self._request = self._pid = None
-        if zyg is not None:
-            try:
-                self._request = zyg.fork([r, rw, claim.fd])
-            except OSError:                     # the zygote has gone: fork it from here
-                self._request = None
-        if self._request is not None:
-            os.close(r)
-            os.close(rw)
-            self._conn = Connection(w, readable=False)
-            # the writer's first message: what it writes (it shares no memory with this process)
-            # (the live options without their callback, which is the simulator's)
-            self._conn.send(("job", os.path.abspath(claim.target), scenario, slots, compression,
-                             None if live is None else dataclasses.replace(live, on_listen=None)))
-        else:
-            self._pid = _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live)
-            self._conn = Connection(w, readable=False)
-        self._result = Connection(rr, writable=False)
+        # what was sent to a zygote's writer before the zygote answered: sent again to a
+        # writer forked from here if the zygote ends without forking one (nothing is lost)
+        self._replay = None
+        if not self._ask_zygote():
+            self._fork_here()
         self._rows = np.empty((BATCH, n_slots))
         self._times = []
         self.n_messages = 0
@@ -143,14 +130,82 @@ class ProcessLogger:
         self._every = LIVE_FLUSH_S
         self._next = time.perf_counter() + self._every
 
+    def _ask_zygote(self):
+        """A writer from the zygote (cosim/log/zygote.py): False when there is none."""
+        from cosim.log import zygote
+        zyg = zygote.get()
+        if zyg is None:
+            return False
+        claim, scenario, slots, compression, live = self._start
+        r, w, rr, rw = _pipes()
+        try:
+            self._request = zyg.fork([r, rw, claim.fd])
+        except OSError:                     # the zygote has gone: fork it from here
+            for fd in (r, w, rr, rw):
+                os.close(fd)
+            return False
+        finally:
+            if self._request is not None:
+                os.close(r)
+                os.close(rw)
+        self._conn = Connection(w, readable=False)
+        self._result = Connection(rr, writable=False)
+        self._replay = []
+        # the writer's first message: what it writes (it shares no memory with this process);
+        # the live options without their callback, which is the simulator's
+        job = ("job", os.path.abspath(claim.target), scenario, slots, compression,
+               None if live is None else dataclasses.replace(live, on_listen=None))
+        try:
+            self._conn.send(job)
+            gone = False
+        except OSError:                     # no reader: the zygote has gone
+            gone = True
+        # a live run waits for the writer's first word anyway: its pid first
+        if (gone or live is not None) and not self._confirmed(wait=True):
+            self._fork_here()
+        return True
+
+    def _fork_here(self):
+        """The writer forked from this process (no zygote, or it ended without forking one):
+        what the zygote's writer should have had is sent again."""
+        claim, scenario, slots, compression, live = self._start
+        if self._request is not None:
+            self._conn.close()
+            self._result.close()
+        r, w, rr, rw = _pipes()
+        self._request = None
+        self._pid = _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live)
+        self._conn = Connection(w, readable=False)
+        self._result = Connection(rr, writable=False)
+        replay, self._replay = self._replay or [], None
+        for msg in replay:
+            self._conn.send(msg)
+
+    def _confirmed(self, wait=False):
+        """Whether the zygote has forked this run's writer (wait: until it says); once it
+        has, nothing more is kept for a replay.  False also when it ended without one."""
+        if self._request is None:
+            return True
+        ok = self._request.pid is not None if wait else self._request.answered()
+        if ok:
+            self._replay = None
+        return ok
+
     def _send(self, msg):
         if self.error is not None:          # the writer has stopped: every later call says why
             raise self._failure()
         try:
             self._conn.send(msg)
         except OSError as e:                # the writer has ended (a full disk): its report first
+            if self._replay is not None and not self._confirmed(wait=True):
+                self._replay.append(msg)      # the zygote ended without forking the writer
+                self._fork_here()
+                return
             self._read_report(f"the log writer process ended early ({e.strerror or e})")
             raise self._failure() from None
+        if self._replay is not None:
+            self._replay.append(msg)
+            self._confirmed()
 
     def _read_report(self, otherwise, timeout=5.0):
         """The writer's last word (messages written, error, errno) into n_messages, error and
@@ -205,6 +260,8 @@ class ProcessLogger:
         self._finished = True
         try:
             self.flush()
+            if not self._confirmed(wait=True):  # the zygote ended without forking the writer
+                self._fork_here()
             self._send(("finish",))
             self._read_report("the log writer process ended without finishing the log",
                               timeout=None)
@@ -218,6 +275,14 @@ class ProcessLogger:
             raise self._failure()
 
 
+def _pipes():
+    """(r, w, rr, rw): the data pipe (widened) and the result pipe."""
+    r, w = os.pipe()
+    rr, rw = os.pipe()
+    _widen(w)
+    return r, w, rr, rw
+
+
 def _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live):
     """The writer forked from this process (when there is no zygote): its pid."""
     sys.stdout.flush()
@@ -229,8 +294,8 @@ def _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live):
         try:
             os.close(w)
             os.close(rr)
-            code = _writer(Connection(r), Connection(rw), claim, scenario, slots,
-                           compression, parent, live)
+            code = run_writer(Connection(r), Connection(rw), claim, scenario, slots,
+                              compression, parent, live)
         except BaseException:  # noqa: BLE001 - never back into the parent's code
             pass
         finally:
@@ -238,28 +303,6 @@ def _fork_writer(r, w, rr, rw, claim, scenario, slots, compression, live):
     os.close(r)
     os.close(rw)
     return pid
-
-
-def writer_main(r, rw, claim_fd, parent):
-    """A writer forked by the zygote (cosim/log/zygote.py), on the descriptors the simulator
-    passed: its job is the pipe's first message.  Its parent is the zygote, which ends only
-    after the simulator has.  Returns its exit status."""
-    from cosim.output import Claim
-    state = _watch_parent(parent)
-    conn, result = Connection(r), Connection(rw)
-    try:
-        if state["gone"] and not conn.poll(0):
-            raise _ParentGone
-        state["waiting"] = True
-        try:
-            job = conn.recv()
-        finally:
-            state["waiting"] = False
-    except (EOFError, OSError, _ParentGone):    # the simulator died before it said what
-        return 1
-    _, target, scenario, slots, compression, live = job
-    return _writer(conn, result, Claim(target, claim_fd), scenario, slots, compression,
-                   parent, live, state)
 
 
 def _wait_gone(pid, timeout=30.0):
@@ -291,13 +334,6 @@ def _wait_gone(pid, timeout=30.0):
         os.close(fd)
 
 
-def _cpu_seconds():
-    """This process's CPU time (user + system), counted from its fork."""
-    import resource
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
-
-
 #: bytes of pipe buffer asked for: the writer spends its first ~60 ms importing mcap and opening
 #: the file, and with Linux's default 64 KB the simulator's first batches (~300 KB each for
 #: dual_arm_motion) blocked on it, ~37 ms of a 2.5 s run's loop (measured); 1 MB is Linux's
@@ -325,151 +361,3 @@ def _reap(pid):
             return
         except InterruptedError:
             continue
-
-
-class _ParentGone(Exception):
-    """The simulator died while the writer waited for its next message."""
-
-
-def _watch_parent(parent):
-    """The writer outlives no simulator: on Linux the kernel sends it SIGTERM when the
-    simulator dies (prctl PR_SET_PDEATHSIG; a watchdog thread polling the parent elsewhere).
-    SIGINT, SIGTERM and SIGHUP from anyone else are ignored: they are for the simulator, which
-    ends the run and then tells the writer to finish.  Returns the state the loop reads."""
-    state = {"waiting": False, "gone": False}
-
-    def on_signal(signum, frame):
-        if os.getppid() != parent:          # reparented: the simulator has died
-            state["gone"] = True
-            if state["waiting"]:
-                raise _ParentGone
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, on_signal)
-    from cosim.signals import set_parent_death_signal, start_parent_watchdog
-    if not set_parent_death_signal(signal.SIGTERM):
-        start_parent_watchdog(parent, lambda: os.kill(os.getpid(), signal.SIGTERM))
-    if os.getppid() != parent:              # died before the death signal was set
-        state["gone"] = True
-    return state
-
-
-def _listen(tap, result):
-    """The live server listening (the logger's channels registered) and the simulator told
-    where; or told why not (False)."""
-    from cosim.live.server import LiveError
-    try:
-        port = tap.listen()
-    except LiveError as e:
-        result.send(("live", None, e.expected))
-        return False
-    except Exception as e:  # noqa: BLE001 - told to the simulator: exit 2, nothing written
-        result.send(("live", None, f"{type(e).__name__}: {e}"))
-        return False
-    result.send(("live", port, None))
-    return True
-
-
-#: glibc's mallopt parameters M_TRIM_THRESHOLD and M_MMAP_THRESHOLD, and what the writer sets them
-#: to: the chunk being written (~1 MB) and LZ4's buffers are allocated and freed at every chunk;
-#: with glibc's defaults (128 kB) each is a fresh mmap, or the freed top of the heap is handed
-#: back, and every page of the next one is a page fault again (~3 us each on the benchmark's
-#: host: a few us a step). 64 MB keeps them in the heap.
-MALLOPT = {-1: 64 << 20, -3: 64 << 20}
-
-
-def _keep_heap():
-    """The writer's allocations kept in its heap (MALLOPT); nothing where glibc is absent."""
-    try:
-        import ctypes
-        libc = ctypes.CDLL(None)
-        for param, value in MALLOPT.items():
-            libc.mallopt(param, value)
-    except (OSError, AttributeError):   # not glibc: its own allocator's defaults
-        pass
-
-
-def _writer(conn, result, claim, scenario, slots, compression, parent, live=None, state=None):
-    """The writer process's loop (state: _watch_parent's, when the caller has set it up).
-    Returns its exit status."""
-    _keep_heap()
-    state = state or _watch_parent(parent)
-    tap = None
-    if live is not None:
-        try:
-            from cosim.live.server import LiveTap, quiet_sdk_logs
-            quiet_sdk_logs("rifi run --live")
-            tap = LiveTap(live)
-        except Exception as e:  # noqa: BLE001 - foxglove-sdk missing or broken: exit 2
-            result.send(("live", None, f"{type(e).__name__}: {e}"))
-            return 1
-    from cosim.log.mcap import McapLogger
-    logger = None
-    last_t, points = None, 0
-    try:
-        logger = McapLogger(claim.target, scenario, slots, compression=compression,
-                            stream=claim.stream, tap=tap)
-        if tap is not None and not _listen(tap, result):
-            return 1                        # the simulator drops the .partial
-        while True:
-            try:
-                if state["gone"] and not conn.poll(0):     # what the simulator sent is read
-                    raise _ParentGone
-                state["waiting"] = True
-                try:
-                    msg = conn.recv()
-                finally:
-                    state["waiting"] = False
-            except (EOFError, OSError, _ParentGone):
-                _lost(logger, scenario, last_t, points)
-                claim.commit()
-                return 0
-            kind = msg[0]
-            if kind == "steps":
-                rows = np.frombuffer(msg[2]).reshape(len(msg[1]), -1)
-                for t_ns, row in zip(msg[1], rows):
-                    logger.step(t_ns, row)
-                last_t = msg[1][-1]
-                points += len(msg[1])
-                if tap is not None:          # served as it comes, not 100 steps later
-                    logger.flush()
-            elif kind == "metadata":
-                logger.metadata(msg[1], msg[2])
-            elif kind == "attach":
-                logger.attach(msg[1], msg[2], msg[3])
-            elif kind == "event":
-                logger.event(msg[1], msg[2], level=msg[3], name=msg[4])
-            elif kind == "finish":
-                logger.finish()
-                claim.commit()
-                result.send((logger.n_messages, None, None, _cpu_seconds()))
-                return 0
-    except Exception as e:  # noqa: BLE001 - reported to the simulator, the .partial kept
-        code = getattr(e, "errno", None)
-        if code in (errno.ENOSPC, errno.EDQUOT):
-            text = f"the disk is full: cannot write {claim.partial} ({e.strerror})"
-        elif isinstance(e, OSError):
-            text = f"cannot write {claim.partial}: {e.strerror or e}"
-        else:
-            text = f"{type(e).__name__}: {e}"
-        try:
-            result.send((logger.n_messages if logger else 0, text, code))
-        except OSError:                     # no simulator to tell: one line, no traceback
-            try:
-                os.write(2, f"rifi: the log writer: {text}\n".encode())
-            except OSError:
-                pass
-        return 1
-    finally:
-        if tap is not None:                 # the server ends with the writer
-            tap.close()
-
-
-def _lost(logger, scenario, last_t, points):
-    """The simulator died: finish what is there, and say so."""
-    from cosim.log.records import RunRecord
-    t = (last_t if last_t is not None else int(round(scenario.start_time * 1e9))) / 1e9
-    message = f"lost the simulator at t = {t:.6g} s (the simulating process ended " \
-              "without finishing the run)"
-    logger.event(int(round(t * 1e9)), f"run lost: {message}", level="error")
-    logger.metadata("run", RunRecord.of(scenario, "lost", message, t, points).metadata())
-    logger.finish()

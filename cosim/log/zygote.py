@@ -25,6 +25,7 @@ the simulator itself was their parent.
 from __future__ import annotations
 
 import os
+import select
 import socket
 import struct
 import subprocess
@@ -36,6 +37,12 @@ __all__ = ["Zygote", "start", "get"]
 #: how the zygote answers a request: the writer's pid
 PID = struct.Struct("<i")
 _ZYGOTE = None          # this process's zygote (Zygote), or None
+_BROKEN = []            # why a zygote of this process ended without answering (then: fork)
+
+#: the zygote's command: ``-c`` with the folder holding this cosim/ first on sys.path, in the
+#: place of the working directory (whose own cosim/, if any, must not be imported instead)
+_CODE = ("import sys; sys.path[0] = {root!r}; from cosim.log.zygote_main import main; "
+         "sys.exit(main(sys.argv[1:]))")
 
 
 class Zygote:
@@ -44,13 +51,11 @@ class Zygote:
     def __init__(self):
         mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         root = str(Path(__file__).resolve().parents[2])       # the folder holding cosim/
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "cosim.log.zygote_main", str(theirs.fileno()),
+                [sys.executable, "-c", _CODE.format(root=root), str(theirs.fileno()),
                  str(os.getpid())], pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL, env=env, close_fds=True)
+                stdout=subprocess.DEVNULL, close_fds=True)
         finally:
             theirs.close()
         self.owner = os.getpid()
@@ -69,14 +74,25 @@ class Zygote:
         self._waiting.append(req)
         return req
 
-    def _read_pid(self):
+    def _read_pid(self, block=True):
+        """Read the next answer into the oldest request waiting (False: none yet, without
+        block).  Raises OSError when the zygote has ended."""
+        if not block and not select.select([self.sock], [], [], 0)[0]:
+            return False
         data = b""
         while len(data) < PID.size:
-            more = self.sock.recv(PID.size - len(data))
+            try:
+                more = self.sock.recv(PID.size - len(data))
+            except OSError:                 # ECONNRESET: it ended with a request unread
+                more = b""
             if not more:
-                raise OSError("the log writers' zygote has ended")
+                for req in self._waiting:
+                    req.failed = True
+                _BROKEN.append("the log writers' zygote ended without answering")
+                raise OSError(_BROKEN[-1])
             data += more
         self._waiting.pop(0).answer = PID.unpack(data)[0]
+        return True
 
     def close(self):
         self.sock.close()
@@ -87,32 +103,46 @@ class Zygote:
 
 
 class Request:
-    """One writer asked of the zygote."""
+    """One writer asked of the zygote: ``answer`` its pid once read, ``failed`` when the
+    zygote ended without forking it."""
 
     def __init__(self, zygote):
         self._zygote = zygote
         self.answer = None
+        self.failed = False
 
     @property
     def pid(self):
-        """The writer's pid (None when the zygote ended without answering)."""
+        """The writer's pid, waiting for the zygote's answer (None: it ended without one)."""
         try:
-            while self.answer is None:
+            while self.answer is None and not self.failed:
                 self._zygote._read_pid()
         except OSError:
-            return None
+            pass
         return self.answer
+
+    def answered(self):
+        """Whether the zygote has answered (never waits)."""
+        try:
+            while self.answer is None and not self.failed and self._zygote._read_pid(False):
+                pass
+        except OSError:
+            pass
+        return self.answer is not None
 
 
 def start():
     """This process's zygote, started now if it is not running; None when it cannot start
-    (the writer is then forked from the simulator)."""
+    or one has failed here before (the writer is then forked from the simulator)."""
     global _ZYGOTE
     if _ZYGOTE is not None and _ZYGOTE.alive():
         return _ZYGOTE
+    if _BROKEN:
+        return None
     try:
         _ZYGOTE = Zygote()
-    except OSError:
+    except OSError as e:
+        _BROKEN.append(f"the log writers' zygote cannot start: {e}")
         _ZYGOTE = None
     return _ZYGOTE
 

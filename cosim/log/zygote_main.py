@@ -43,13 +43,13 @@ def _die_with(parent):
 #: unpickles), imported once here so that no writer imports it again: without them a writer
 #: forked from here spent ~0.13 s of set-up a run importing (measured, dual_arm_motion)
 PRELOAD = ("cosim.log.mcap", "cosim.log.records", "cosim.log.protobuf", "cosim.log.foxglove",
-           "cosim.log.writer", "cosim.scenario", "cosim.rig", "plant.robot",
+           "cosim.log.writer_process", "cosim.scenario", "cosim.rig", "plant.robot",
            "plant.dual_arm_object", "google.protobuf.descriptor_pb2", "foxglove")
 
 
 def _preload():
     """Import PRELOAD (what is missing is imported by the writer that needs it) and parse the
-    default robot (plant.robot caches it); returns cosim.log.writer."""
+    default robot (plant.robot caches it); returns cosim.log.writer_process."""
     import importlib
     for name in PRELOAD:
         try:
@@ -62,15 +62,15 @@ def _preload():
         load_robot(DEFAULT_ROBOT)
     except Exception:  # noqa: BLE001 - likewise
         pass
-    from cosim.log import writer
-    return writer
+    from cosim.log import writer_process
+    return writer_process
 
 
 def main(argv):
     fd, parent = int(argv[0]), int(argv[1])
     state = _die_with(parent)
     sock = socket.socket(fileno=fd)
-    writer = _preload()
+    writer_process = _preload()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)          # the writers reap themselves
     me = os.getpid()
     while True:
@@ -99,7 +99,7 @@ def main(argv):
                 sock.close()
                 for sig in (signal.SIGCHLD, signal.SIGTERM):
                     signal.signal(sig, signal.SIG_DFL)
-                code = writer.writer_main(*fds, parent=me)
+                code = writer_process.writer_main(*fds, parent=me)
             except BaseException:  # noqa: BLE001 - never back into the zygote's loop
                 pass
             finally:
