@@ -246,6 +246,34 @@ def start_parent_watchdog(parent, on_death, period=0.5):
     threading.Thread(target=watch, name="rifi-parent-watchdog", daemon=True).start()
 
 
+class ParentGone(Exception):
+    """The parent died while a process watching it (:func:`watch_parent`) waited."""
+
+
+def watch_parent(parent):
+    """For a helper process that must outlive no ``parent`` but first finish its work (the log
+    writer and the zygote that forks it): on Linux the kernel sends it SIGTERM when the parent
+    dies (prctl PR_SET_PDEATHSIG; a watchdog thread polling the parent elsewhere).  SIGINT,
+    SIGTERM and SIGHUP from anyone else are ignored: they are for the simulator, which ends the
+    run and then tells its helpers.  Returns the state {"waiting", "gone"} the helper's loop
+    reads: "gone" once the parent has died; while "waiting" is set, its death raises
+    ParentGone."""
+    state = {"waiting": False, "gone": False}
+
+    def on_signal(signum, frame):
+        if os.getppid() != parent:          # reparented: the parent has died
+            state["gone"] = True
+            if state["waiting"]:
+                raise ParentGone
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
+    if not set_parent_death_signal(signal.SIGTERM):
+        start_parent_watchdog(parent, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    if os.getppid() != parent:              # died before the death signal was set
+        state["gone"] = True
+    return state
+
+
 def record_signals(into, sigs=(signal.SIGINT, signal.SIGTERM, signal.SIGHUP)) -> dict:
     """Install a handler that only appends each stop signal to the list ``into``; the third
     restores the default actions (so that a fourth ends a hung process).  A signal ignored by

@@ -1,5 +1,6 @@
 """Fixtures shared by the test files."""
 
+import signal
 import sys
 from pathlib import Path
 
@@ -8,6 +9,13 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+# A shell without job control starts a background command (`make test &` in a script) with
+# SIGINT ignored, and an ignored signal stays ignored in every process it starts: the tests
+# that press Ctrl-C on a run would see it ignored, as rifi leaves it (cosim.signals). Python's
+# own handler here is reset to the default action in each child at exec.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")

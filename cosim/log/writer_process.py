@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import errno
 import os
-import signal
 from multiprocessing.connection import Connection
 
 import numpy as np
+
+from cosim.signals import ParentGone, watch_parent
 
 __all__ = ["run_writer", "writer_main"]
 
@@ -21,17 +22,11 @@ def writer_main(r, rw, claim_fd, parent):
     passed: its job is the pipe's first message.  Its parent is the zygote, which ends only
     after the simulator has.  Returns its exit status."""
     from cosim.output import Claim
-    state = _watch_parent(parent)
+    state = watch_parent(parent)
     conn, result = Connection(r), Connection(rw)
     try:
-        if state["gone"] and not conn.poll(0):
-            raise _ParentGone
-        state["waiting"] = True
-        try:
-            job = conn.recv()
-        finally:
-            state["waiting"] = False
-    except (EOFError, OSError, _ParentGone):    # the simulator died before it said what
+        job = _recv(conn, state)
+    except (EOFError, OSError, ParentGone):     # the simulator died before it said what
         return 1
     _, target, scenario, slots, compression, live = job
     return run_writer(conn, result, Claim(target, claim_fd), scenario, slots, compression,
@@ -45,30 +40,16 @@ def _cpu_seconds():
     return r.ru_utime + r.ru_stime
 
 
-class _ParentGone(Exception):
-    """The simulator died while the writer waited for its next message."""
-
-
-def _watch_parent(parent):
-    """The writer outlives no simulator: on Linux the kernel sends it SIGTERM when the
-    simulator dies (prctl PR_SET_PDEATHSIG; a watchdog thread polling the parent elsewhere).
-    SIGINT, SIGTERM and SIGHUP from anyone else are ignored: they are for the simulator, which
-    ends the run and then tells the writer to finish.  Returns the state the loop reads."""
-    state = {"waiting": False, "gone": False}
-
-    def on_signal(signum, frame):
-        if os.getppid() != parent:          # reparented: the simulator has died
-            state["gone"] = True
-            if state["waiting"]:
-                raise _ParentGone
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, on_signal)
-    from cosim.signals import set_parent_death_signal, start_parent_watchdog
-    if not set_parent_death_signal(signal.SIGTERM):
-        start_parent_watchdog(parent, lambda: os.kill(os.getpid(), signal.SIGTERM))
-    if os.getppid() != parent:              # died before the death signal was set
-        state["gone"] = True
-    return state
+def _recv(conn, state):
+    """The simulator's next message (state: watch_parent's); ParentGone once it has died and
+    everything it sent is read."""
+    if state["gone"] and not conn.poll(0):
+        raise ParentGone
+    state["waiting"] = True
+    try:
+        return conn.recv()
+    finally:
+        state["waiting"] = False
 
 
 def _listen(tap, result):
@@ -108,10 +89,10 @@ def _keep_heap():
 
 def run_writer(conn, result, claim, scenario, slots, compression, parent, live=None,
                state=None):
-    """The writer process's loop (state: _watch_parent's, when the caller has set it up).
+    """The writer process's loop (state: watch_parent's, when the caller has set it up).
     Returns its exit status."""
     _keep_heap()
-    state = state or _watch_parent(parent)
+    state = state or watch_parent(parent)
     tap = None
     if live is not None:
         try:
@@ -131,14 +112,8 @@ def run_writer(conn, result, claim, scenario, slots, compression, parent, live=N
             return 1                        # the simulator drops the .partial
         while True:
             try:
-                if state["gone"] and not conn.poll(0):     # what the simulator sent is read
-                    raise _ParentGone
-                state["waiting"] = True
-                try:
-                    msg = conn.recv()
-                finally:
-                    state["waiting"] = False
-            except (EOFError, OSError, _ParentGone):
+                msg = _recv(conn, state)
+            except (EOFError, OSError, ParentGone):
                 _lost(logger, scenario, last_t, points)
                 claim.commit()
                 return 0

@@ -10,16 +10,18 @@ A writer forked from this zygote shares nothing with the simulator.
 
 The zygote is started once per simulating process (:func:`start`; `rifi run` starts it
 before it loads the scenario, so that its imports run beside the simulator's on the other
-core), with ``python -m cosim.log.zygote_main FD PARENT`` (that module is the zygote's side, this
-one the simulator's): FD one end of a Unix socket pair, PARENT the simulator's pid.  It
-imports what a writer needs, then for each request (one byte and three descriptors: the
-data pipe's read end, the result pipe's write end, the claimed ``.partial``) it forks a
-writer (:func:`cosim.log.writer.writer_main`) and answers its pid.
-It ignores SIGINT, SIGTERM and SIGHUP (a Ctrl-C to the process group is the simulator's: it
-ends the run, then tells its writer to finish) and dies with the simulator (the kernel's
-parent-death signal, SIGKILL; elsewhere a watchdog) or when the socket closes.  Its writers
-see their parent, the zygote, die after it: they then finish the log as ``lost``, as when
-the simulator itself was their parent.
+core), as ``main(FD, PARENT)`` of cosim/log/zygote_main.py (the zygote's side; this module is
+the simulator's): FD one end of a Unix socket pair, PARENT the simulator's pid.  It imports
+what a writer needs, then for each request (one byte and three descriptors: the data pipe's
+read end, the result pipe's write end, the claimed ``.partial``) it forks a writer
+(:func:`cosim.log.writer_process.writer_main`) and answers its pid.  SIGINT, SIGTERM and
+SIGHUP from anyone but the kernel are ignored (a Ctrl-C to the process group is the
+simulator's: it ends the run, then tells its writer to finish).  When the simulator dies (the
+kernel's parent-death signal; elsewhere a watchdog) or closes the socket, the zygote forks a
+writer for every request already sent, then ends; its writers see their parent die after it
+and finish the log as ``lost``, as when the simulator itself was their parent.  A zygote that
+ends without answering (it could not start) costs nothing: the simulator forks the writer
+itself and sends it again what it had sent (cosim/log/writer.py).
 """
 
 from __future__ import annotations

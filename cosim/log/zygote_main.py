@@ -1,43 +1,14 @@
-"""The log writers' zygote process (cosim/log/zygote.py is the simulator's side and says why):
-``python -m cosim.log.zygote_main FD PARENT``."""
+"""The log writers' zygote process: :func:`main` ``(FD, PARENT)``, started by cosim/log/zygote.py
+(the simulator's side, which says why and how)."""
 
 from __future__ import annotations
 
 import os
 import signal
 import socket
-import sys
 
 from cosim.log.zygote import PID
-
-class _Gone(Exception):
-    """The simulator died while the zygote waited for a request."""
-
-
-def _die_with(parent):
-    """Ignore the terminal's stop signals (a Ctrl-C to the process group is the simulator's);
-    note the simulator's death (the kernel's parent-death signal, SIGTERM; elsewhere a
-    watchdog).  The zygote does not die at once: it first forks a writer for every request
-    already sent (a simulator that died in its first steps, before the zygote had imported
-    what writers need, still gets its log finished as lost), then ends.  Returns the state
-    the loop reads."""
-    state = {"waiting": False, "gone": False}
-
-    def on_signal(signum, frame):
-        if os.getppid() != parent:          # reparented: the simulator has died
-            state["gone"] = True
-            if state["waiting"]:
-                raise _Gone
-    for sig in (signal.SIGINT, signal.SIGHUP):
-        signal.signal(sig, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, on_signal)
-    from cosim.signals import set_parent_death_signal, start_parent_watchdog
-    if not set_parent_death_signal(signal.SIGTERM):
-        start_parent_watchdog(parent, lambda: os.kill(os.getpid(), signal.SIGTERM))
-    if os.getppid() != parent:              # the simulator died before the signal was set
-        state["gone"] = True
-    return state
-
+from cosim.signals import ParentGone, watch_parent
 
 #: what a writer imports on its way (McapLogger's layout, schemas and scene; the scenario it
 #: unpickles), imported once here so that no writer imports it again: without them a writer
@@ -68,7 +39,10 @@ def _preload():
 
 def main(argv):
     fd, parent = int(argv[0]), int(argv[1])
-    state = _die_with(parent)
+    # the zygote does not die at once with the simulator: it first forks a writer for every
+    # request already sent (a simulator that died in its first steps, before the zygote had
+    # imported what writers need, still gets its log finished as lost), then ends
+    state = watch_parent(parent)
     sock = socket.socket(fileno=fd)
     writer_process = _preload()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)          # the writers reap themselves
@@ -82,7 +56,7 @@ def main(argv):
                 msg, fds, _, _ = socket.recv_fds(sock, 1, 3)
             finally:
                 state["waiting"] = False
-        except _Gone:                       # from now on only what is already sent
+        except ParentGone:                  # from now on only what is already sent
             continue
         except OSError:                     # nothing more to read (BlockingIOError)
             return 0
@@ -97,8 +71,7 @@ def main(argv):
             code = 1
             try:
                 sock.close()
-                for sig in (signal.SIGCHLD, signal.SIGTERM):
-                    signal.signal(sig, signal.SIG_DFL)
+                signal.signal(signal.SIGCHLD, signal.SIG_DFL)
                 code = writer_process.writer_main(*fds, parent=me)
             except BaseException:  # noqa: BLE001 - never back into the zygote's loop
                 pass
@@ -110,7 +83,3 @@ def main(argv):
             sock.sendall(PID.pack(pid))
         except OSError:
             pass                              # the simulator has gone: drain, then end
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
