@@ -136,6 +136,8 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
                             "fmu_no_tf_loop", "fmu_mcap_proc_loop", "cpu_loop_mcap_proc",
                             "writer_cpu", "writer_cpu_short", "cpu_loop_mcap_fork",
                             "writer_cpu_fork", "writer_cpu_fork_short", "whole_process",
+                            "whole_process_cpu", "whole_process_forked",
+                            "whole_process_cpu_forked",
                             "fmu_nolog_loop",
                             "cpu_loop_nolog", "inproc", "direct", "relayed", "floor",
                             "reference")}
@@ -162,7 +164,12 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
             r = master_short.run(args.out, log_process=True)
             assert r.ok, r.message
             rows["writer_cpu_fork_short"].append(r.writer_cpu_time)
-        rows["whole_process"].append(whole_process(args.scenario, args.out))
+        wall, cpu = whole_process(args.scenario, args.out)
+        rows["whole_process"].append(wall)
+        rows["whole_process_cpu"].append(cpu)
+        wall, cpu = whole_process(args.scenario, args.out, dict(os.environ, RIFI_WRITER="fork"))
+        rows["whole_process_forked"].append(wall)
+        rows["whole_process_cpu_forked"].append(cpu)
         r = master_raw.run(args.out)
         assert r.ok, r.message
         rows["fmu_raw_loop"].append(r.loop_time)
@@ -237,7 +244,10 @@ def _per_round(sc, rows):
             "fmi_overhead_ratio": r["cpu_loop_nolog"] / r["inproc"],
             "fmi_overhead_ratio_logged": r["cpu_loop_mcap"] / (
                 r["inproc"] + r["cpu_loop_mcap"] - r["cpu_loop_nolog"]),
-            "whole_process_s": r["whole_process"]}
+            "whole_process_s": r["whole_process"],
+            "whole_process_cpu_s": r["whole_process_cpu"],
+            "whole_process_s_forked": r["whole_process_forked"],
+            "whole_process_cpu_s_forked": r["whole_process_cpu_forked"]}
         for k, v in fig.items():
             per.setdefault(k, []).append(v)
     return per
@@ -308,7 +318,10 @@ def _print_split(args, sc, rows, f):
           f"0.020: {verdict('simulator_over_reference', 0.020)}; both processes / reference "
           f"<= 0.020: {verdict('total_over_reference', 0.020)}")
     print(f"  whole process `rifi run {Path(args.scenario).name} -o X.mcap`: "
-          f"{m('whole_process_s', '.2f')} s")
+          f"{m('whole_process_s', '.2f')} s, CPU of all its processes (the zygote and the "
+          f"writer included) {m('whole_process_cpu_s', '.2f')} s; with the writer forked "
+          f"from the simulator {m('whole_process_s_forked', '.2f')} s, CPU "
+          f"{m('whole_process_cpu_s_forked', '.2f')} s")
 
 
 @contextlib.contextmanager

@@ -138,13 +138,34 @@ def live_costs(sc, repeat=5, out="/tmp/rifi_bench_live.mcap"):
     return fig
 
 
-def whole_process(scenario, out):
-    """Seconds of one `rifi run SCENARIO -o OUT --quiet` process, as a user waits for it."""
+#: one `rifi run` in a process that adopts its orphans (Linux's child subreaper): the log
+#: writers' zygote and its writer outlive the `rifi` process by a moment and are no child of
+#: whoever started it, so only an adopter can count their CPU time
+_WHOLE = """
+import ctypes, os, resource, subprocess, sys, time
+ctypes.CDLL(None).prctl(36, 1, 0, 0, 0)        # PR_SET_CHILD_SUBREAPER
+t = time.perf_counter()
+subprocess.run(sys.argv[1:], check=True)
+wall = time.perf_counter() - t
+while True:
+    try:
+        os.wait()
+    except ChildProcessError:
+        break
+r = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(wall, r.ru_utime + r.ru_stime)
+"""
+
+
+def whole_process(scenario, out, env=None):
+    """(seconds of one `rifi run SCENARIO -o OUT --quiet` process as a user waits for it, CPU
+    seconds of every process it started: the zygote and the writer included)."""
     import subprocess
-    t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "cosim.cli", "run", scenario, "-o", out, "--quiet"],
-                   cwd=ROOT, check=True)
-    return time.perf_counter() - t
+    res = subprocess.run([sys.executable, "-c", _WHOLE, sys.executable, "-m", "cosim.cli",
+                          "run", scenario, "-o", out, "--quiet"], cwd=ROOT, check=True,
+                         capture_output=True, text=True, env=env)
+    wall, cpu = map(float, res.stdout.split())
+    return wall, cpu
 
 
 _SPLIT = """
