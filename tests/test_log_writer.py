@@ -112,8 +112,9 @@ def test_the_writer_shares_no_memory_with_the_simulator(tmp_path, monkeypatch):
     monkeypatch.setenv("RIFI_WRITER", "fork")
     ppid_f, forked = _writer_parent_and_loop_faults(sc, tmp_path / "f.mcap", True)
     assert ppid_f == os.getpid()
-    # measured: 2-5 extra faults from the zygote, ~400-900 from a fork of this process
-    assert zyg - none < 100 < forked - none, (none, zyg, forked)
+    # measured (this 201-point run): -38 to 44 extra faults with the zygote's writer (noise),
+    # 577-745 with a writer forked from this process
+    assert zyg - none < 200 < forked - none, (none, zyg, forked)
 
 
 def test_the_zygote_ends_with_its_simulator(tmp_path):
