@@ -37,7 +37,8 @@ RunResult.writer_cpu_time), its set-up and finish excluded (minus a one-step run
 ``step_us_total``: that plus the writer's, both processes.  The writer is forked by the log
 writers' zygote (cosim/log/zygote.py); ``step_us_log_forked``, ``step_us_writer_forked`` and
 ``step_us_total_forked`` are the same with the writer forked from the simulating process
-(RIFI_WRITER=fork), side by side: the copy-on-write page faults that costs both processes. ``*_over_reference`` divide by the reference workload timed at the start and end
+(RIFI_WRITER=fork), side by side: the copy-on-write page faults that costs both processes.
+``*_over_reference`` divide by the reference workload timed at the start and end
 of the same round.
 
 The in-process reference path (:func:`run_inprocess`, benchmarks/cosim_paths.py with the
@@ -57,6 +58,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from unittest.mock import patch
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
@@ -156,7 +158,7 @@ def _rounds(args, sc, master, master_raw, master_no_tf, master_short, floor):
         r = master_short.run(args.out, log_process=True)
         assert r.ok, r.message
         rows["writer_cpu_short"].append(r.writer_cpu_time)
-        with writer_forked():                               # the writer forked from here
+        with patch.dict(os.environ, RIFI_WRITER="fork"):    # the writer forked from here
             r = master.run(args.out, log_process=True)
             assert r.ok, r.message
             rows["cpu_loop_mcap_fork"].append(r.loop_cpu_time)
@@ -322,20 +324,6 @@ def _print_split(args, sc, rows, f):
           f"writer included) {m('whole_process_cpu_s', '.2f')} s; with the writer forked "
           f"from the simulator {m('whole_process_s_forked', '.2f')} s, CPU "
           f"{m('whole_process_cpu_s_forked', '.2f')} s")
-
-
-@contextlib.contextmanager
-def writer_forked():
-    """Runs in the block fork their writer from this process (RIFI_WRITER=fork)."""
-    old = os.environ.get("RIFI_WRITER")
-    os.environ["RIFI_WRITER"] = "fork"
-    try:
-        yield
-    finally:
-        if old is None:
-            del os.environ["RIFI_WRITER"]
-        else:
-            os.environ["RIFI_WRITER"] = old
 
 
 def study_throughput(sweep_repeat=3, branch_repeat=3):

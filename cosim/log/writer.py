@@ -141,13 +141,12 @@ class ProcessLogger:
         try:
             self._request = zyg.fork([r, rw, claim.fd])
         except OSError:                     # the zygote has gone: fork it from here
-            for fd in (r, w, rr, rw):
-                os.close(fd)
+            os.close(w)
+            os.close(rr)
             return False
-        finally:
-            if self._request is not None:
-                os.close(r)
-                os.close(rw)
+        finally:                            # the zygote's (or nobody's) ends
+            os.close(r)
+            os.close(rw)
         self._conn = Connection(w, readable=False)
         self._result = Connection(rr, writable=False)
         self._replay = []
@@ -324,12 +323,7 @@ def _wait_gone(pid, timeout=30.0):
             time.sleep(0.005)
         return
     try:
-        while True:
-            try:
-                select.select([fd], [], [], timeout)
-                return
-            except InterruptedError:
-                continue
+        select.select([fd], [], [], timeout)     # readable once it has ended (PEP 475 retries)
     finally:
         os.close(fd)
 

@@ -96,13 +96,6 @@ class Zygote:
         self._waiting.pop(0).answer = PID.unpack(data)[0]
         return True
 
-    def close(self):
-        self.sock.close()
-        try:
-            self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-
 
 class Request:
     """One writer asked of the zygote: ``answer`` its pid once read, ``failed`` when the
